@@ -1,0 +1,207 @@
+"""One robot's whole control law: the piece a leader or follower node runs each tick.
+
+Leader and follower are the same object; they differ only where the paper does: a follower
+(index ≥ 1) runs the delay dynamics (19) and tracks ``x_d(t − τ_j)`` with the factor
+``1 − τ̇_j`` of (24a); the leader tracks ``x_d(t)`` (τ = 0).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import NamedTuple, Sequence
+
+from .controller import TrackingController
+from .delay import DELAY_FORMS, LEADER_DELAY, DelayDynamics, DelayInfo, combine_delay
+from .errors import ParameterError, finite, non_negative, positive
+from .observers import AttitudeObserver, VelocityObserver
+from .reference import Reference
+from .robot import RobotModel
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Observer, controller and delay parameters; defaults are the paper's Table 1.
+
+    ``k_o`` is not in Table 1; 3.0 is our choice (the attitude loop then settles in about
+    as long as the observer, k_a = 3). ``delay_a`` is 3 for the circle and 5 for the
+    lemniscate in the paper.
+    """
+
+    k_a: float = 3.0
+    k_eta: float = 4.0
+    k_beta: float = 3.5
+    k_o: float = 3.0
+    lambda_c: float = 10.0
+    kappa: float = 20.0
+    zeta: float = 5.0
+    delay_a: float = 3.0
+    delay_b: float = 1.0
+    delay_gamma: float = 1.0
+    delay_s0: float = 0.0
+    min_speed: float = 0.005
+    max_gap: float = 2.0
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name == "delay_s0":
+                non_negative(f.name, v)
+            else:
+                positive(f.name, v)
+
+    @classmethod
+    def from_mapping(cls, values: dict) -> "Gains":
+        names = {f.name for f in fields(cls)}
+        unknown = set(values) - names
+        if unknown:
+            raise ParameterError(f"unknown gain(s): {sorted(unknown)}")
+        return cls(**{k: float(v) for k, v in values.items()})
+
+
+class ControlOutput(NamedTuple):
+    """What one control tick produces (all SI, radians)."""
+
+    t: float
+    nu: float
+    omega: float
+    ref_x: float          # x_d(t − τ)
+    ref_y: float
+    theta_d: float        # desired heading from (17)
+    theta_hat: float      # attitude observer (8)
+    err_x: float          # x̃ = x_d(t − τ) − x
+    err_y: float
+    delay: DelayInfo
+    vel_x: float          # velocity observer (28)
+    vel_y: float
+    held: bool = False    # the proximity guard holds this follower at zero
+
+
+class RobotAgent:
+    """Observers (28), (8), delay (19) and controller (20)–(25) for robot ``index``.
+
+    Use: ``on_position`` for every mocap sample; ``due(t)`` tells whether a control step
+    is due (the nodes and the offline simulation run the same rule); ``step`` computes the
+    command. ``pause`` is called while a fault holds the robot at zero: the next step
+    restarts the observers and β without jump or windup, keeping θ̂ and s.
+    """
+
+    def __init__(self, index: int, gains: Gains | None = None, robot: RobotModel | None = None,
+                 delay_form: str = "chain", control_period: float = 0.02,
+                 init_heading: float = 0.0, safety_distance: float = 0.0,
+                 clearance: float = 0.02):
+        if int(index) != index or index < 0:
+            raise ParameterError(f"index must be an integer >= 0, got {index!r}")
+        if delay_form not in DELAY_FORMS:
+            raise ParameterError(f"delay_form must be one of {DELAY_FORMS}, got {delay_form!r}")
+        self.index = int(index)
+        self.gains = g = gains or Gains()
+        self.robot = robot
+        self.delay_form = delay_form
+        self.control_period = positive("control_period", control_period)
+        self.velocity = VelocityObserver(g.kappa, g.zeta, g.max_gap)
+        self.attitude = AttitudeObserver(g.k_a, g.min_speed, finite("init_heading", init_heading))
+        self.controller = TrackingController(g.k_eta, g.k_beta, g.k_o, g.lambda_c)
+        self.delay_dyn = DelayDynamics(g.delay_a, g.delay_b, g.delay_gamma, g.delay_s0) \
+            if self.index > 0 else None
+        self.delay = LEADER_DELAY
+        self.omega_applied = 0.0
+        self.last_step = -math.inf
+        self.px = self.py = 0.0
+        self.pt = -math.inf
+        self.has_position = False
+        self.steps = 0
+        self.safety_distance = non_negative("safety_distance", safety_distance)
+        self.clearance = non_negative("clearance", clearance)
+        self.held = False
+        self.rho = math.inf
+
+    @property
+    def is_leader(self) -> bool:
+        return self.index == 0
+
+    def on_position(self, t: float, x: float, y: float) -> bool:
+        """One mocap position at stamp ``t``. False if skipped (stamp not after the last)."""
+        ok = self.velocity.update(t, x, y)
+        if ok:
+            self.px, self.py, self.pt = x, y, t
+            self.has_position = True
+        return ok
+
+    def due(self, t: float) -> bool:
+        """A step is due once 90 % of the control period has passed since the last one.
+
+        The slack lets a step be driven by the mocap sample itself (lowest latency) even
+        when samples jitter around the period.
+        """
+        return self.has_position and t - self.last_step >= 0.9 * self.control_period
+
+    def step(self, t: float, reference: Reference,
+             predecessor: tuple[float, float] | None = None,
+             upstream: DelayInfo | None = None,
+             others: Sequence[tuple[float, float]] = ()) -> ControlOutput:
+        """One control step at time ``t`` (the reference is sampled at ``t − τ``).
+
+        A follower needs ``predecessor`` (the robot ahead's measured position) and
+        ``upstream`` (its :class:`DelayInfo`, from the delay-chain topic). ``others``: the
+        positions of further robots ahead that the proximity guard also watches.
+        """
+        if not self.has_position:
+            raise LookupError("no position received yet")
+        if not math.isfinite(t):
+            finite("t", t)
+        vx, vy = self.velocity.velocity
+        att = self.attitude
+        att.update(t, self.omega_applied, vx, vy, 1.0)
+        x, y = self.px, self.py
+        if self.delay_dyn is None:
+            d = LEADER_DELAY
+        else:
+            if predecessor is None or upstream is None:
+                raise LookupError("a follower needs the predecessor's position and delay")
+            rho = math.hypot(predecessor[0] - x, predecessor[1] - y)
+            self.rho = rho
+            s, s_dot = self.delay_dyn.step(t, rho)
+            d = combine_delay(self.delay_form, upstream, s, s_dot)
+            if self.safety_distance > 0.0:
+                near = rho
+                for ox, oy in others:
+                    dd = math.hypot(ox - x, oy - y)
+                    if dd < near:
+                        near = dd
+                if near < self.safety_distance:
+                    self.held = True
+                elif near > self.safety_distance + self.clearance:
+                    self.held = False
+        self.delay = d
+        rx, ry, rvx, rvy = reference.sample(t - d.tau)
+        ch, sh = att.c, att.s
+        nu, omega, tdx, tdy, ex, ey = self.controller.step(
+            t, rx, ry, rvx, rvy, 1.0 - d.tau_dot, x, y, ch, sh)
+        held = self.held
+        if held:
+            self.controller.reset(math.atan2(sh, ch))
+            nu = omega = 0.0
+        elif self.robot is not None:
+            nu, omega = self.robot.saturate(nu, omega)
+        self.omega_applied = omega
+        self.last_step = t
+        self.steps += 1
+        return ControlOutput(t, nu, omega, rx, ry, math.atan2(tdy, tdx), math.atan2(sh, ch),
+                             ex, ey, d, vx, vy, held)
+
+    def pause(self) -> None:
+        """The robot is being held at zero: restart cleanly at the next sample and step.
+
+        θ̂ and s are kept (a stopped robot does not turn, and the spacing it had is the best
+        guess); the velocity observer restarts at rest, β and the dirty derivative restart
+        at zero, and no integrator runs across the pause.
+        """
+        self.omega_applied = 0.0
+        self.velocity.reset()
+        self.has_position = False
+        h = self.attitude.heading
+        self.attitude.reset(None, None)
+        self.controller.reset(h)
+        if self.delay_dyn is not None:
+            self.delay_dyn.pause()
+        self.last_step = -math.inf

@@ -1,0 +1,105 @@
+"""Tracking controller of the leader (20)–(23) and the followers (24)–(25)."""
+from __future__ import annotations
+
+import math
+
+from .errors import finite, positive
+
+
+class TrackingController:
+    """Position/attitude tracking without attitude measurement.
+
+    Per step, with ``x̃ = x_r − x`` the error to the (possibly delayed) reference point:
+
+    - auxiliary state (21)/(25): ``η = x̃ + β``, ``β̇ = −K_β β − K_η η``, integrated exactly
+      with ``x̃`` held over the step (a stable first-order system for any step);
+    - position law (22a) for the leader, (24a) for follower j:
+      ``u = scale · ẋ_r − K_β β``, where ``scale = 1`` for the leader and ``1 − τ̇_j`` for a
+      follower, ``ẋ_r`` the reference velocity at ``t − τ_j``;
+    - (17): ``Θ_d = u/‖u‖``, ``ν = ‖u‖`` (``Θ_d`` is held when ``‖u‖`` vanishes);
+    - ``Θ̇_d`` by the dirty derivative ``λ s/(s + λ)`` (the paper's low-pass filter), exactly
+      discretised with zero-order hold of ``Θ_d``;
+    - (23): ``ω_d = Θ_dᵀ Sᵀ Θ̇_d``; (22b)/(24b): ``ω = ω_d + k_o Θ_dᵀ S Θ̂``.
+
+    The sign of ``K_β β`` in (22a) is the one that makes (26) hold; with the other sign the
+    position loop is a saddle (see ``test_core_controller``).
+    """
+
+    __slots__ = ("k_eta", "k_beta", "k_o", "lam", "nu_eps", "bx", "by", "wx", "wy",
+                 "tdx", "tdy", "t", "initialized", "_dt", "_decay_b", "_decay_l")
+
+    def __init__(self, k_eta: float = 4.0, k_beta: float = 3.5, k_o: float = 3.0,
+                 lam: float = 10.0, nu_eps: float = 1e-9):
+        self.k_eta = positive("k_eta", k_eta)
+        self.k_beta = positive("k_beta", k_beta)
+        self.k_o = positive("k_o", k_o)
+        self.lam = positive("lambda", lam)
+        self.nu_eps = positive("nu_eps", nu_eps)
+        self._dt = -1.0
+        self._decay_b = self._decay_l = 1.0
+        self.reset()
+
+    def reset(self, heading: float | None = None) -> None:
+        """Zero β and restart the dirty derivative (no windup after a pause)."""
+        self.bx = self.by = 0.0
+        self.initialized = False
+        self.t = 0.0
+        h = 0.0 if heading is None else finite("heading", heading)
+        self.tdx, self.tdy = math.cos(h), math.sin(h)
+        self.wx, self.wy = self.tdx, self.tdy
+
+    def step(self, t: float, rx: float, ry: float, rvx: float, rvy: float, scale: float,
+             x: float, y: float, ch: float, sh: float) -> tuple[float, float, float, float, float, float]:
+        """One control step at time ``t``.
+
+        ``(rx, ry)``, ``(rvx, rvy)``: reference point and velocity; ``scale``: 1 or ``1 − τ̇``;
+        ``(x, y)``: measured position; ``(ch, sh)``: ``Θ̂`` from the attitude observer.
+        Returns ``(ν, ω, Θ_d,x, Θ_d,y, x̃_x, x̃_y)``. A step at a time not after the previous
+        one is taken with ``Δt = 0`` (no integration).
+        """
+        ex = rx - x
+        ey = ry - y
+        if not self.initialized:
+            self.initialized = True
+            self.t = t
+            dt = 0.0
+            self.tdx, self.tdy = ch, sh
+            self.wx, self.wy = ch, sh
+        else:
+            dt = t - self.t
+            if dt < 0.0:
+                dt = 0.0
+            else:
+                self.t = t
+        kb = self.k_beta
+        if dt > 0.0:
+            if dt != self._dt:
+                self._dt = dt
+                self._decay_b = math.exp(-(kb + self.k_eta) * dt)
+                self._decay_l = math.exp(-self.lam * dt)
+            # (21): β̇ = −(K_β + K_η) β − K_η x̃, equilibrium β* = −K_η x̃ / (K_β + K_η)
+            g = self.k_eta / (kb + self.k_eta)
+            d = self._decay_b
+            self.bx = -g * ex + (self.bx + g * ex) * d
+            self.by = -g * ey + (self.by + g * ey) * d
+            # dirty-derivative state follows the previous Θ_d over the step
+            dl = self._decay_l
+            self.wx = self.tdx + (self.wx - self.tdx) * dl
+            self.wy = self.tdy + (self.wy - self.tdy) * dl
+        # (22a) / (24a)
+        ux = scale * rvx - kb * self.bx
+        uy = scale * rvy - kb * self.by
+        nu = math.sqrt(ux * ux + uy * uy)
+        if nu > self.nu_eps:                                    # (17)
+            tdx = ux / nu
+            tdy = uy / nu
+        else:
+            nu = 0.0
+            tdx, tdy = self.tdx, self.tdy
+        self.tdx, self.tdy = tdx, tdy
+        lam = self.lam
+        dtdx = lam * (tdx - self.wx)
+        dtdy = lam * (tdy - self.wy)
+        omega_d = tdx * dtdy - tdy * dtdx                       # (23): Θ_dᵀ Sᵀ Θ̇_d
+        omega = omega_d + self.k_o * (tdy * ch - tdx * sh)      # (22b): k_o sin(θ_d − θ̂)
+        return nu, omega, tdx, tdy, ex, ey

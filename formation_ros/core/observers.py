@@ -1,0 +1,217 @@
+"""Velocity observer (28) and attitude observer on SO(2) (8), from positions only.
+
+Both are discretised exactly, so they stay stable for any sample interval: mocap logs are
+bursty (many samples within 1 ms, then gaps of up to a second) and a fixed-step Euler rule
+with the paper's gains (κ = 20, k_a = 3) blows up or oscillates on steps beyond 0.1 s.
+"""
+from __future__ import annotations
+
+import math
+
+from .errors import TimeStepError, finite, positive
+from .so2 import rotate
+
+
+def _observer_transition(kappa: float, zeta: float, dt: float) -> tuple[float, float, float, float]:
+    """``exp(A dt)`` for ``A = [[-κ, -1], [ζ, 0]]``, the error dynamics of (28).
+
+    Closed form for the overdamped, critically damped and underdamped cases, written with
+    decaying exponentials only so that it cannot overflow for any ``dt``.
+    """
+    m = -0.5 * kappa
+    disc = m * m - zeta
+    if disc > 1e-12:
+        q = math.sqrt(disc)
+        ep = math.exp((m + q) * dt)
+        em = math.exp((m - q) * dt)
+        c0 = 0.5 * (ep + em)
+        c1 = 0.5 * (ep - em) / q
+    elif disc < -1e-12:
+        q = math.sqrt(-disc)
+        e = math.exp(m * dt)
+        c0 = e * math.cos(q * dt)
+        c1 = e * math.sin(q * dt) / q
+    else:
+        e = math.exp(m * dt)
+        c0 = e
+        c1 = e * dt
+    # Φ = c0 I + c1 (A − m I),  A − m I = [[−κ/2, −1], [ζ, κ/2]]
+    h = 0.5 * kappa
+    return c0 - c1 * h, -c1, c1 * zeta, c0 + c1 * h
+
+
+class VelocityObserver:
+    """Velocity observer (28): ``x̂̇ = κ(x − x̂) + μ``, ``μ̇ = ζ(x − x̂)``, ``v̂ = κ(x − x̂) + μ``.
+
+    Integrated exactly between samples with the measured position taken as linear in time
+    between two samples (first-order hold), from the samples' own stamps. In error
+    coordinates ``e = x − x̂`` the dynamics are ``ė = ẋ − κe − μ``, ``μ̇ = ζe``: linear with a
+    constant input, so one 2×2 matrix exponential per step is exact and stable for any step.
+
+    A zero or negative step is skipped and counted in :attr:`skipped`. A step longer than
+    ``max_gap`` is not integrated across: the observer restarts at the new sample and counts
+    it in :attr:`restarts`.
+    """
+
+    __slots__ = ("kappa", "zeta", "max_gap", "initialized", "t", "x", "y", "ex", "ey",
+                 "mux", "muy", "skipped", "restarts", "_dt", "_phi")
+
+    def __init__(self, kappa: float = 20.0, zeta: float = 5.0, max_gap: float = 2.0):
+        self.kappa = positive("kappa", kappa)
+        self.zeta = positive("zeta", zeta)
+        self.max_gap = positive("max_gap", max_gap)
+        self.skipped = 0
+        self.restarts = 0
+        self._dt = -1.0
+        self._phi = (1.0, 0.0, 0.0, 1.0)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the state; the next sample starts the observer at rest there."""
+        self.initialized = False
+        self.t = 0.0
+        self.x = self.y = 0.0
+        self.ex = self.ey = 0.0
+        self.mux = self.muy = 0.0
+
+    def update(self, t: float, x: float, y: float) -> bool:
+        """Take one position sample at time ``t``. Returns False if it was skipped.
+
+        Raises :class:`~formation_ros.core.errors.NonFiniteError` for a NaN/Inf input,
+        leaving the state untouched.
+        """
+        if not (math.isfinite(t) and math.isfinite(x) and math.isfinite(y)):
+            finite("t", t), finite("x", x), finite("y", y)
+        if not self.initialized:
+            self._start(t, x, y)
+            return True
+        dt = t - self.t
+        if dt <= 0.0:
+            self.skipped += 1
+            return False
+        if dt > self.max_gap:
+            self.restarts += 1
+            self._start(t, x, y)
+            return True
+        if dt != self._dt:
+            self._phi = _observer_transition(self.kappa, self.zeta, dt)
+            self._dt = dt
+        p11, p12, p21, p22 = self._phi
+        # z = (e, μ) relaxes toward z* = (0, r), r the sample-to-sample slope.
+        rx = (x - self.x) / dt
+        ry = (y - self.y) / dt
+        dmx = self.mux - rx
+        dmy = self.muy - ry
+        ex, ey = self.ex, self.ey
+        self.ex = p11 * ex + p12 * dmx
+        self.ey = p11 * ey + p12 * dmy
+        self.mux = rx + p21 * ex + p22 * dmx
+        self.muy = ry + p21 * ey + p22 * dmy
+        self.t, self.x, self.y = t, x, y
+        return True
+
+    def _start(self, t: float, x: float, y: float) -> None:
+        self.initialized = True
+        self.t, self.x, self.y = t, x, y
+        self.ex = self.ey = 0.0
+        self.mux = self.muy = 0.0
+
+    @property
+    def position(self) -> tuple[float, float]:
+        """The estimate ``x̂``."""
+        return self.x - self.ex, self.y - self.ey
+
+    @property
+    def velocity(self) -> tuple[float, float]:
+        """The estimate ``v̂ = κ(x − x̂) + μ`` of (28)."""
+        k = self.kappa
+        return k * self.ex + self.mux, k * self.ey + self.muy
+
+
+def lyapunov(theta_hat: float, theta: float) -> float:
+    """Lyapunov function (10): ``V = ½ tr(I − R̃) = 1 − cos(θ̂ − θ)``."""
+    return 1.0 - math.cos(theta_hat - theta)
+
+
+class AttitudeObserver:
+    """Attitude observer on SO(2) (8): ``R̂̇ = ω̂ S R̂``, ``ω̂ = ω + k_a vᵀ S Θ̂``.
+
+    ``R̂`` is kept as the rotation ``Θ̂ = (cos θ̂, sin θ̂)`` and only ever multiplied by
+    rotations, so it stays on the group. Each update over ``[t_prev, t]`` rotates by the
+    angular rate ``ω`` applied in that interval, then applies the exact solution of the
+    correction term ``θ̂̇ = k_a sin(θ_v − θ̂)`` for the interval with ``v`` frozen:
+    ``tan(e'/2) = tan(e/2) exp(−k_a Δt)``, ``e = θ_v − θ̂``. This is what keeps the Lyapunov
+    function (10) non-increasing (14) at any step, where a forward-Euler rule would overshoot
+    once ``k_a Δt > 2``.
+
+    Below ``min_speed`` the velocity direction is meaningless and the observer propagates
+    with ``ω`` alone. With ``direction < 0`` (moving backwards) the velocity is flipped.
+    """
+
+    __slots__ = ("k_a", "min_speed", "c", "s", "t", "initialized", "skipped", "omega_hat")
+
+    def __init__(self, k_a: float = 3.0, min_speed: float = 0.005, heading: float = 0.0):
+        self.k_a = positive("k_a", k_a)
+        self.min_speed = positive("min_speed", min_speed)
+        self.skipped = 0
+        self.reset(heading)
+
+    def reset(self, heading: float | None = None, t: float | None = None) -> None:
+        """Set ``θ̂`` (kept if None) and forget the time of the last update."""
+        if heading is not None:
+            h = finite("heading", heading)
+            self.c, self.s = math.cos(h), math.sin(h)
+        self.initialized = t is not None
+        self.t = 0.0 if t is None else finite("t", t)
+        self.omega_hat = 0.0
+
+    @property
+    def heading(self) -> float:
+        """``θ̂`` in (−π, π]."""
+        return math.atan2(self.s, self.c)
+
+    @property
+    def matrix(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """``R̂ = [Θ̂, SΘ̂]``."""
+        return ((self.c, -self.s), (self.s, self.c))
+
+    def update(self, t: float, omega: float, vx: float, vy: float, direction: float = 1.0) -> bool:
+        """Advance to time ``t`` with rate ``omega`` over the interval and velocity ``(vx, vy)``.
+
+        Returns False (and counts it) for a zero or negative step. The first call only
+        stores the time.
+        """
+        if not (math.isfinite(t) and math.isfinite(omega) and math.isfinite(vx)
+                and math.isfinite(vy)):
+            finite("t", t), finite("omega", omega), finite("vx", vx), finite("vy", vy)
+        if not self.initialized:
+            self.initialized = True
+            self.t = t
+            return True
+        dt = t - self.t
+        if dt <= 0.0:
+            self.skipped += 1
+            return False
+        self.t = t
+        c, s = self.c, self.s
+        # The rotation by ω Δt comes first: v is measured at the end of the interval.
+        wdt = omega * dt
+        cw, sw = math.cos(wdt), math.sin(wdt)
+        c, s = cw * c - sw * s, sw * c + cw * s
+        speed = math.sqrt(vx * vx + vy * vy)
+        delta = 0.0
+        if speed > self.min_speed:
+            if direction < 0.0:
+                vx, vy = -vx, -vy
+            sin_e = (vy * c - vx * s) / speed      # vᵀ S Θ̂ = sin(θ_v − θ̂)
+            cos_e = (vx * c + vy * s) / speed
+            if 1.0 + cos_e > 1e-15:
+                e_new = 2.0 * math.atan2(sin_e * math.exp(-self.k_a * dt), 1.0 + cos_e)
+                delta = math.atan2(sin_e, cos_e) - e_new
+        self.omega_hat = omega + delta / dt
+        if delta != 0.0:
+            self.c, self.s = rotate(c, s, delta)
+        else:
+            n = math.sqrt(c * c + s * s)
+            self.c, self.s = c / n, s / n
+        return True
