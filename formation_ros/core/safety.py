@@ -1,0 +1,256 @@
+"""Node-side safety logic, free of ROS: input gates, watchdogs and the health supervisor.
+
+The robot nodes feed every input through these objects; the objects decide, the node only
+turns decisions into messages. Times are float seconds. Watchdogs run on the *receive*
+clock (the node clock when a message arrived), so a silent sender is noticed whatever
+stamps it used; the pose gate works on the *header stamps* (the time the position was
+measured), which is what a speed limit and a stamp order are about.
+
+- :class:`PoseGate`: one pose stream's checks: frame, NaN/Inf, stamps going backwards,
+  duplicate stamps, and jumps no robot can make (``> max_speed·Δt + margin`` from the last
+  accepted sample, Δt from the stamps). Every rejection is counted by reason.
+- :class:`Watchdog`: waiting (never fed) → ok → stale (``now − last > timeout``).
+- :class:`PoseInput`: a gate and a watchdog together. A stream that went stale is
+  re-anchored: the next valid sample is taken as a fresh start, so a robot moved by hand, a
+  mocap restart or a clock reset ends in a (stopped) restart rather than in rejections for
+  ever.
+- :class:`Supervisor`: the watchdogs and fault flags (e-stop, upstream fault, …) of one
+  robot combined into one :class:`Health`: running, waiting (some input never came) or
+  fault (an input went stale, or a flag is raised). It reports each change once, so the
+  node logs one line per fault, not one per tick.
+"""
+from __future__ import annotations
+
+import math
+from typing import NamedTuple, Sequence
+
+from .errors import ParameterError, non_negative, positive
+
+RUNNING = "running"
+WAITING = "waiting"
+FAULT = "fault"
+
+# Rejection reasons of PoseGate, in the order they are checked.
+FRAME = "frame"
+NONFINITE = "nonfinite"
+BACKWARD = "backward"
+DUPLICATE = "duplicate"
+JUMP = "jump"
+REASONS = (FRAME, NONFINITE, BACKWARD, DUPLICATE, JUMP)
+
+
+class PoseGate:
+    """Input checks of one pose stream (issue 5, 2).
+
+    :meth:`check` returns None for an accepted sample, else the reason (one of
+    :data:`REASONS`), and counts it in :attr:`counts`. Rejected samples do not move the
+    reference point of the stamp and jump checks.
+    """
+
+    __slots__ = ("world_frame", "max_speed", "margin", "t", "x", "y", "has_last",
+                 "accepted", "counts", "last_reason", "last_detail")
+
+    def __init__(self, world_frame: str = "world", max_speed: float = 1.0,
+                 margin: float = 0.05):
+        self.world_frame = str(world_frame)
+        self.max_speed = positive("max_speed", max_speed)
+        self.margin = non_negative("jump_margin", margin)
+        self.accepted = 0
+        self.counts = {r: 0 for r in REASONS}
+        self.last_reason: str | None = None
+        self.last_detail = ""
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the last accepted sample: the next valid one starts afresh."""
+        self.has_last = False
+        self.t = self.x = self.y = 0.0
+
+    @property
+    def rejected(self) -> int:
+        return sum(self.counts.values())
+
+    def _reject(self, reason: str, detail: str) -> str:
+        self.counts[reason] += 1
+        self.last_reason = reason
+        self.last_detail = detail
+        return reason
+
+    def check(self, t: float, x: float, y: float, frame_id: str) -> str | None:
+        if frame_id != self.world_frame:
+            return self._reject(FRAME, f"frame_id {frame_id!r} is not world_frame "
+                                       f"{self.world_frame!r}")
+        if not (math.isfinite(t) and math.isfinite(x) and math.isfinite(y)):
+            return self._reject(NONFINITE, f"non-finite sample t={t!r} x={x!r} y={y!r}")
+        if self.has_last:
+            dt = t - self.t
+            if dt < 0.0:
+                return self._reject(BACKWARD, f"stamp {t:.6f} before last {self.t:.6f}")
+            if dt == 0.0:
+                return self._reject(DUPLICATE, f"duplicate stamp {t:.6f}")
+            dx = x - self.x
+            dy = y - self.y
+            lim = self.max_speed * dt + self.margin
+            if dx * dx + dy * dy > lim * lim:
+                return self._reject(JUMP, f"jump of {math.hypot(dx, dy):.3f} m in {dt:.3f} s "
+                                          f"(limit {lim:.3f} m)")
+        self.t, self.x, self.y = t, x, y
+        self.has_last = True
+        self.accepted += 1
+        return None
+
+
+class Watchdog:
+    """Freshness of one input on the receive clock.
+
+    ``state(now)``: :data:`WAITING` before the first :meth:`feed`, :data:`FAULT` once
+    ``now − last > timeout``, else :data:`RUNNING`. If the clock goes backwards (a sim
+    clock reset, an NTP step) the last feed is moved to ``now``, so the watchdog can never
+    be blinded by a backward jump: it goes stale ``timeout`` after the jump unless fed.
+    """
+
+    __slots__ = ("name", "timeout", "last", "stale_count")
+
+    def __init__(self, name: str, timeout: float):
+        self.name = name
+        self.timeout = positive(f"{name} timeout", timeout)
+        self.last: float | None = None
+        self.stale_count = 0
+
+    def feed(self, now: float) -> None:
+        self.last = now
+
+    def fresh(self, now: float) -> bool:
+        last = self.last
+        if last is None:
+            return False
+        if now < last:
+            self.last = now
+            return True
+        return now - last <= self.timeout
+
+    def age(self, now: float) -> float:
+        return math.inf if self.last is None else max(0.0, now - self.last)
+
+    def state(self, now: float) -> str:
+        if self.last is None:
+            return WAITING
+        return RUNNING if self.fresh(now) else FAULT
+
+
+class PoseInput:
+    """A pose stream: :class:`PoseGate` plus :class:`Watchdog`, re-anchored when stale."""
+
+    __slots__ = ("gate", "watchdog", "x", "y", "t")
+
+    def __init__(self, name: str, timeout: float, world_frame: str = "world",
+                 max_speed: float = 1.0, margin: float = 0.05):
+        self.gate = PoseGate(world_frame, max_speed, margin)
+        self.watchdog = Watchdog(name, timeout)
+        self.x = self.y = self.t = math.nan
+
+    @property
+    def name(self) -> str:
+        return self.watchdog.name
+
+    def offer(self, now: float, t: float, x: float, y: float, frame_id: str) -> bool:
+        """One sample (``t`` its stamp, ``now`` the receive time). True if accepted."""
+        wd = self.watchdog
+        if wd.last is not None and not wd.fresh(now):
+            self.gate.reset()
+        if self.gate.check(t, x, y, frame_id) is not None:
+            return False
+        wd.last = now
+        self.x, self.y, self.t = x, y, t
+        return True
+
+    @property
+    def received(self) -> bool:
+        return self.watchdog.last is not None
+
+
+class Health(NamedTuple):
+    """One robot's state: :data:`RUNNING`, :data:`WAITING` or :data:`FAULT`, and why."""
+
+    state: str
+    reasons: tuple[str, ...] = ()
+
+    @property
+    def message(self) -> str:
+        if not self.reasons:
+            return self.state
+        return f"{self.state}: {', '.join(self.reasons)}"
+
+
+class Change(NamedTuple):
+    """What :meth:`Supervisor.update` found different from the last call."""
+
+    health: Health
+    previous: Health
+    new_reasons: tuple[str, ...]      # reasons that were not there before (log each once)
+    cleared: tuple[str, ...]
+
+
+class Supervisor:
+    """The watchdogs and fault flags of one robot, combined.
+
+    Faults: a watchdog that went stale, and raised flags (:meth:`raise_flag`, e.g. the
+    e-stop or an upstream fault). Waiting: a watchdog never fed. A robot only steps while
+    :meth:`ok` (nothing waiting, nothing stale, no flag).
+    """
+
+    def __init__(self, watchdogs: Sequence[Watchdog]):
+        names = [w.name for w in watchdogs]
+        if len(set(names)) != len(names):
+            raise ParameterError(f"watchdog names must be distinct, got {names}")
+        self.watchdogs = tuple(watchdogs)
+        self.flags: dict[str, str] = {}
+        self.health = Health(WAITING, tuple(f"no {w.name} yet" for w in self.watchdogs))
+        self.faults = 0
+
+    def raise_flag(self, key: str, reason: str) -> None:
+        self.flags[key] = reason
+
+    def clear_flag(self, key: str) -> None:
+        self.flags.pop(key, None)
+
+    def ok(self, now: float) -> bool:
+        """Fast check for the hot path: every input fresh and no flag raised."""
+        if self.flags:
+            return False
+        for w in self.watchdogs:
+            if not w.fresh(now):
+                return False
+        return True
+
+    def evaluate(self, now: float) -> Health:
+        faults: list[str] = list(self.flags.values())
+        waiting: list[str] = []
+        for w in self.watchdogs:
+            st = w.state(now)
+            if st == FAULT:
+                faults.append(f"{w.name} stale")
+            elif st == WAITING:
+                waiting.append(f"no {w.name} yet")
+        if faults:
+            return Health(FAULT, tuple(faults + waiting))
+        if waiting:
+            return Health(WAITING, tuple(waiting))
+        return Health(RUNNING)
+
+    def update(self, now: float) -> Change | None:
+        """Evaluate; return a :class:`Change` if the state or its reasons changed."""
+        h = self.evaluate(now)
+        prev = self.health
+        if h == prev:
+            return None
+        self.health = h
+        if h.state == FAULT and prev.state != FAULT:
+            self.faults += 1
+        old = set(prev.reasons)
+        new = set(h.reasons)
+        appeared = tuple(r for r in h.reasons if r not in old)
+        for w in self.watchdogs:
+            if f"{w.name} stale" in appeared:
+                w.stale_count += 1
+        return Change(h, prev, appeared, tuple(r for r in prev.reasons if r not in new))
