@@ -1,0 +1,315 @@
+"""Test support for the robot and trajectory nodes: a scripted world over real DDS.
+
+:class:`World` is the test's stand-in for everything around one robot node running in a
+subprocess: the mocap (it integrates the node's own commands with the core's unicycle
+model and publishes the pose at 100 Hz), the trajectory (the paper's circle at 50 Hz),
+and, for a follower, the robot ahead (its pose on the circle, an all-zero delay and an OK
+status, as a leader publishes). Every input can be stopped or corrupted from the test,
+and every command the node sends is recorded with its arrival time.
+"""
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections import deque
+from pathlib import Path
+from typing import Callable
+
+os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+import rclpy  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
+from geometry_msgs.msg import PoseStamped, Twist  # noqa: E402
+from rclpy.context import Context  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import Bool  # noqa: E402
+from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint  # noqa: E402
+from geometry_msgs.msg import Transform  # noqa: E402
+
+from formation_ros.core.reference import Circle  # noqa: E402
+from formation_ros.core.robot import KHEPERA_III, SimRobot  # noqa: E402
+from formation_ros.nodes.common import LATCHED_QOS, REFERENCE_QOS, RELIABLE_QOS  # noqa: E402
+
+REPO = Path(__file__).resolve().parent.parent
+ROBOTS = ("khepera0", "khepera1", "khepera2")
+
+
+def wait_for(pred: Callable[[], bool], timeout: float, step: float = 0.005) -> bool:
+    """Poll ``pred`` until true or ``timeout`` s pass (a deadline, not a fixed sleep)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(step)
+    return pred()
+
+
+def node_cmd(role: str, *params: str, index: int | None = None) -> list[str]:
+    """The command line of a node run as a module (what the console scripts run)."""
+    if role == "trajectory":
+        cmd = [sys.executable, "-m", "formation_ros.nodes.trajectory_node"]
+    else:
+        cmd = [sys.executable, "-m", "formation_ros.nodes.robot_node", role]
+    cmd += ["--ros-args"]
+    if index is not None:
+        cmd += ["-p", f"index:={index}"]
+    for p in params:
+        cmd += ["-p", p]
+    return cmd
+
+
+def env() -> dict:
+    e = dict(os.environ)
+    e["PYTHONPATH"] = str(REPO) + os.pathsep + e.get("PYTHONPATH", "")
+    e["PYTHONUNBUFFERED"] = "1"
+    e.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
+    return e
+
+
+class NodeProcess:
+    """A node in a subprocess, stdout/stderr to files (read them with :meth:`output`)."""
+
+    def __init__(self, cmd: list[str], workdir: Path, name: str = "node"):
+        self.cmd = cmd
+        self.out_path = workdir / f"{name}.out"
+        self.err_path = workdir / f"{name}.err"
+        self._out = self.out_path.open("w")
+        self._err = self.err_path.open("w")
+        self.proc = subprocess.Popen(cmd, stdout=self._out, stderr=self._err, env=env(),
+                                     cwd=workdir,
+                                     preexec_fn=lambda: signal.signal(signal.SIGINT,
+                                                                      signal.SIG_DFL))
+
+    def output(self) -> str:
+        self._out.flush()
+        self._err.flush()
+        return self.out_path.read_text() + self.err_path.read_text()
+
+    def stderr(self) -> str:
+        self._err.flush()
+        return self.err_path.read_text()
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def signal(self, sig: int) -> None:
+        self.proc.send_signal(sig)
+
+    def wait(self, timeout: float) -> int:
+        return self.proc.wait(timeout=timeout)
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        self._out.close()
+        self._err.close()
+
+
+class World:
+    """Mocap, trajectory, the robot ahead and an observer, for one robot node under test."""
+
+    MOCAP_PERIOD = 0.01
+    REF_EVERY = 2                  # reference and the robot ahead's delay at 50 Hz
+
+    def __init__(self, index: int = 0, lag: float = 2.5, frame: str = "world"):
+        self.index = index
+        self.name = ROBOTS[index]
+        self.frame = frame
+        self.circle = Circle()
+        self.ctx = Context()
+        rclpy.init(context=self.ctx)
+        self.node = rclpy.create_node(f"test_world_{os.getpid()}", context=self.ctx)
+        n = self.node
+        self.clock = n.get_clock()
+        self.lock = threading.Lock()
+        # the robot under test starts on the circle, `lag` seconds behind the leader's point
+        # for a follower (about where its delay will put it), heading along the path
+        t_lag = -lag * index
+        x, y, vx, vy = self.circle.sample(t_lag)
+        self.robot = SimRobot(KHEPERA_III, x, y, math.atan2(vy, vx))
+        self.t0 = self.now()
+        self.last_tick = None
+        self.ticks = 0
+        # switches the tests flip
+        self.own_on = True
+        self.pred_on = True
+        self.ref_on = True
+        self.delay_on = True
+        self.pred_status_level = DiagnosticStatus.OK
+        self.pred_offset = (0.0, 0.0)       # moves the robot ahead's pose (proximity tests)
+        self.last_own_pub = None            # monotonic time of the last own pose published
+        # records
+        self.cmds: deque = deque(maxlen=100000)     # (monotonic, nu, omega)
+        self.statuses: deque = deque(maxlen=10000)  # (monotonic, level, message)
+        self.diag: dict[str, dict[str, str]] = {}
+        self.diag_times: deque = deque(maxlen=1000)
+
+        self.own_pub = n.create_publisher(PoseStamped, f"/vrpn_mocap/{self.name}/pose",
+                                          RELIABLE_QOS)
+        self.ref_pub = n.create_publisher(MultiDOFJointTrajectory, "/formation/reference",
+                                          REFERENCE_QOS)
+        self.estop_pub = n.create_publisher(Bool, "/formation/estop", LATCHED_QOS)
+        # a second publisher on the own mocap topic, for scripted (bad) samples
+        self.inject_pub = n.create_publisher(PoseStamped, f"/vrpn_mocap/{self.name}/pose",
+                                             RELIABLE_QOS)
+        if index > 0:
+            pred = ROBOTS[index - 1]
+            self.pred_pub = n.create_publisher(PoseStamped, f"/vrpn_mocap/{pred}/pose",
+                                               RELIABLE_QOS)
+            self.pred_delay_pub = n.create_publisher(JointState, f"/{pred}/delay", RELIABLE_QOS)
+            self.pred_status_pub = n.create_publisher(DiagnosticStatus, f"/{pred}/status",
+                                                      RELIABLE_QOS)
+        n.create_subscription(Twist, f"/{self.name}/cmd_vel", self._on_cmd, RELIABLE_QOS)
+        n.create_subscription(DiagnosticStatus, f"/{self.name}/status", self._on_status,
+                              RELIABLE_QOS)
+        n.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, RELIABLE_QOS)
+        n.create_timer(self.MOCAP_PERIOD, self._tick)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(n)
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    # ------------------------------------------------------------ plumbing
+
+    def _spin(self) -> None:
+        try:
+            while self.ctx.ok():
+                self.executor.spin_once(timeout_sec=0.05)
+        except Exception:   # noqa: BLE001 - context shut down under us at close()
+            pass
+
+    def close(self) -> None:
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+        self._thread.join(timeout=2.0)
+
+    def now(self) -> float:
+        return self.clock.now().nanoseconds * 1e-9
+
+    # ------------------------------------------------------------ the world
+
+    def pose_msg(self, t: float, x: float, y: float, frame: str | None = None) -> PoseStamped:
+        m = PoseStamped()
+        m.header.frame_id = self.frame if frame is None else frame
+        ns = int(round(t * 1e9))
+        m.header.stamp.sec, m.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+        m.pose.position.x = x
+        m.pose.position.y = y
+        m.pose.orientation.w = 1.0
+        return m
+
+    def robot_xy(self) -> tuple[float, float]:
+        with self.lock:
+            return self.robot.x, self.robot.y
+
+    def inject(self, t: float, x: float, y: float, frame: str | None = None) -> None:
+        self.inject_pub.publish(self.pose_msg(t, x, y, frame))
+
+    def _tick(self) -> None:
+        mono = time.monotonic()
+        t = self.now()
+        with self.lock:
+            if self.last_tick is not None:
+                self.robot.advance(t - self.last_tick)
+            self.last_tick = t
+            x, y = self.robot.x, self.robot.y
+        self.ticks += 1
+        if self.own_on:
+            self.own_pub.publish(self.pose_msg(t, x, y))
+            self.last_own_pub = mono
+        tr = t - self.t0
+        if self.index > 0 and self.pred_on:
+            px, py, _, _ = self.circle.sample(tr - 2.5 * (self.index - 1))
+            self.pred_pub.publish(self.pose_msg(t, px + self.pred_offset[0],
+                                                py + self.pred_offset[1]))
+        if self.ticks % self.REF_EVERY:
+            return
+        if self.ref_on:
+            self.ref_pub.publish(self.reference_msg(t, tr))
+        if self.index > 0:
+            if self.delay_on:
+                tau = 2.5 * (self.index - 1)
+                self.pred_delay_pub.publish(JointState(name=["tau", "s"], position=[tau, tau],
+                                                       velocity=[0.0, 0.0]))
+            if self.ticks % 50 == 0:
+                self.publish_pred_status(self.pred_status_level)
+
+    def publish_pred_status(self, level: bytes, message: str = "") -> None:
+        self.pred_status_level = level
+        self.pred_status_pub.publish(DiagnosticStatus(
+            level=level, name="fake_pred", message=message or
+            ("running" if level == DiagnosticStatus.OK else "fault: test"),
+            hardware_id=ROBOTS[self.index - 1]))
+
+    def reference_msg(self, t: float, tr: float) -> MultiDOFJointTrajectory:
+        x, y, vx, vy = self.circle.sample(tr)
+        m = MultiDOFJointTrajectory()
+        m.header.frame_id = "world"
+        ns = int(round(t * 1e9))
+        m.header.stamp.sec, m.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+        p = MultiDOFJointTrajectoryPoint(transforms=[Transform()], velocities=[Twist()],
+                                         accelerations=[Twist()])
+        p.transforms[0].translation.x = x
+        p.transforms[0].translation.y = y
+        p.transforms[0].rotation.w = 1.0
+        p.velocities[0].linear.x = vx
+        p.velocities[0].linear.y = vy
+        m.points = [p]
+        return m
+
+    def estop(self, on: bool) -> None:
+        self.estop_pub.publish(Bool(data=on))
+
+    # ------------------------------------------------------------ records
+
+    def _on_cmd(self, msg: Twist) -> None:
+        with self.lock:
+            self.robot.command(msg.linear.x, msg.angular.z)
+        self.cmds.append((time.monotonic(), msg.linear.x, msg.angular.z))
+
+    def _on_status(self, msg: DiagnosticStatus) -> None:
+        self.statuses.append((time.monotonic(), msg.level, msg.message))
+
+    def _on_diag(self, msg: DiagnosticArray) -> None:
+        for st in msg.status:
+            if st.hardware_id == self.name:
+                self.diag = {kv.key: kv.value for kv in st.values}
+                self.diag_times.append(time.monotonic())
+
+    def cmds_since(self, mono: float) -> list[tuple[float, float, float]]:
+        return [c for c in list(self.cmds) if c[0] >= mono]
+
+    def moving_since(self, mono: float) -> bool:
+        return any(abs(nu) > 1e-6 or abs(om) > 1e-6 for _, nu, om in self.cmds_since(mono))
+
+    def first_zero_after(self, mono: float) -> float | None:
+        for c in self.cmds_since(mono):
+            if c[1] == 0.0 and c[2] == 0.0:
+                return c[0]
+        return None
+
+    def status_now(self) -> tuple[bytes, str] | None:
+        return self.statuses[-1][1:] if self.statuses else None
+
+    def fresh_diag(self, after: float | None = None, timeout: float = 3.0) -> dict[str, str]:
+        """The first /diagnostics of the robot received after ``after`` (default: now)."""
+        after = time.monotonic() if after is None else after
+        wait_for(lambda: self.diag_times and self.diag_times[-1] > after, timeout)
+        return dict(self.diag)
+
+    def wait_running(self, timeout: float = 20.0) -> bool:
+        """Until the node publishes non-zero commands (it has every input and steps)."""
+        return wait_for(lambda: self.moving_since(time.monotonic() - 0.1), timeout, 0.02)
