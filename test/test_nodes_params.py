@@ -1,0 +1,88 @@
+"""Refused start-up parameters: non-zero exit, one line naming the parameter, no traceback."""
+from __future__ import annotations
+
+import subprocess
+
+import pytest
+
+from _nodes_support import env, node_cmd  # noqa: I100
+
+
+def run_node(cmd, tmp_path, timeout=30):
+    return subprocess.run(cmd, capture_output=True, text=True, env=env(), cwd=tmp_path,
+                          timeout=timeout)
+
+
+@pytest.mark.parametrize("role, index, params, name", [
+    ("follower", 3, [], "index"),                   # out of range (3 robots)
+    ("follower", 7, ["robots:=[a,b]"], "index"),
+    ("follower", 0, [], "index"),                   # a follower cannot be the leader
+    ("follower", None, [], "index"),                # not given
+    ("leader", 1, [], "index"),
+    ("follower", 1, ["k_a:=-1.0"], "k_a"),          # non-positive gains
+    ("follower", 1, ["k_eta:=0.0"], "k_eta"),
+    ("leader", 0, ["kappa:=-2"], "kappa"),
+    ("leader", 0, ["delay_s0:=-0.5"], "delay_s0"),
+    ("leader", 0, ["robot_model:=roomba"], "robot_model"),
+    ("leader", 0, ["pose_timeout:=0.0"], "pose_timeout"),
+    ("follower", 1, ["delay_form:=sum"], "delay_form"),
+    ("leader", None, ["index:=0.5"], "index"),      # wrong type
+    ("trajectory", None, ["trajectory:=square"], "trajectory"),
+    ("trajectory", None, ["trajectory:=waypoints", "waypoints_file:=/no/such/file.yaml"],
+     "waypoints_file"),
+    ("trajectory", None, ["trajectory:=waypoints"], "waypoints_file"),
+    ("trajectory", None, ["publish_rate:=0.0"], "publish_rate"),
+])
+def test_refused_parameter(tmp_path, role, index, params, name):
+    r = run_node(node_cmd(role, *params, index=index), tmp_path)
+    assert r.returncode == 2, (r.returncode, r.stdout, r.stderr)
+    err = r.stderr.strip()
+    assert "Traceback" not in err
+    assert len(err.splitlines()) == 1, err
+    assert f"parameter '{name}'" in err, err
+    assert err.startswith(f"{role}: refused:"), err
+
+
+def test_a_waypoint_file_without_speed_names_speed(tmp_path):
+    wp = tmp_path / "p.csv"
+    wp.write_text("x,y\n0,0\n1,0\n")
+    r = run_node(node_cmd("trajectory", "trajectory:=waypoints", f"waypoints_file:={wp}"),
+                 tmp_path)
+    assert r.returncode == 2 and "parameter 'speed'" in r.stderr, r.stderr
+
+
+PARAMS = """/**:
+  ros__parameters:
+    robots: [khepera0, khepera1, khepera2]
+    control_period: 0.02
+    k_a: 3          # an integer where a double is meant: accepted as 3.0
+    k_eta: {k_eta}
+"""
+
+
+def test_a_params_file_is_checked_the_same_way(tmp_path):
+    f = tmp_path / "convoy.yaml"
+    f.write_text(PARAMS.format(k_eta="-4.0"))
+    cmd = node_cmd("follower", index=1) + ["--params-file", str(f)]
+    r = run_node(cmd, tmp_path)
+    assert r.returncode == 2 and "parameter 'k_eta'" in r.stderr, r.stderr
+
+
+@pytest.mark.dds
+def test_integer_gains_in_a_params_file_are_accepted(tmp_path):
+    import signal
+    import time
+
+    from _nodes_support import NodeProcess, wait_for
+    f = tmp_path / "convoy.yaml"
+    f.write_text(PARAMS.format(k_eta="4"))
+    p = NodeProcess(node_cmd("follower", index=1) + ["--params-file", str(f)], tmp_path, "f")
+    try:
+        assert wait_for(lambda: "follower robot 1 'khepera1'" in p.output() or not p.alive(),
+                        25), p.output()
+        assert p.alive(), p.output()
+        time.sleep(0.2)
+        p.signal(signal.SIGINT)
+        assert p.wait(10) == 0, p.output()
+    finally:
+        p.stop()
