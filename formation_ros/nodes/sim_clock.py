@@ -1,0 +1,250 @@
+"""``sim_clock``: publishes ``/clock`` so that nodes run with ``use_sim_time:=true`` at
+``speed`` × real time (faster than real time for ``speed > 1``).
+
+Run it as its own process (``python -m formation_ros.nodes.sim_clock --ros-args -p
+speed:=4.0``; the ``convoy`` runner does). Simulated time is locked to the wall clock:
+``t_sim = start + speed × (wall time since start, less paused time)``, published in steps
+of ``step`` seconds of simulated time (1 ms by default), but never more than
+``max_rate`` messages per wall second — above that the step grows to
+``speed / max_rate``, because every node pays a callback per ``/clock`` message. If the
+publisher is late (a loaded machine), it publishes the current time, not a burst of
+stale steps: simulated time never runs faster than asked and never drifts.
+
+``paused`` holds the clock (it keeps publishing the held time at ``hold_rate``, so nodes
+that start late learn it); it can be set at run time (``ros2 param set``, or the convoy
+runner's parameter client). ``min_subscribers`` additionally holds the clock at its start
+until that many ``/clock`` subscriptions have matched this publisher, so no node misses
+the beginning of the run.
+
+The publishing loop runs in the main thread with ``time.sleep``; an executor thread only
+serves the parameter services, so the clock's pace does not depend on callbacks.
+"""
+from __future__ import annotations
+
+import math
+import sys
+import threading
+import time
+
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+
+from formation_ros.core.errors import ParameterError
+
+NS = 1_000_000_000
+#: rclpy's and rclcpp's TimeSource subscribe best effort, depth 1; a reliable publisher
+#: matches them and any reliable subscriber (e.g. a recorder).
+CLOCK_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+
+
+class ClockSchedule:
+    """The pure part of the clock: simulated time as a function of wall time.
+
+    ``sim_ns(wall_ns)`` is ``start + speed × (wall − wall_ref)`` from the last rebase,
+    quantised down to whole steps; pause and speed changes rebase, so simulated time is
+    continuous across them.
+    """
+
+    def __init__(self, speed: float, step: float, max_rate: float, start: float = 0.0):
+        self.speed = speed
+        self.base_step = step
+        self.max_rate = max_rate
+        self.sim_ref = int(round(start * NS))
+        self.wall_ref: int | None = None
+        self.paused = True
+        self.step_ns = self._step_ns()
+
+    def _step_ns(self) -> int:
+        return max(1, int(round(max(self.base_step, self.speed / self.max_rate) * NS)))
+
+    def raw_ns(self, wall_ns: int) -> int:
+        if self.paused or self.wall_ref is None:
+            return self.sim_ref
+        return self.sim_ref + int((wall_ns - self.wall_ref) * self.speed)
+
+    def sim_ns(self, wall_ns: int) -> int:
+        """Simulated time at ``wall_ns``, on the step grid (never before the last rebase)."""
+        raw = self.raw_ns(wall_ns)
+        if raw <= self.sim_ref:
+            return self.sim_ref
+        return raw - (raw - self.sim_ref) % self.step_ns
+
+    def next_wall_ns(self, sim_ns: int) -> int:
+        """Wall time at which the step after ``sim_ns`` is reached."""
+        target = sim_ns + self.step_ns
+        return self.wall_ref + int(math.ceil((target - self.sim_ref) / self.speed))
+
+    def rebase(self, wall_ns: int) -> None:
+        self.sim_ref = self.sim_ns(wall_ns)
+        self.wall_ref = wall_ns
+
+    def set_paused(self, paused: bool, wall_ns: int) -> None:
+        if paused != self.paused:
+            self.rebase(wall_ns)
+            self.paused = paused
+
+    def set_speed(self, speed: float, wall_ns: int) -> None:
+        self.rebase(wall_ns)
+        self.speed = speed
+        self.step_ns = self._step_ns()
+
+
+class SimClock(Node):
+    def __init__(self, **kwargs) -> None:
+        super().__init__("sim_clock", **kwargs)
+        if self.get_parameter("use_sim_time").value:
+            raise ParameterError("parameter use_sim_time must be false for the clock source")
+
+        def fdesc(text, lo, hi):
+            return ParameterDescriptor(description=text, floating_point_range=[
+                FloatingPointRange(from_value=lo, to_value=hi, step=0.0)])
+
+        decl = [
+            ("speed", 1.0, fdesc("simulated seconds per wall second", 1e-3, 1000.0)),
+            ("step", 0.001, fdesc("simulated seconds per /clock message, at most", 1e-6, 1.0)),
+            ("max_rate", 1000.0, fdesc("most /clock messages per wall second", 1.0, 100000.0)),
+            ("start", 0.0, fdesc("simulated time at the start [s]", 0.0, 1e9)),
+            ("paused", False, ParameterDescriptor(description="hold the clock")),
+            ("hold_rate", 20.0, fdesc("messages per wall second while paused", 0.1, 1000.0)),
+            ("min_subscribers", 0, ParameterDescriptor(
+                description="hold at the start until this many /clock subscriptions match",
+                integer_range=[IntegerRange(from_value=0, to_value=100000, step=1)])),
+        ]
+        v = {}
+        for name, default, desc in decl:
+            try:
+                v[name] = self.declare_parameter(name, default, desc).value
+            except Exception as e:
+                raise ParameterError(f"parameter {name}: {e}") from None
+        self.sched = ClockSchedule(v["speed"], v["step"], v["max_rate"], v["start"])
+        self.want_paused = bool(v["paused"])
+        self.hold_rate = v["hold_rate"]
+        self.min_subscribers = v["min_subscribers"]
+        self.started = False
+        self.lock = threading.Lock()
+        self.wake = threading.Event()
+        self.pub = self.create_publisher(Clock, "/clock", CLOCK_QOS)
+        self.add_on_set_parameters_callback(self._on_set)
+        self.published = 0
+        self.late_max_ns = 0
+        self.skipped = 0       # wake-ups so late that whole steps were skipped
+
+    def _on_set(self, params) -> SetParametersResult:
+        with self.lock:
+            now = time.monotonic_ns()
+            for p in params:
+                if p.name == "paused":
+                    self.want_paused = bool(p.value)
+                elif p.name == "speed":
+                    self.sched.set_speed(float(p.value), now)
+                elif p.name in ("step", "max_rate"):
+                    setattr(self.sched, "base_step" if p.name == "step" else p.name, float(p.value))
+                    self.sched.set_speed(self.sched.speed, now)
+                elif p.name in ("start", "min_subscribers") and self.started:
+                    return SetParametersResult(successful=False,
+                                               reason=f"{p.name} only applies before the start")
+        self.wake.set()
+        return SetParametersResult(successful=True)
+
+    def _publish(self, sim_ns: int) -> None:
+        msg = Clock()
+        msg.clock.sec, msg.clock.nanosec = divmod(sim_ns, NS)
+        self.pub.publish(msg)
+        self.published += 1
+
+    def run(self, ok) -> None:
+        """Publish until ``ok()`` is false."""
+        sched = self.sched
+        last = None
+        hold = int(NS / self.hold_rate)
+        while ok():
+            now = time.monotonic_ns()
+            with self.lock:
+                running = (not self.want_paused
+                           and (self.started
+                                or self.pub.get_subscription_count() >= self.min_subscribers))
+                if running and not self.started:
+                    self.started = True
+                    self.get_logger().info(
+                        f"running at {sched.speed:g}x real time, steps of "
+                        f"{sched.step_ns / 1e6:g} ms, {self.pub.get_subscription_count()} "
+                        f"subscriber(s)")
+                sched.set_paused(not running, now)
+                t = sched.sim_ns(now)
+                nxt = now + hold if sched.paused else sched.next_wall_ns(t)
+            if t != last or sched.paused:
+                self._publish(t)
+                last = t
+            now2 = time.monotonic_ns()
+            if not sched.paused and now2 > nxt:
+                late = now2 - nxt
+                self.late_max_ns = max(self.late_max_ns, late)
+                if late * sched.speed > sched.step_ns:
+                    self.skipped += 1
+            wait = (nxt - now2) / NS
+            if wait > 0:
+                if sched.paused:
+                    self.wake.wait(wait)
+                    self.wake.clear()
+                else:
+                    time.sleep(wait)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Own SIGINT/SIGTERM handling: the publishing loop ends, then the node is torn down
+    while its context is still valid (no traceback, no lost log line)."""
+    import signal
+
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    stop = threading.Event()
+
+    def on_signal(signum, frame):
+        stop.set()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    node = None
+    code = 0
+    ex = None
+    spinner = None
+    try:
+        node = SimClock()
+        ex = SingleThreadedExecutor()
+        ex.add_node(node)
+
+        def spin():
+            try:
+                ex.spin()
+            except (ExternalShutdownException, KeyboardInterrupt):
+                pass
+
+        spinner = threading.Thread(target=spin, name="param-services", daemon=True)
+        spinner.start()
+        node.run(lambda: not stop.is_set() and rclpy.ok())
+        node.get_logger().info(
+            f"stopped at {node.sched.sim_ns(time.monotonic_ns()) / NS:.3f} s simulated, "
+            f"{node.published} messages, {node.skipped} late by more than a step, "
+            f"latest {node.late_max_ns / 1e6:.2f} ms (wall)")
+    except ParameterError as e:
+        print(f"sim_clock: {e}", file=sys.stderr)
+        code = 2
+    finally:
+        if ex is not None:
+            ex.shutdown(timeout_sec=2.0)
+        if spinner is not None:
+            spinner.join(timeout=2.0)
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,197 @@
+"""The /clock source for faster-than-real-time runs: its schedule, and the process over DDS."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+os.environ.setdefault("ROS_DOMAIN_ID", str(160 + os.getpid() % 40))
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+import pytest  # noqa: E402
+
+from formation_ros.nodes.sim_clock import ClockSchedule  # noqa: E402
+
+NS = 1_000_000_000
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def test_schedule_speed_step_and_cap():
+    s = ClockSchedule(speed=4.0, step=0.001, max_rate=1000.0)
+    assert s.step_ns == 4_000_000          # 1 ms asked, but at most 1000 messages a second
+    s.set_paused(False, 10 * NS)
+    assert s.sim_ns(10 * NS) == 0
+    assert s.sim_ns(10 * NS + 500_000_000) == 2 * NS
+    assert s.sim_ns(10 * NS + 500_999_999) == 2 * NS      # quantised down to whole steps
+    assert s.sim_ns(10 * NS + 501_000_000) == 2 * NS + 4_000_000
+    assert s.next_wall_ns(2 * NS) == 10 * NS + 501_000_000
+    slow = ClockSchedule(speed=0.5, step=0.001, max_rate=1000.0)
+    assert slow.step_ns == 1_000_000
+
+
+def test_schedule_pause_and_speed_change_are_continuous():
+    s = ClockSchedule(speed=2.0, step=0.001, max_rate=1e5, start=5.0)
+    assert s.sim_ns(123) == 5 * NS                      # paused until told to run
+    s.set_paused(False, 0)
+    assert s.sim_ns(1 * NS) == 7 * NS
+    s.set_paused(True, 1 * NS)
+    assert s.sim_ns(50 * NS) == 7 * NS                  # held while paused
+    s.set_paused(False, 50 * NS)
+    assert s.sim_ns(51 * NS) == 9 * NS                  # resumes where it was
+    s.set_speed(10.0, 51 * NS)
+    assert s.sim_ns(51 * NS) == 9 * NS
+    assert s.sim_ns(52 * NS) == 19 * NS
+
+
+def test_schedule_never_runs_ahead_of_wall_time_times_speed():
+    s = ClockSchedule(speed=3.0, step=0.0007, max_rate=1e6)
+    s.set_paused(False, 0)
+    last = 0
+    for w in range(0, 2 * NS, 333_333):
+        t = s.sim_ns(w)
+        assert last <= t <= 3 * w
+        assert 3 * w - t < s.step_ns + 3
+        assert t % s.step_ns == 0
+        last = t
+
+
+# ---------------------------------------------------------------- over DDS
+def start_clock(*ros_args):
+    env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    return subprocess.Popen([sys.executable, "-m", "formation_ros.nodes.sim_clock", "--ros-args",
+                             *ros_args], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+
+
+@pytest.fixture(scope="module")
+def rclpy_module():
+    import rclpy
+    rclpy.init()
+    yield rclpy
+    rclpy.try_shutdown()
+
+
+@pytest.fixture
+def ros(rclpy_module):
+    """rclpy, and every ClockWatch a test made is destroyed after it (a stale /clock
+    subscription would count towards the next test's min_subscribers)."""
+    yield rclpy_module
+    for w in ClockWatch.alive:
+        w.node.destroy_node()
+    ClockWatch.alive.clear()
+
+
+class ClockWatch:
+    alive: list["ClockWatch"] = []
+
+    def __init__(self, rclpy, name="clock_watch"):
+        from rclpy.node import Node
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from rosgraph_msgs.msg import Clock
+        self.rclpy = rclpy
+        self.node = Node(name)
+        ClockWatch.alive.append(self)
+        self.samples: list[tuple[int, int]] = []
+        self.node.create_subscription(
+            Clock, "/clock",
+            lambda m: self.samples.append((time.monotonic_ns(), m.clock.sec * NS + m.clock.nanosec)),
+            QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+
+    def spin_until(self, pred, timeout, what):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            self.rclpy.spin_once(self.node, timeout_sec=0.01)
+            if pred():
+                return
+        raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+    def spin_for(self, seconds):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.rclpy.spin_once(self.node, timeout_sec=0.01)
+
+
+def stop(p):
+    if p.poll() is None:
+        p.send_signal(signal.SIGINT)
+    try:
+        out, err = p.communicate(timeout=30)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        out, err = p.communicate()
+    return p.returncode, err
+
+
+def test_clock_runs_at_speed_on_a_step_grid(ros):
+    w = ClockWatch(ros)
+    p = start_clock("-p", "speed:=5.0", "-p", "min_subscribers:=1")
+    try:
+        w.spin_until(lambda: any(t > 0 for _, t in w.samples), 60, "the clock to start")
+        t_first = time.monotonic()
+        w.spin_until(lambda: time.monotonic() - t_first > 2.0, 10, "2 s")
+    finally:
+        rc, err = stop(p)
+    assert rc == 0 and "Traceback" not in err, err
+    run = [(a, b) for a, b in w.samples if b > 0]
+    assert all(b % 5_000_000 == 0 for _, b in run), "steps of speed/max_rate = 5 ms"
+    assert all(b2 >= b1 for (_, b1), (_, b2) in zip(run, run[1:])), "never backwards"
+    # slope of simulated against wall time, least squares over ~2 s of samples
+    n = len(run)
+    assert n > 200
+    mw = sum(a for a, _ in run) / n
+    ms = sum(b for _, b in run) / n
+    slope = sum((a - mw) * (b - ms) for a, b in run) / sum((a - mw) ** 2 for a, _ in run)
+    assert slope == pytest.approx(5.0, rel=0.05)
+    assert "running at 5x real time" in err
+
+
+def test_clock_holds_for_subscribers_and_while_paused(ros):
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+    w = ClockWatch(ros, "clock_watch2")
+    p = start_clock("-p", "speed:=2.0", "-p", "min_subscribers:=1", "-p", "paused:=true",
+                    "-p", "start:=10.0")
+    try:
+        w.spin_until(lambda: len(w.samples) >= 5, 60, "held clock messages")
+        w.spin_for(0.5)
+        assert {t for _, t in w.samples} == {10 * NS}, "held at start while paused"
+        client = AsyncParameterClient(w.node, "sim_clock")
+        assert client.wait_for_services(timeout_sec=30.0)
+        fut = client.set_parameters([Parameter("paused", value=False)])
+        w.spin_until(fut.done, 30, "set paused:=false")
+        assert fut.result().results[0].successful
+        w.spin_until(lambda: w.samples[-1][1] > 11 * NS, 30, "the clock to advance")
+        fut = client.set_parameters([Parameter("paused", value=True)])
+        w.spin_until(fut.done, 30, "set paused:=true")
+        w.spin_for(0.2)
+        held = w.samples[-1][1]
+        w.spin_for(0.5)
+        assert w.samples[-1][1] == held
+    finally:
+        rc, err = stop(p)
+    assert rc == 0 and "Traceback" not in err, err
+
+
+def test_clock_waits_for_enough_subscribers(ros):
+    w = ClockWatch(ros, "clock_watch3")
+    p = start_clock("-p", "speed:=2.0", "-p", "min_subscribers:=2")
+    try:
+        w.spin_until(lambda: len(w.samples) >= 5, 60, "held clock messages")
+        w.spin_for(0.5)
+        assert {t for _, t in w.samples} == {0}
+        w2 = ClockWatch(ros, "clock_watch4")   # the second subscriber releases it
+        w.spin_until(lambda: w.samples[-1][1] > NS // 2, 60, "the clock to start")
+        assert w2.node  # kept alive until here
+    finally:
+        rc, err = stop(p)
+    assert rc == 0, err
+
+
+def test_clock_refuses_use_sim_time_and_bad_speed():
+    for args, word in ((["-p", "use_sim_time:=true"], "use_sim_time"),
+                       (["-p", "speed:=0.0"], "speed")):
+        p = start_clock(*args)
+        out, err = p.communicate(timeout=60)
+        assert p.returncode == 2 and word in err and "Traceback" not in err, err
