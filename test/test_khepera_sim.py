@@ -320,7 +320,7 @@ def run_sim(*ros_args, **kw):
 @pytest.mark.parametrize("args, word", [
     (["-p", "index:=3"], "index"),
     (["-p", "index:=-1"], "index"),
-    (["-p", "model:=khepera9"], "model"),
+    (["-p", "robot_model:=khepera9"], "robot_model"),
     (["-p", "mocap_rate:=0.0"], "mocap_rate"),
     (["-p", "mocap_noise:=-0.1"], "mocap_noise"),
     (["-p", "dropout:=1.0"], "dropout"),

@@ -22,6 +22,7 @@ Timing (all from the node clock, so ``use_sim_time`` works):
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import random
 import sys
@@ -29,25 +30,21 @@ from collections import deque
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy, DurabilityPolicy
 from rclpy.time import Time
 
-from formation_ros.core.errors import FormationError, ParameterError
+from formation_ros.core.errors import ParameterError
 from formation_ros.core.robot import PRESETS, SimRobot, preset
+from formation_ros.nodes.common import (RELIABLE_QOS, Param, ParameterSet, any_number,
+                                        int_at_least, name_list, non_negative, one_of,
+                                        positive, run)
 
 NS = 1_000_000_000
 DEFAULT_ROBOTS = ["khepera0", "khepera1", "khepera2"]
 
-#: Publisher side of the mocap topic: reliable, so both best-effort (sensor data) and
-#: reliable subscribers match; keep-last, so a slow reader never blocks the simulator.
-MOCAP_PUB_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                           history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE)
-CMD_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                     history=HistoryPolicy.KEEP_LAST)
-DIAG_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+#: The mocap publisher is reliable, so it matches both best-effort (sensor-data) and
+#: reliable subscribers; keep-last, so a slow reader never blocks the simulator.
+MOCAP_PUB_QOS = RELIABLE_QOS
 
 
 def yaw_quaternion(theta: float) -> tuple[float, float, float, float]:
@@ -63,26 +60,69 @@ def random_quaternion(rng: random.Random) -> tuple[float, float, float, float]:
             b * math.sin(2 * math.pi * u3), b * math.cos(2 * math.pi * u3))
 
 
-def _desc(text: str, *, read_only: bool = False, fmin: float | None = None,
-          fmax: float | None = None, imin: int | None = None, imax: int | None = None
-          ) -> ParameterDescriptor:
-    d = ParameterDescriptor(description=text, read_only=read_only)
-    if fmin is not None:
-        d.floating_point_range = [FloatingPointRange(from_value=fmin, to_value=fmax, step=0.0)]
-    if imin is not None:
-        d.integer_range = [IntegerRange(from_value=imin, to_value=imax, step=1)]
-    return d
+def sim_params() -> list[Param]:
+    """Parameter names shared with the robot nodes (robots, index, robot_model and its
+    overrides, world_frame, the topic patterns, cmd_vel_stamped) mean the same here, so
+    one ``--params-file`` configures the whole convoy."""
+    return [
+        Param("robots", list(DEFAULT_ROBOTS), "mocap rigid-body names in convoy order",
+              name_list, read_only=True),
+        Param("index", 0, "this robot's place in robots (0 = leader)", int_at_least(0),
+              read_only=True),
+        Param("robot_model", "khepera3", "robot preset: wheel-speed limits and geometry",
+              one_of(*sorted(PRESETS)), read_only=True),
+        Param("max_wheel_speed", 0.0, "top wheel rim speed [m/s]; 0 = the robot_model's",
+              non_negative, lo=0.0, hi=10.0, read_only=True),
+        Param("axle_length", 0.0, "wheel separation [m]; 0 = the robot_model's",
+              non_negative, lo=0.0, hi=10.0, read_only=True),
+        Param("body_diameter", 0.0, "robot body diameter [m]; 0 = the robot_model's",
+              non_negative, lo=0.0, hi=10.0, read_only=True),
+        Param("world_frame", "world", "frame_id of the published poses", read_only=True),
+        Param("mocap_rate", 100.0, "mocap sample rate [Hz]", positive, lo=0.1, hi=10000.0,
+              read_only=True),
+        Param("mocap_noise", 0.0, "std of the position noise on each axis [m]", non_negative,
+              lo=0.0, hi=1.0),
+        Param("latency", 0.0, "delay from a sample to its publication [s]; the stamp stays "
+              "the capture time", non_negative, lo=0.0, hi=10.0, read_only=True),
+        Param("dropout", 0.0, "probability that a sample is lost", non_negative,
+              lo=0.0, hi=0.99),
+        Param("random_orientation", False,
+              "publish a random orientation instead of the true one"),
+        Param("x", 0.0, "initial x [m]", any_number, read_only=True),
+        Param("y", 0.0, "initial y [m]", any_number, read_only=True),
+        Param("theta", 0.0, "initial heading [rad]", any_number, read_only=True),
+        Param("seed", 0, "seed of the noise, dropouts and random orientations",
+              int_at_least(0), read_only=True),
+        Param("cmd_timeout", 0.5, "stop the robot when the last command is older [s]",
+              positive, lo=0.001, hi=3600.0),
+        Param("cmd_vel_stamped", False, "listen to geometry_msgs/TwistStamped, not Twist",
+              read_only=True),
+        Param("mocap_topic", "/vrpn_mocap/{name}/pose", "pose topic; {name} = robots[index]",
+              read_only=True),
+        Param("cmd_vel_topic", "/{name}/cmd_vel", "command topic; {name} = robots[index]",
+              read_only=True),
+    ]
 
 
 class KheperaSim(Node):
     """The simulated robot node. Raises :class:`ParameterError` on a bad parameter."""
 
-    def __init__(self, **kwargs) -> None:
-        super().__init__("khepera_sim", **kwargs)
-        p = self._declare()
+    def __init__(self, node_name: str = "khepera_sim", **kwargs) -> None:
+        super().__init__(node_name, **kwargs)
+        self.params = p = ParameterSet(self, sim_params())
+        robots = p["robots"]
+        if not p["index"] < len(robots):
+            raise ParameterError(f"parameter 'index': must be < len(robots) = {len(robots)} "
+                                 f"(robots={robots}), got {p['index']}")
+        for topic in ("mocap_topic", "cmd_vel_topic"):
+            if "{name}" not in p[topic] and len(robots) > 1:
+                raise ParameterError(f"parameter '{topic}': must contain {{name}}, "
+                                     f"got {p[topic]!r}")
         self.index: int = p["index"]
-        self.robot_name: str = p["robots"][self.index]
-        self.model = preset(p["model"])
+        self.robot_name: str = robots[self.index]
+        model = preset(p["robot_model"])
+        over = {k: p[k] for k in ("max_wheel_speed", "axle_length", "body_diameter") if p[k] > 0}
+        self.model = dataclasses.replace(model, **over) if over else model
         self.frame = p["world_frame"]
         self.rate = p["mocap_rate"]
         self.period_ns = max(1, int(round(NS / self.rate)))
@@ -92,6 +132,8 @@ class KheperaSim(Node):
         self.random_orientation = p["random_orientation"]
         self.cmd_timeout_ns = int(round(p["cmd_timeout"] * NS))
         self.stamped = p["cmd_vel_stamped"]
+        p.on_change(("mocap_noise", "dropout", "random_orientation", "cmd_timeout"),
+                    self._apply_runtime)
         # one stream of random numbers per robot, reproducible from (seed, index)
         self.rng = random.Random(p["seed"] * 1_000_003 + self.index)
         self.robot = SimRobot(self.model, p["x"], p["y"], p["theta"])
@@ -109,83 +151,20 @@ class KheperaSim(Node):
         self.cmd_topic = p["cmd_vel_topic"].format(name=name)
         self.pub = self.create_publisher(PoseStamped, self.pose_topic, MOCAP_PUB_QOS)
         self.sub = self.create_subscription(TwistStamped if self.stamped else Twist,
-                                            self.cmd_topic, self._on_cmd, CMD_QOS)
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DIAG_QOS)
+                                            self.cmd_topic, self._on_cmd, RELIABLE_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE_QOS)
         self.timer = self.create_timer(self.period_ns / NS, self._on_timer)
         self.diag_timer = self.create_timer(1.0, self._publish_diagnostics)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(
             f"{name}: {self.model.name} at ({p['x']:.3f}, {p['y']:.3f}, {p['theta']:.3f}), "
             f"{self.cmd_topic} -> {self.pose_topic} at {self.rate:g} Hz"
             + (", random orientation" if self.random_orientation else ""))
 
-    # ------------------------------------------------------------------ parameters
-    def _declare(self) -> dict:
-        spec = [
-            ("index", 0, _desc("robot index j into robots (0 = leader)", read_only=True)),
-            ("robots", list(DEFAULT_ROBOTS), _desc("rigid-body names in convoy order",
-                                                   read_only=True)),
-            ("model", "khepera3", _desc(f"robot model preset: {sorted(PRESETS)}", read_only=True)),
-            ("world_frame", "world", _desc("frame_id of the published poses", read_only=True)),
-            ("mocap_rate", 100.0, _desc("mocap sample rate [Hz]", read_only=True,
-                                        fmin=0.1, fmax=10000.0)),
-            ("mocap_noise", 0.0, _desc("std of the position noise on each axis [m]",
-                                       fmin=0.0, fmax=1.0)),
-            ("latency", 0.0, _desc("delay from a sample to its publication [s]",
-                                   read_only=True, fmin=0.0, fmax=10.0)),
-            ("dropout", 0.0, _desc("probability that a sample is lost", fmin=0.0, fmax=0.99)),
-            ("random_orientation", False, _desc("publish a random orientation instead of "
-                                                "the true one")),
-            ("x", 0.0, _desc("initial x [m]", read_only=True)),
-            ("y", 0.0, _desc("initial y [m]", read_only=True)),
-            ("theta", 0.0, _desc("initial heading [rad]", read_only=True)),
-            ("seed", 0, _desc("seed of the noise, dropouts and random orientations",
-                              read_only=True)),
-            ("cmd_timeout", 0.5, _desc("stop the robot when the last command is older [s]",
-                                       fmin=0.001, fmax=3600.0)),
-            ("cmd_vel_stamped", False, _desc("listen to TwistStamped instead of Twist",
-                                             read_only=True)),
-            ("mocap_topic", "/vrpn_mocap/{name}/pose", _desc("pose topic; {name} = robots[index]",
-                                                            read_only=True)),
-            ("cmd_vel_topic", "/{name}/cmd_vel", _desc("command topic; {name} = robots[index]",
-                                                      read_only=True)),
-        ]
-        out = {}
-        for name, default, desc in spec:
-            try:
-                value = self.declare_parameter(name, default, desc).value
-            except Exception as e:  # wrong type or out of the descriptor's range
-                raise ParameterError(f"parameter {name}: {e}") from None
-            out[name] = value
-        robots = list(out["robots"])
-        if not robots or any(not isinstance(r, str) or not r for r in robots):
-            raise ParameterError(f"parameter robots must be a non-empty list of names, got {robots!r}")
-        if not 0 <= out["index"] < len(robots):
-            raise ParameterError(f"parameter index must be in 0..{len(robots) - 1} "
-                                 f"(robots has {len(robots)} names), got {out['index']}")
-        if out["model"] not in PRESETS:
-            raise ParameterError(f"parameter model must be one of {sorted(PRESETS)}, "
-                                 f"got {out['model']!r}")
-        for name in ("x", "y", "theta"):
-            if not math.isfinite(float(out[name])):
-                raise ParameterError(f"parameter {name} must be finite, got {out[name]!r}")
-            out[name] = float(out[name])
-        for name in ("mocap_topic", "cmd_vel_topic"):
-            if "{name}" not in out[name] and len(robots) > 1:
-                raise ParameterError(f"parameter {name} must contain {{name}}, got {out[name]!r}")
-        return out
-
-    def _on_set_parameters(self, params) -> SetParametersResult:
-        for p in params:
-            if p.name == "mocap_noise":
-                self.noise = float(p.value)
-            elif p.name == "dropout":
-                self.dropout = float(p.value)
-            elif p.name == "random_orientation":
-                self.random_orientation = bool(p.value)
-            elif p.name == "cmd_timeout":
-                self.cmd_timeout_ns = int(round(float(p.value) * NS))
-        return SetParametersResult(successful=True)
+    def _apply_runtime(self, v: dict) -> None:
+        self.noise = v["mocap_noise"]
+        self.dropout = v["dropout"]
+        self.random_orientation = v["random_orientation"]
+        self.cmd_timeout_ns = int(round(v["cmd_timeout"] * NS))
 
     # ------------------------------------------------------------------ time
     def _now_ns(self) -> int:
@@ -304,26 +283,27 @@ class KheperaSim(Node):
         self.diag_pub.publish(arr)
 
 
-def main(args: list[str] | None = None) -> int:
+def _node_name(context=None) -> str:
+    """``khepera_sim_<index>``, so that several simulators get distinct node names (and
+    parameter services); the index is read by a short-lived hidden probe node, as the
+    followers do. A bad value is reported by the real node."""
     import rclpy
-    from rclpy.executors import ExternalShutdownException
 
-    rclpy.init(args=args)
-    node = None
-    code = 0
+    probe = rclpy.create_node("_formation_sim_probe", context=context,
+                              start_parameter_services=False, enable_rosout=False)
     try:
-        node = KheperaSim()
-        rclpy.spin(node)
-    except (FormationError, ParameterError) as e:
-        print(f"khepera_sim: {e}", file=sys.stderr)
-        code = 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        value = probe.declare_parameter("index", 0).value
+    except Exception:  # noqa: BLE001 - the real node reports the bad parameter
+        value = None
     finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+        probe.destroy_node()
+    return f"khepera_sim_{value}" if isinstance(value, int) and value >= 0 else "khepera_sim"
+
+
+def main(args: list[str] | None = None) -> int:
+    """``khepera_sim --ros-args -p index:=j [...]``: SIGINT/SIGTERM end it cleanly (exit 0),
+    a bad parameter is refused with its name (exit 2)."""
+    return run(lambda: KheperaSim(_node_name()), args, prog="khepera_sim")
 
 
 if __name__ == "__main__":

@@ -16,8 +16,9 @@ runner's parameter client). ``min_subscribers`` additionally holds the clock at 
 until that many ``/clock`` subscriptions have matched this publisher, so no node misses
 the beginning of the run.
 
-The publishing loop runs in the main thread with ``time.sleep``; an executor thread only
-serves the parameter services, so the clock's pace does not depend on callbacks.
+The publishing loop runs in its own thread with ``time.sleep``; the executor of
+:func:`~formation_ros.nodes.common.run` only serves the parameter services, so the clock's
+pace does not depend on callbacks. SIGINT/SIGTERM end it cleanly (exit 0).
 """
 from __future__ import annotations
 
@@ -26,13 +27,13 @@ import sys
 import threading
 import time
 
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
 from formation_ros.core.errors import ParameterError
+from formation_ros.nodes.common import (Param, ParameterSet, int_at_least, non_negative,
+                                        positive, run)
 
 NS = 1_000_000_000
 #: rclpy's and rclcpp's TimeSource subscribe best effort, depth 1; a reliable publisher
@@ -92,33 +93,32 @@ class ClockSchedule:
         self.step_ns = self._step_ns()
 
 
+def clock_params() -> list[Param]:
+    return [
+        Param("speed", 1.0, "simulated seconds per wall second", positive, lo=1e-3, hi=1000.0),
+        Param("step", 0.001, "simulated seconds per /clock message, at most", positive,
+              lo=1e-6, hi=1.0),
+        Param("max_rate", 1000.0, "most /clock messages per wall second", positive,
+              lo=1.0, hi=100000.0),
+        Param("start", 0.0, "simulated time at the start [s]", non_negative, lo=0.0, hi=1e9,
+              read_only=True),
+        Param("paused", False, "hold the clock (settable at run time)"),
+        Param("hold_rate", 20.0, "messages per wall second while paused", positive,
+              lo=0.1, hi=1000.0),
+        Param("min_subscribers", 0, "hold at the start until this many /clock "
+              "subscriptions match", int_at_least(0), lo=0, hi=100000, read_only=True),
+    ]
+
+
 class SimClock(Node):
-    def __init__(self, **kwargs) -> None:
-        super().__init__("sim_clock", **kwargs)
+    """The clock node; the publishing loop runs in its own thread from construction until
+    :meth:`on_shutdown` (called by :func:`~formation_ros.nodes.common.run`)."""
+
+    def __init__(self, node_name: str = "sim_clock", start_thread: bool = True, **kwargs) -> None:
+        super().__init__(node_name, **kwargs)
         if self.get_parameter("use_sim_time").value:
-            raise ParameterError("parameter use_sim_time must be false for the clock source")
-
-        def fdesc(text, lo, hi):
-            return ParameterDescriptor(description=text, floating_point_range=[
-                FloatingPointRange(from_value=lo, to_value=hi, step=0.0)])
-
-        decl = [
-            ("speed", 1.0, fdesc("simulated seconds per wall second", 1e-3, 1000.0)),
-            ("step", 0.001, fdesc("simulated seconds per /clock message, at most", 1e-6, 1.0)),
-            ("max_rate", 1000.0, fdesc("most /clock messages per wall second", 1.0, 100000.0)),
-            ("start", 0.0, fdesc("simulated time at the start [s]", 0.0, 1e9)),
-            ("paused", False, ParameterDescriptor(description="hold the clock")),
-            ("hold_rate", 20.0, fdesc("messages per wall second while paused", 0.1, 1000.0)),
-            ("min_subscribers", 0, ParameterDescriptor(
-                description="hold at the start until this many /clock subscriptions match",
-                integer_range=[IntegerRange(from_value=0, to_value=100000, step=1)])),
-        ]
-        v = {}
-        for name, default, desc in decl:
-            try:
-                v[name] = self.declare_parameter(name, default, desc).value
-            except Exception as e:
-                raise ParameterError(f"parameter {name}: {e}") from None
+            raise ParameterError("parameter 'use_sim_time': must be false for the clock source")
+        self.params = v = ParameterSet(self, clock_params())
         self.sched = ClockSchedule(v["speed"], v["step"], v["max_rate"], v["start"])
         self.want_paused = bool(v["paused"])
         self.hold_rate = v["hold_rate"]
@@ -126,28 +126,37 @@ class SimClock(Node):
         self.started = False
         self.lock = threading.Lock()
         self.wake = threading.Event()
+        self.stop = threading.Event()
         self.pub = self.create_publisher(Clock, "/clock", CLOCK_QOS)
-        self.add_on_set_parameters_callback(self._on_set)
+        v.on_change(("paused", "speed", "step", "max_rate", "hold_rate"), self._apply)
         self.published = 0
         self.late_max_ns = 0
         self.skipped = 0       # wake-ups so late that whole steps were skipped
+        self.thread = None
+        if start_thread:
+            self.thread = threading.Thread(target=self.publish_loop, args=(lambda: not self.stop.is_set(),),
+                                           name="clock", daemon=True)
+            self.thread.start()
 
-    def _on_set(self, params) -> SetParametersResult:
+    def _apply(self, v: dict) -> None:
         with self.lock:
             now = time.monotonic_ns()
-            for p in params:
-                if p.name == "paused":
-                    self.want_paused = bool(p.value)
-                elif p.name == "speed":
-                    self.sched.set_speed(float(p.value), now)
-                elif p.name in ("step", "max_rate"):
-                    setattr(self.sched, "base_step" if p.name == "step" else p.name, float(p.value))
-                    self.sched.set_speed(self.sched.speed, now)
-                elif p.name in ("start", "min_subscribers") and self.started:
-                    return SetParametersResult(successful=False,
-                                               reason=f"{p.name} only applies before the start")
+            self.want_paused = bool(v["paused"])
+            self.hold_rate = v["hold_rate"]
+            self.sched.base_step = v["step"]
+            self.sched.max_rate = v["max_rate"]
+            self.sched.set_speed(v["speed"], now)
         self.wake.set()
-        return SetParametersResult(successful=True)
+
+    def on_shutdown(self) -> None:
+        self.stop.set()
+        self.wake.set()
+        if self.thread is not None:
+            self.thread.join(timeout=2.0)
+        self.get_logger().info(
+            f"stopped at {self.sched.sim_ns(time.monotonic_ns()) / NS:.3f} s simulated, "
+            f"{self.published} messages, {self.skipped} late by more than a step, "
+            f"latest {self.late_max_ns / 1e6:.2f} ms (wall)")
 
     def _publish(self, sim_ns: int) -> None:
         msg = Clock()
@@ -155,12 +164,12 @@ class SimClock(Node):
         self.pub.publish(msg)
         self.published += 1
 
-    def run(self, ok) -> None:
+    def publish_loop(self, ok) -> None:
         """Publish until ``ok()`` is false."""
         sched = self.sched
         last = None
-        hold = int(NS / self.hold_rate)
         while ok():
+            hold = int(NS / self.hold_rate)
             now = time.monotonic_ns()
             with self.lock:
                 running = (not self.want_paused
@@ -194,56 +203,8 @@ class SimClock(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    """Own SIGINT/SIGTERM handling: the publishing loop ends, then the node is torn down
-    while its context is still valid (no traceback, no lost log line)."""
-    import signal
-
-    import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-    from rclpy.signals import SignalHandlerOptions
-
-    stop = threading.Event()
-
-    def on_signal(signum, frame):
-        stop.set()
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    node = None
-    code = 0
-    ex = None
-    spinner = None
-    try:
-        node = SimClock()
-        ex = SingleThreadedExecutor()
-        ex.add_node(node)
-
-        def spin():
-            try:
-                ex.spin()
-            except (ExternalShutdownException, KeyboardInterrupt):
-                pass
-
-        spinner = threading.Thread(target=spin, name="param-services", daemon=True)
-        spinner.start()
-        node.run(lambda: not stop.is_set() and rclpy.ok())
-        node.get_logger().info(
-            f"stopped at {node.sched.sim_ns(time.monotonic_ns()) / NS:.3f} s simulated, "
-            f"{node.published} messages, {node.skipped} late by more than a step, "
-            f"latest {node.late_max_ns / 1e6:.2f} ms (wall)")
-    except ParameterError as e:
-        print(f"sim_clock: {e}", file=sys.stderr)
-        code = 2
-    finally:
-        if ex is not None:
-            ex.shutdown(timeout_sec=2.0)
-        if spinner is not None:
-            spinner.join(timeout=2.0)
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    """``python -m formation_ros.nodes.sim_clock --ros-args -p speed:=4.0``."""
+    return run(SimClock, args, prog="sim_clock")
 
 
 if __name__ == "__main__":
