@@ -1,0 +1,1 @@
+"""Command-line tools: the ``convoy`` runner and the helpers the bag tools share."""
