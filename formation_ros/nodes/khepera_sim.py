@@ -1,0 +1,310 @@
+"""``khepera_sim``: one simulated robot that stands in for a Khepera and its OptiTrack body.
+
+It listens to ``/<name>/cmd_vel`` and publishes ``/vrpn_mocap/<name>/pose`` at ``mocap_rate``
+with the TRUE orientation, as OptiTrack does (the robot nodes never read it; the
+``random_orientation`` option publishes a random one instead, to prove that). The motion is
+the core model: :class:`~formation_ros.core.robot.SimRobot` of ``preset(model)``, integrated
+exactly by ``unicycle_step`` under piecewise-constant commands — no math of its own here.
+
+Timing (all from the node clock, so ``use_sim_time`` works):
+
+* Mocap samples are taken at the exact instants ``k / mocap_rate`` of the node clock and
+  stamped with that instant. A timer wakes the node, but the samples do not depend on the
+  timer firing on time: each wake-up emits every sample that fell due since the last one,
+  the robot integrated exactly to each sample instant. Under a coarse or jumpy ``/clock``
+  (faster-than-real-time runs), the stamps stay exact and no sample is lost.
+* A command takes effect at the node-clock time it arrives; pending samples before that
+  instant are emitted first, so they see the old command.
+* ``latency``: a sample taken at ``t`` is published at ``t + latency`` (the stamp stays the
+  capture time ``t``, like a mocap system with its own time stamps).
+* Commands older than ``cmd_timeout`` stop the robot from exactly ``t_cmd + cmd_timeout``,
+  as the real robot drivers do.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import random
+import sys
+from collections import deque
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
+from rclpy.node import Node
+from rclpy.time import Time
+
+from formation_ros.core.errors import ParameterError
+from formation_ros.core.robot import PRESETS, SimRobot, preset
+from formation_ros.nodes.common import (RELIABLE_QOS, Param, ParameterSet, any_number,
+                                        int_at_least, name_list, non_negative, one_of,
+                                        positive, run)
+
+NS = 1_000_000_000
+DEFAULT_ROBOTS = ["khepera0", "khepera1", "khepera2"]
+
+#: The mocap publisher is reliable, so it matches both best-effort (sensor-data) and
+#: reliable subscribers; keep-last, so a slow reader never blocks the simulator.
+MOCAP_PUB_QOS = RELIABLE_QOS
+
+
+def yaw_quaternion(theta: float) -> tuple[float, float, float, float]:
+    """``(x, y, z, w)`` of a rotation by ``theta`` about z."""
+    return 0.0, 0.0, math.sin(0.5 * theta), math.cos(0.5 * theta)
+
+
+def random_quaternion(rng: random.Random) -> tuple[float, float, float, float]:
+    """A uniformly random unit quaternion (Shoemake's method): any 3-D orientation."""
+    u1, u2, u3 = rng.random(), rng.random(), rng.random()
+    a, b = math.sqrt(1.0 - u1), math.sqrt(u1)
+    return (a * math.sin(2 * math.pi * u2), a * math.cos(2 * math.pi * u2),
+            b * math.sin(2 * math.pi * u3), b * math.cos(2 * math.pi * u3))
+
+
+def sim_params() -> list[Param]:
+    """Parameter names shared with the robot nodes (robots, index, robot_model and its
+    overrides, world_frame, the topic patterns, cmd_vel_stamped) mean the same here, so
+    one ``--params-file`` configures the whole convoy."""
+    return [
+        Param("robots", list(DEFAULT_ROBOTS), "mocap rigid-body names in convoy order",
+              name_list, read_only=True),
+        Param("index", 0, "this robot's place in robots (0 = leader)", int_at_least(0),
+              read_only=True),
+        Param("robot_model", "khepera3", "robot preset: wheel-speed limits and geometry",
+              one_of(*sorted(PRESETS)), read_only=True),
+        Param("max_wheel_speed", 0.0, "top wheel rim speed [m/s]; 0 = the robot_model's",
+              non_negative, lo=0.0, hi=10.0, read_only=True),
+        Param("axle_length", 0.0, "wheel separation [m]; 0 = the robot_model's",
+              non_negative, lo=0.0, hi=10.0, read_only=True),
+        Param("body_diameter", 0.0, "robot body diameter [m]; 0 = the robot_model's",
+              non_negative, lo=0.0, hi=10.0, read_only=True),
+        Param("world_frame", "world", "frame_id of the published poses", read_only=True),
+        Param("mocap_rate", 100.0, "mocap sample rate [Hz]", positive, lo=0.1, hi=10000.0,
+              read_only=True),
+        Param("mocap_noise", 0.0, "std of the position noise on each axis [m]", non_negative,
+              lo=0.0, hi=1.0),
+        Param("latency", 0.0, "delay from a sample to its publication [s]; the stamp stays "
+              "the capture time", non_negative, lo=0.0, hi=10.0, read_only=True),
+        Param("dropout", 0.0, "probability that a sample is lost", non_negative,
+              lo=0.0, hi=0.99),
+        Param("random_orientation", False,
+              "publish a random orientation instead of the true one"),
+        Param("x", 0.0, "initial x [m]", any_number, read_only=True),
+        Param("y", 0.0, "initial y [m]", any_number, read_only=True),
+        Param("theta", 0.0, "initial heading [rad]", any_number, read_only=True),
+        Param("seed", 0, "seed of the noise, dropouts and random orientations",
+              int_at_least(0), read_only=True),
+        Param("cmd_timeout", 0.5, "stop the robot when the last command is older [s]",
+              positive, lo=0.001, hi=3600.0),
+        Param("cmd_vel_stamped", False, "listen to geometry_msgs/TwistStamped, not Twist",
+              read_only=True),
+        Param("mocap_topic", "/vrpn_mocap/{name}/pose", "pose topic; {name} = robots[index]",
+              read_only=True),
+        Param("cmd_vel_topic", "/{name}/cmd_vel", "command topic; {name} = robots[index]",
+              read_only=True),
+    ]
+
+
+class KheperaSim(Node):
+    """The simulated robot node. Raises :class:`ParameterError` on a bad parameter."""
+
+    def __init__(self, node_name: str = "khepera_sim", **kwargs) -> None:
+        super().__init__(node_name, **kwargs)
+        self.params = p = ParameterSet(self, sim_params())
+        robots = p["robots"]
+        if not p["index"] < len(robots):
+            raise ParameterError(f"parameter 'index': must be < len(robots) = {len(robots)} "
+                                 f"(robots={robots}), got {p['index']}")
+        for topic in ("mocap_topic", "cmd_vel_topic"):
+            if "{name}" not in p[topic] and len(robots) > 1:
+                raise ParameterError(f"parameter '{topic}': must contain {{name}}, "
+                                     f"got {p[topic]!r}")
+        self.index: int = p["index"]
+        self.robot_name: str = robots[self.index]
+        model = preset(p["robot_model"])
+        over = {k: p[k] for k in ("max_wheel_speed", "axle_length", "body_diameter") if p[k] > 0}
+        self.model = dataclasses.replace(model, **over) if over else model
+        self.frame = p["world_frame"]
+        self.rate = p["mocap_rate"]
+        self.period_ns = max(1, int(round(NS / self.rate)))
+        self.noise = p["mocap_noise"]
+        self.latency_ns = int(round(p["latency"] * NS))
+        self.dropout = p["dropout"]
+        self.random_orientation = p["random_orientation"]
+        self.cmd_timeout_ns = int(round(p["cmd_timeout"] * NS))
+        self.stamped = p["cmd_vel_stamped"]
+        p.on_change(("mocap_noise", "dropout", "random_orientation", "cmd_timeout"),
+                    self._apply_runtime)
+        # one stream of random numbers per robot, reproducible from (seed, index)
+        self.rng = random.Random(p["seed"] * 1_000_003 + self.index)
+        self.robot = SimRobot(self.model, p["x"], p["y"], p["theta"])
+
+        self.t_state: int | None = None     # ns: the time self.robot's pose is at
+        self.next_sample: int | None = None  # ns: the next mocap instant k * period
+        self.stale_at: int | None = None     # ns: when the current command goes stale
+        self.outbox: deque[tuple[int, PoseStamped]] = deque()
+        self.counters = {"samples": 0, "dropped": 0, "published": 0, "commands": 0,
+                         "ignored_commands": 0, "stale_stops": 0, "clock_jumps_back": 0}
+        self.stopped_stale = False
+
+        name = self.robot_name
+        self.pose_topic = p["mocap_topic"].format(name=name)
+        self.cmd_topic = p["cmd_vel_topic"].format(name=name)
+        self.pub = self.create_publisher(PoseStamped, self.pose_topic, MOCAP_PUB_QOS)
+        self.sub = self.create_subscription(TwistStamped if self.stamped else Twist,
+                                            self.cmd_topic, self._on_cmd, RELIABLE_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE_QOS)
+        self.timer = self.create_timer(self.period_ns / NS, self._on_timer)
+        self.diag_timer = self.create_timer(1.0, self._publish_diagnostics)
+        self.get_logger().info(
+            f"{name}: {self.model.name} at ({p['x']:.3f}, {p['y']:.3f}, {p['theta']:.3f}), "
+            f"{self.cmd_topic} -> {self.pose_topic} at {self.rate:g} Hz"
+            + (", random orientation" if self.random_orientation else ""))
+
+    def _apply_runtime(self, v: dict) -> None:
+        self.noise = v["mocap_noise"]
+        self.dropout = v["dropout"]
+        self.random_orientation = v["random_orientation"]
+        self.cmd_timeout_ns = int(round(v["cmd_timeout"] * NS))
+
+    # ------------------------------------------------------------------ time
+    def _now_ns(self) -> int:
+        return self.get_clock().now().nanoseconds
+
+    def _integrate(self, t: int) -> None:
+        """Integrate the robot to time ``t`` [ns], stopping it where its command goes stale."""
+        rb = self.robot
+        if self.stale_at is not None and self.stale_at <= t:
+            if self.stale_at > self.t_state:
+                rb.advance((self.stale_at - self.t_state) / NS)
+                self.t_state = self.stale_at
+            rb.command(0.0, 0.0)
+            self.stale_at = None
+            self.stopped_stale = True
+            self.counters["stale_stops"] += 1
+        if t > self.t_state:
+            rb.advance((t - self.t_state) / NS)
+            self.t_state = t
+
+    def advance_to(self, now: int) -> None:
+        """Emit every mocap sample due up to ``now`` (robot integrated exactly to each
+        instant), then bring the robot to ``now`` and publish what latency lets out."""
+        if now <= 0:  # use_sim_time and no /clock received yet: time has not started
+            return
+        if self.t_state is None:
+            self.t_state = now
+            self.next_sample = -(-now // self.period_ns) * self.period_ns
+        elif now < self.t_state:
+            # the clock went backwards (a replay or simulator restarted): restart from here
+            self.counters["clock_jumps_back"] += 1
+            self.get_logger().warning("clock jumped back by %.3f s: restarting the sample clock"
+                                      % ((self.t_state - now) / NS))
+            self.t_state = now
+            self.next_sample = -(-now // self.period_ns) * self.period_ns
+            self.stale_at = None if self.stale_at is None else now + self.cmd_timeout_ns
+            self.outbox.clear()
+        while self.next_sample <= now:
+            t = self.next_sample
+            self._integrate(t)
+            self._sample(t)
+            self.next_sample = t + self.period_ns
+        self._integrate(now)
+        ob = self.outbox
+        while ob and ob[0][0] <= now:
+            self.pub.publish(ob.popleft()[1])
+            self.counters["published"] += 1
+
+    def _sample(self, t: int) -> None:
+        self.counters["samples"] += 1
+        rng = self.rng
+        if self.dropout and rng.random() < self.dropout:
+            self.counters["dropped"] += 1
+            return
+        rb = self.robot
+        msg = PoseStamped()
+        msg.header.stamp = Time(nanoseconds=t).to_msg()
+        msg.header.frame_id = self.frame
+        pos = msg.pose.position
+        if self.noise:
+            pos.x, pos.y = rb.x + rng.gauss(0.0, self.noise), rb.y + rng.gauss(0.0, self.noise)
+        else:
+            pos.x, pos.y = rb.x, rb.y
+        q = random_quaternion(rng) if self.random_orientation else yaw_quaternion(rb.theta)
+        o = msg.pose.orientation
+        o.x, o.y, o.z, o.w = q
+        if self.latency_ns:
+            self.outbox.append((t + self.latency_ns, msg))
+        else:
+            self.pub.publish(msg)
+            self.counters["published"] += 1
+
+    # ------------------------------------------------------------------ callbacks
+    def _on_timer(self) -> None:
+        self.advance_to(self._now_ns())
+
+    def _on_cmd(self, msg) -> None:
+        now = self._now_ns()
+        self.advance_to(now)
+        if self.t_state is None:      # no time yet: nothing moves before the clock starts
+            self.counters["ignored_commands"] += 1
+            return
+        tw = msg.twist if self.stamped else msg
+        nu, omega = tw.linear.x, tw.angular.z
+        if not (math.isfinite(nu) and math.isfinite(omega)):
+            self.counters["ignored_commands"] += 1
+            self.get_logger().warning(f"ignoring a non-finite command ({nu}, {omega})",
+                                      throttle_duration_sec=1.0)
+            return
+        self.robot.command(nu, omega)
+        self.counters["commands"] += 1
+        self.stale_at = now + self.cmd_timeout_ns
+        if self.stopped_stale:
+            self.stopped_stale = False
+            self.get_logger().info("commands resumed")
+
+    def _publish_diagnostics(self) -> None:
+        st = DiagnosticStatus()
+        st.name = f"{self.get_name()}: {self.robot_name}"
+        st.hardware_id = self.robot_name
+        if self.stopped_stale:
+            st.level, st.message = DiagnosticStatus.WARN, "stopped: commands stale"
+        elif self.counters["commands"] == 0:
+            st.level, st.message = DiagnosticStatus.OK, "waiting: no command yet"
+        else:
+            st.level, st.message = DiagnosticStatus.OK, "running"
+        rb = self.robot
+        st.values = [KeyValue(key=k, value=str(v)) for k, v in self.counters.items()]
+        st.values += [KeyValue(key="x", value=f"{rb.x:.4f}"), KeyValue(key="y", value=f"{rb.y:.4f}"),
+                      KeyValue(key="theta", value=f"{rb.theta:.4f}"),
+                      KeyValue(key="nu", value=f"{rb.nu:.4f}"),
+                      KeyValue(key="omega", value=f"{rb.omega:.4f}")]
+        arr = DiagnosticArray()
+        arr.header.stamp = self.get_clock().now().to_msg()
+        arr.status = [st]
+        self.diag_pub.publish(arr)
+
+
+def _node_name(context=None) -> str:
+    """``khepera_sim_<index>``, so that several simulators get distinct node names (and
+    parameter services); the index is read by a short-lived hidden probe node, as the
+    followers do. A bad value is reported by the real node."""
+    import rclpy
+
+    probe = rclpy.create_node("_formation_sim_probe", context=context,
+                              start_parameter_services=False, enable_rosout=False)
+    try:
+        value = probe.declare_parameter("index", 0).value
+    except Exception:  # noqa: BLE001 - the real node reports the bad parameter
+        value = None
+    finally:
+        probe.destroy_node()
+    return f"khepera_sim_{value}" if isinstance(value, int) and value >= 0 else "khepera_sim"
+
+
+def main(args: list[str] | None = None) -> int:
+    """``khepera_sim --ros-args -p index:=j [...]``: SIGINT/SIGTERM end it cleanly (exit 0),
+    a bad parameter is refused with its name (exit 2)."""
+    return run(lambda: KheperaSim(_node_name()), args, prog="khepera_sim")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
