@@ -55,6 +55,8 @@ def node_cmd(role: str, *params: str, index: int | None = None) -> list[str]:
     """The command line of a node run as a module (what the console scripts run)."""
     if role == "trajectory":
         cmd = [sys.executable, "-m", "formation_ros.nodes.trajectory_node"]
+    elif role == "khepera_sim":
+        cmd = [sys.executable, "-m", "formation_ros.nodes.khepera_sim"]
     else:
         cmd = [sys.executable, "-m", "formation_ros.nodes.robot_node", role]
     cmd += ["--ros-args"]

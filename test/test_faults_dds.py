@@ -1,0 +1,330 @@
+"""Fault injection over real DDS (issue 5): a whole convoy of real processes.
+
+The trajectory, the leader, two followers and three ``khepera_sim`` run as separate
+processes in this session's domain, in real time. A test-side observer records every
+robot's commands, tracking error, status and true position (from the simulators); robot
+1's simulator publishes on a private topic that the observer relays to
+``/vrpn_mocap/khepera1/pose``, so the test can black that robot's mocap out exactly.
+"""
+from __future__ import annotations
+
+import math
+import random
+import re
+import signal
+import threading
+import time
+from collections import deque
+
+import pytest
+
+from _nodes_support import ROBOTS, NodeProcess, node_cmd, wait_for  # noqa: I100
+
+import rclpy  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
+from geometry_msgs.msg import PoseStamped, Twist, Vector3Stamped  # noqa: E402
+from rclpy.context import Context  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import Bool  # noqa: E402
+
+from formation_ros.core.reference import Circle  # noqa: E402
+from formation_ros.core.sim import default_layout  # noqa: E402
+from formation_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS  # noqa: E402
+
+pytestmark = [pytest.mark.dds, pytest.mark.slow]
+
+PERIOD = 0.02
+POSE_TIMEOUT = 0.2
+DELAY_TIMEOUT = 0.25
+SAFETY = 0.13 + 0.03              # khepera3 body diameter + 3 cm: the followers' default
+PRIVATE = "/sim_private/{name}/pose"
+FORM_S = 30.0                     # deadline for the convoy to form (it takes about 8 s)
+
+
+class Observer:
+    """Records the convoy; relays robot 1's mocap (and can black it out)."""
+
+    def __init__(self):
+        self.ctx = Context()
+        rclpy.init(context=self.ctx)
+        n = self.node = rclpy.create_node("fault_observer", context=self.ctx)
+        self.cmds = {r: deque(maxlen=200000) for r in ROBOTS}
+        self.err = {r: deque(maxlen=200000) for r in ROBOTS}
+        self.pos = {r: deque(maxlen=400000) for r in ROBOTS}
+        self.status = {r: deque(maxlen=10000) for r in ROBOTS}
+        self.blackout = False
+        self.relayed = 0
+        for r in ROBOTS:
+            n.create_subscription(Twist, f"/{r}/cmd_vel",
+                                  lambda m, r=r: self.cmds[r].append(
+                                      (time.monotonic(), m.linear.x, m.angular.z)),
+                                  RELIABLE_QOS)
+            n.create_subscription(Vector3Stamped, f"/{r}/tracking_error",
+                                  lambda m, r=r: self.err[r].append((time.monotonic(), m.vector.z)),
+                                  RELIABLE_QOS)
+            n.create_subscription(DiagnosticStatus, f"/{r}/status",
+                                  lambda m, r=r: self.status[r].append(
+                                      (time.monotonic(), m.level, m.message)), RELIABLE_QOS)
+            topic = (PRIVATE if r == ROBOTS[1] else "/vrpn_mocap/{name}/pose").format(name=r)
+            n.create_subscription(PoseStamped, topic, lambda m, r=r: self._on_pose(r, m),
+                                  RELIABLE_QOS)
+        self.delay_rx = {r: deque(maxlen=100000) for r in ROBOTS}
+        for r in ROBOTS:
+            n.create_subscription(JointState, f"/{r}/delay",
+                                  lambda m, r=r: self.delay_rx[r].append(time.monotonic()),
+                                  RELIABLE_QOS)
+        self.diag: dict[str, dict[str, str]] = {}
+        n.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, RELIABLE_QOS)
+        self.relay = n.create_publisher(PoseStamped, f"/vrpn_mocap/{ROBOTS[1]}/pose",
+                                        RELIABLE_QOS)
+        self.estop_pub = n.create_publisher(Bool, "/formation/estop", LATCHED_QOS)
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(n)
+        self.th = threading.Thread(target=self._spin, daemon=True)
+        self.th.start()
+
+    def _spin(self):
+        try:
+            while self.ctx.ok():
+                self.ex.spin_once(timeout_sec=0.05)
+        except Exception:   # noqa: BLE001 - shut down under us
+            pass
+
+    def _on_pose(self, r, m):
+        self.pos[r].append((time.monotonic(), m.pose.position.x, m.pose.position.y))
+        if r == ROBOTS[1] and not self.blackout:
+            self.relay.publish(m)
+            self.relayed += 1
+
+    def _on_diag(self, m):
+        for st in m.status:
+            self.diag[st.name] = {kv.key: kv.value for kv in st.values}
+
+    def close(self):
+        self.ex.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+        self.th.join(timeout=2)
+
+    # ---------------------------------------------------------- queries
+
+    def since(self, series, t0, t1=math.inf):
+        return [s for s in list(series) if t0 <= s[0] <= t1]
+
+    def moving(self, r, t0, t1=math.inf):
+        return any(nu != 0.0 or om != 0.0 for _, nu, om in self.since(self.cmds[r], t0, t1))
+
+    def first_zero(self, r, t0):
+        for t, nu, om in self.since(self.cmds[r], t0):
+            if nu == 0.0 and om == 0.0:
+                return t
+        return None
+
+    def max_err(self, r, t0, t1=math.inf):
+        e = [v for _, v in self.since(self.err[r], t0, t1)]
+        return max(e) if e else math.inf
+
+    def formed(self, window=2.0, tol=0.02):
+        """Every robot's ‖x̃‖ below ``tol`` over the last ``window`` seconds."""
+        now = time.monotonic()
+        return all(len(self.since(self.err[r], now - window)) > 20 * window
+                   and self.max_err(r, now - window) < tol for r in ROBOTS)
+
+    def min_distance(self, t0, t1=math.inf):
+        """The smallest distance between any two robots' true positions in [t0, t1]
+        (each position paired with the other robot's latest sample)."""
+        ev = []
+        for r in ROBOTS:
+            ev += [(t, r, x, y) for t, x, y in self.since(self.pos[r], t0, t1)]
+        ev.sort()
+        last = {}
+        best = math.inf
+        for t, r, x, y in ev:
+            last[r] = (x, y)
+            for q, (qx, qy) in last.items():
+                if q != r:
+                    best = min(best, math.hypot(x - qx, y - qy))
+        return best
+
+    def still(self, r, t0, t1, tol=1e-4):
+        p = self.since(self.pos[r], t0, t1)
+        return len(p) > 5 and max(math.hypot(x - p[0][1], y - p[0][2]) for _, x, y in p) < tol
+
+
+class Convoy:
+    def __init__(self, workdir, sim_params=(), seed=3):
+        self.workdir = workdir
+        self.obs = Observer()
+        self.procs: dict[str, NodeProcess] = {}
+        ref = Circle()
+        rng = random.Random(seed)
+        layout = default_layout(ref, 3, 0.25, None)
+        for j, (x, y, th) in enumerate(layout):
+            th += rng.uniform(-0.6, 0.6)       # a wrong initial heading guess for θ̂
+            extra = [f"mocap_topic:={PRIVATE}"] if j == 1 else []
+            self.start(f"sim{j}", node_cmd("khepera_sim", f"x:={x}", f"y:={y}", f"theta:={th}",
+                                           f"seed:={seed}", *extra, *sim_params, index=j))
+        self.start("leader", node_cmd("leader"))
+        for j in (1, 2):
+            self.start(f"follower{j}", node_cmd("follower", index=j))
+        # every robot node up and waiting for the reference before the path starts
+        assert wait_for(lambda: all(self.obs.status[r] and "no reference" in
+                                    self.obs.status[r][-1][2] for r in ROBOTS), 60), self.dump()
+        self.start("trajectory", node_cmd("trajectory"))
+        self.t_start = time.monotonic()
+
+    def start(self, key, cmd):
+        self.procs[key] = NodeProcess(cmd, self.workdir, key)
+
+    def dump(self) -> str:
+        return "\n".join(f"--- {k}\n{p.output()[-1500:]}" for k, p in self.procs.items())
+
+    def wait_formed(self, timeout=FORM_S):
+        assert wait_for(self.obs.formed, timeout, 0.1), (
+            {r: round(self.obs.max_err(r, time.monotonic() - 2), 4) for r in ROBOTS},
+            self.dump())
+
+    def close(self):
+        for p in self.procs.values():
+            p.stop()
+        self.obs.close()
+
+
+def log_lines(p: NodeProcess, t0: float, t1: float) -> list[str]:
+    """The node's log lines stamped (wall clock) within [t0, t1]."""
+    out = []
+    for ln in p.output().splitlines():
+        m = re.match(r"\[\w+\] \[(\d+\.\d+)\]", ln)
+        if m and t0 <= float(m.group(1)) <= t1:
+            out.append(ln)
+    return out
+
+
+@pytest.fixture
+def convoy(tmp_path):
+    made = []
+
+    def make(**kw):
+        c = Convoy(tmp_path, **kw)
+        made.append(c)
+        return c
+
+    yield make
+    for c in made:
+        c.close()
+
+
+# ------------------------------------------------------------------ scenarios
+
+def test_20_percent_mocap_dropout_still_converges(convoy):
+    c = convoy(sim_params=("dropout:=0.2",))
+    o = c.obs
+    c.wait_formed()
+    t0 = time.monotonic()
+    time.sleep(5.0)
+    for r in ROBOTS:
+        assert c.obs.max_err(r, t0) < 0.02, (r, c.obs.max_err(r, t0))
+        assert c.obs.moving(r, time.monotonic() - 0.5)
+    assert c.obs.min_distance(t0) > SAFETY
+    # the drops really happened (the simulators count them) and no robot faulted
+    for j, r in enumerate(ROBOTS):
+        d = o.diag[f"khepera_sim_{j}: {r}"]
+        assert 0.17 < int(d["dropped"]) / int(d["samples"]) < 0.23, d
+    assert all(p.alive() for p in c.procs.values()), c.dump()
+
+
+def test_blackout_stops_that_robot_and_those_behind_then_all_resume(convoy):
+    c = convoy()
+    o = c.obs
+    c.wait_formed()
+    time.sleep(0.5)
+    t_b, t_b_wall = time.monotonic(), time.time()
+    o.blackout = True
+    assert wait_for(lambda: time.monotonic() > t_b + 0.5, 1.0)
+    o.blackout = False
+    t_back = time.monotonic()
+    time.sleep(0.5)
+    # khepera1 (blacked out) and khepera2 (behind it) stop within 0.1 s of the timeout
+    for r in ROBOTS[1:]:
+        z = o.first_zero(r, t_b)
+        assert z is not None, (r, c.dump())
+        assert POSE_TIMEOUT - 0.015 <= z - t_b <= POSE_TIMEOUT + 0.1, (r, z - t_b)
+        # and stay stopped until the mocap is back
+        assert not o.moving(r, z + 1e-6, t_back), r
+        assert o.still(r, z + 0.05, t_back - 0.02), r
+    # the leader, ahead of the blackout, never stopped
+    assert o.first_zero(ROBOTS[0], t_b) is None
+    assert o.moving(ROBOTS[0], t_b + 0.3, t_back)
+    # all resume, and the convoy forms again
+    for r in ROBOTS[1:]:
+        assert wait_for(lambda r=r: o.moving(r, t_back), 3), (r, c.dump())
+    c.wait_formed(20)
+    assert o.min_distance(c.t_start + 10) > 0.13
+    # one warning for the blackout (log lines carry wall-clock stamps)
+    lines = log_lines(c.procs["follower1"], t_b_wall - 0.05, t_b_wall + 1.5)
+    assert sum("fault: own pose stale" in ln for ln in lines) == 1, lines
+
+
+def test_estop_stops_every_robot_within_one_period_latches_and_releases(convoy):
+    c = convoy()
+    o = c.obs
+    c.wait_formed()
+    t = time.monotonic()
+    o.estop_pub.publish(Bool(data=True))
+    assert wait_for(lambda: all(o.first_zero(r, t) for r in ROBOTS), 2)
+    for r in ROBOTS:
+        assert o.first_zero(r, t) - t <= PERIOD + 0.04, (r, o.first_zero(r, t) - t)
+    time.sleep(1.0)
+    for r in ROBOTS:
+        z = o.first_zero(r, t)
+        assert not o.moving(r, z + 1e-6), r
+        assert o.still(r, z + 0.1, time.monotonic()), r
+        assert "e-stop" in o.status[r][-1][2]
+    t2 = time.monotonic()
+    o.estop_pub.publish(Bool(data=False))
+    for r in ROBOTS:
+        assert wait_for(lambda r=r: o.moving(r, t2), 3), r
+    c.wait_formed(20)
+
+
+def test_leader_killed_followers_stop_within_their_timeout_and_keep_apart(convoy):
+    c = convoy()
+    o = c.obs
+    c.wait_formed()
+    t_k, t_k_wall = time.monotonic(), time.time()
+    c.procs["leader"].proc.kill()
+    c.procs["leader"].wait(5)
+    time.sleep(1.5)
+    # the leader's last delay message (the chain's heartbeat) reached us at t_last
+    t_last = o.delay_rx[ROBOTS[0]][-1]
+    assert t_last <= t_k + 0.01
+    for r in ROBOTS[1:]:
+        z = o.first_zero(r, t_k)
+        assert z is not None, c.dump()
+        assert z - t_last <= DELAY_TIMEOUT + PERIOD + 0.05, (r, z - t_last, z - t_k)
+        assert not o.moving(r, z + 1e-6), r
+    # the leader's robot goes on with its last command until its driver's 0.5 s timeout,
+    # the followers stop: nobody comes closer than the safety distance
+    assert o.min_distance(t_k) > SAFETY, o.min_distance(t_k)
+    assert o.still(ROBOTS[0], t_k + 0.7, time.monotonic())
+    after = log_lines(c.procs["follower1"], t_k_wall, t_k_wall + 1.0)
+    assert any("fault: delay chain stale" in ln for ln in after), after
+    after = log_lines(c.procs["follower2"], t_k_wall, t_k_wall + 1.0)
+    assert any("khepera1 in fault" in ln for ln in after), after
+
+
+def test_a_restarted_follower_rejoins(convoy):
+    c = convoy()
+    o = c.obs
+    c.wait_formed()
+    p = c.procs["follower2"]
+    p.signal(signal.SIGTERM)
+    assert p.wait(10) == 0
+    t = time.monotonic()
+    assert o.first_zero(ROBOTS[2], t - 1.0) is not None
+    time.sleep(1.0)
+    c.start("follower2b", node_cmd("follower", index=2))
+    assert wait_for(lambda: o.moving(ROBOTS[2], t + 1.0), 30), c.dump()
+    c.wait_formed(40)
+    assert o.status[ROBOTS[2]][-1][2] == "running"
