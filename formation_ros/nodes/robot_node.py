@@ -401,9 +401,10 @@ class RobotNode(Node):
         self.err_pub.publish(err)
         self.counts["steps"] += 1
         self._control_error = False
-        if out.held != self._held:
-            self._held = out.held
-            if out.held:
+        held = bool(out.held)       # the core reports it as 0/1 (bool or float)
+        if held != self._held:
+            self._held = held
+            if held:
                 self.get_logger().warning(
                     f"proximity guard: closer than {self.params['safety_distance']} m to a "
                     "robot ahead, holding at zero")
