@@ -1,0 +1,76 @@
+"""The convoy's topics, from docs/interfaces.md: what ``record`` subscribes to.
+
+No rclpy here: the list is data, used by the recorder, the replay and the report.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+DEFAULT_ROBOTS: tuple[str, ...] = ('khepera0', 'khepera1', 'khepera2')
+
+POSE_STAMPED = 'geometry_msgs/msg/PoseStamped'
+POSE_2D = 'geometry_msgs/msg/Pose2D'
+ODOMETRY = 'nav_msgs/msg/Odometry'
+TWIST = 'geometry_msgs/msg/Twist'
+TWIST_STAMPED = 'geometry_msgs/msg/TwistStamped'
+JOINT_STATE = 'sensor_msgs/msg/JointState'
+VECTOR3_STAMPED = 'geometry_msgs/msg/Vector3Stamped'
+DIAGNOSTIC_STATUS = 'diagnostic_msgs/msg/DiagnosticStatus'
+DIAGNOSTIC_ARRAY = 'diagnostic_msgs/msg/DiagnosticArray'
+MULTI_DOF_TRAJECTORY = 'trajectory_msgs/msg/MultiDOFJointTrajectory'
+PATH = 'nav_msgs/msg/Path'
+BOOL = 'std_msgs/msg/Bool'
+CLOCK = 'rosgraph_msgs/msg/Clock'
+
+POSE_TYPES = (POSE_STAMPED, POSE_2D, ODOMETRY)
+COMMAND_TYPES = (TWIST, TWIST_STAMPED)
+
+
+@dataclass(frozen=True)
+class TopicSpec:
+    """One topic of the contract.
+
+    ``qos`` is ``'sensor'`` (best effort, depth 5: mocap), ``'latched'`` (reliable,
+    transient local) or ``'reliable'`` (reliable, volatile).
+    """
+
+    name: str
+    msgtype: str
+    qos: str = 'reliable'
+    depth: int = 10
+
+
+def mocap_topic(robot: str) -> str:
+    """The mocap pose topic of one rigid body (vrpn_mocap's naming)."""
+    return f'/vrpn_mocap/{robot}/pose'
+
+
+def convoy_topics(
+    robots: Sequence[str] = DEFAULT_ROBOTS,
+    *,
+    cmd_vel_stamped: bool = False,
+    include_clock: bool = True,
+) -> list[TopicSpec]:
+    """Every convoy topic of the contract, for ``robots`` (robot 0 is the leader)."""
+    specs: list[TopicSpec] = []
+    for name in robots:
+        specs += [
+            TopicSpec(mocap_topic(name), POSE_STAMPED, 'sensor', 5),
+            TopicSpec(f'/{name}/cmd_vel', TWIST_STAMPED if cmd_vel_stamped else TWIST),
+            TopicSpec(f'/{name}/delay', JOINT_STATE),
+            TopicSpec(f'/{name}/estimated_pose', POSE_STAMPED),
+            TopicSpec(f'/{name}/desired_pose', POSE_STAMPED),
+            TopicSpec(f'/{name}/tracking_error', VECTOR3_STAMPED),
+            TopicSpec(f'/{name}/status', DIAGNOSTIC_STATUS),
+        ]
+    specs += [
+        TopicSpec('/diagnostics', DIAGNOSTIC_ARRAY),
+        TopicSpec('/formation/reference', MULTI_DOF_TRAJECTORY, 'reliable', 50),
+        TopicSpec('/formation/desired_path', PATH, 'latched', 1),
+        TopicSpec('/formation/estop', BOOL, 'latched', 1),
+    ]
+    if include_clock:
+        specs.append(TopicSpec('/clock', CLOCK, 'sensor', 10))
+    return specs
