@@ -422,6 +422,8 @@ def _open_file(p: Path) -> Bag:
     if p.stat().st_size == 0:
         raise BagError(f'{p} is empty')
     head = _magic(p)
+    if len(head) < len(MCAP_MAGIC) and MCAP_MAGIC.startswith(head):
+        raise BagError(f'{p} is truncated: {len(head)} bytes, less than the MCAP magic')
     if head.startswith(MCAP_MAGIC) or p.suffix == '.mcap':
         if not head.startswith(MCAP_MAGIC):
             raise BagError(f'{p} is not an MCAP file (bad magic at byte 0)')
