@@ -1,0 +1,173 @@
+"""``record``: write every convoy topic of the contract to a kill-safe rosbag2 MCAP bag.
+
+    record --output runs/circle1 --robots khepera0,khepera1,khepera2
+    record --ros-args -p output:=runs/circle1 -p robots:="[khepera0, khepera1]"
+
+Messages are taken raw (``raw=True``: the CDR bytes the middleware delivered) and written
+with their receive time on the node's clock (sim time under ``use_sim_time``), so the bag
+holds exactly what was on the wire. :class:`Recorder` is what the ``convoy`` runner embeds
+in its own process; ``main`` is the stand-alone executable.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import sys
+from typing import Any, Sequence
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+    qos_profile_sensor_data,
+)
+
+from .errors import BagError
+from .topics import DEFAULT_ROBOTS, TopicSpec, convoy_topics
+from .writer import DEFAULT_FLUSH_PERIOD_S, BagWriter
+
+
+def _msg_class(msgtype: str) -> Any:
+    """``geometry_msgs/msg/PoseStamped`` -> the rclpy message class."""
+    import importlib
+
+    pkg, _, name = msgtype.split('/')
+    return getattr(importlib.import_module(f'{pkg}.msg'), name)
+
+
+RECORD_DEPTH = 100
+
+
+def subscription_qos(spec: TopicSpec) -> QoSProfile:
+    """What the recorder subscribes with.
+
+    Mocap as sensor data (best effort, volatile: matches any publisher), the rest reliable,
+    latched topics transient local. The depth is ``RECORD_DEPTH`` for all: a recorder must
+    not drop samples just because its executor fell a few callbacks behind (depth 5, the
+    robot nodes' sensor depth, lost samples in tests on a loaded 2-core machine).
+    """
+    if spec.qos == 'sensor':
+        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=RECORD_DEPTH,
+                          reliability=qos_profile_sensor_data.reliability,
+                          durability=qos_profile_sensor_data.durability)
+    durability = DurabilityPolicy.TRANSIENT_LOCAL if spec.qos == 'latched' else DurabilityPolicy.VOLATILE
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=RECORD_DEPTH,
+                      reliability=ReliabilityPolicy.RELIABLE, durability=durability)
+
+
+def offered_qos(spec: TopicSpec) -> list[Any]:
+    """The publishers' QoS of the contract, stored in the bag so ``ros2 bag play`` re-offers it."""
+    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+
+    zero = QosTime(0, 0)
+    return [Qos(QosHistory.KEEP_LAST, spec.depth, QosReliability.RELIABLE,
+                QosDurability.TRANSIENT_LOCAL if spec.qos == 'latched' else QosDurability.VOLATILE,
+                zero, zero, QosLiveliness.AUTOMATIC, zero, False)]
+
+
+class Recorder:
+    """Subscribes to the convoy's topics on ``node`` and writes them to ``writer``.
+
+    The caller owns ``node`` and ``writer``: spin the node, and ``writer.close()`` at the
+    end (``close()`` here destroys the subscriptions and closes the writer too).
+    """
+
+    def __init__(self, node: Node, writer: BagWriter, robots: Sequence[str] = DEFAULT_ROBOTS, *,
+                 cmd_vel_stamped: bool = False, include_clock: bool = True,
+                 extra_topics: Sequence[TopicSpec] = ()) -> None:
+        self.node = node
+        self.writer = writer
+        self.robots = list(robots)
+        self.specs = convoy_topics(self.robots, cmd_vel_stamped=cmd_vel_stamped,
+                                   include_clock=include_clock) + list(extra_topics)
+        self.received: dict[str, int] = {}
+        self._subs = []
+        for spec in self.specs:
+            writer.add_topic(spec.name, spec.msgtype, qos=offered_qos(spec))
+            self.received[spec.name] = 0
+            self._subs.append(node.create_subscription(
+                _msg_class(spec.msgtype), spec.name, self._callback(spec.name),
+                subscription_qos(spec), raw=True))
+        # the flush period also applies when no message arrives to trigger it
+        self._timer = node.create_timer(max(writer.flush_period / 2.0, 0.01), writer.flush_if_due)
+
+    def _callback(self, topic: str) -> Any:
+        writer, clock, received = self.writer, self.node.get_clock(), self.received
+
+        def on_message(raw: bytes) -> None:
+            writer.write(topic, clock.now().nanoseconds, raw)
+            received[topic] += 1
+        return on_message
+
+    def close(self) -> None:
+        """Stop recording and close the bag (summary, footer, final metadata.yaml)."""
+        for sub in self._subs:
+            self.node.destroy_subscription(sub)
+        self._subs = []
+        if self._timer is not None:
+            self.node.destroy_timer(self._timer)
+            self._timer = None
+        self.writer.close()
+
+
+def _parse(argv: Sequence[str]) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(prog='record', description='Record the convoy topics to a rosbag2 MCAP bag.')
+    parser.add_argument('--output', '-o', default='', help='bag folder to create (default run_<date>_<time>)')
+    parser.add_argument('--robots', default=','.join(DEFAULT_ROBOTS),
+                        help='comma-separated rigid-body names, leader first (default %(default)s)')
+    parser.add_argument('--cmd-vel-stamped', action='store_true', help='commands are TwistStamped')
+    parser.add_argument('--no-clock', action='store_true', help='do not record /clock')
+    parser.add_argument('--flush-period', type=float, default=DEFAULT_FLUSH_PERIOD_S,
+                        help='seconds between flushes to disk (what a kill can lose), default %(default)s')
+    return parser.parse_args(list(argv))
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """Console entry: flags before ``--ros-args``, or ROS parameters after it."""
+    from rclpy.utilities import remove_ros_args
+
+    argv = list(sys.argv[1:] if args is None else args)
+    opts = _parse(remove_ros_args(['record', *argv])[1:])
+    rclpy.init(args=['record', *argv])
+    node = None
+    recorder = None
+    try:
+        node = Node('record')
+        output = node.declare_parameter('output', opts.output).value
+        robots = list(node.declare_parameter('robots', [r for r in opts.robots.split(',') if r]).value)
+        stamped = bool(node.declare_parameter('cmd_vel_stamped', opts.cmd_vel_stamped).value)
+        clock = bool(node.declare_parameter('include_clock', not opts.no_clock).value)
+        period = float(node.declare_parameter('flush_period', opts.flush_period).value)
+        if not output:
+            output = _dt.datetime.now().strftime('run_%Y%m%d_%H%M%S')
+        writer = BagWriter(output, flush_period=period,
+                           custom_data={'formation_ros.robots': ','.join(robots)})
+        recorder = Recorder(node, writer, robots, cmd_vel_stamped=stamped, include_clock=clock)
+        node.get_logger().info(f'recording {len(recorder.specs)} topics to {writer.path}')
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except BagError as err:
+        print(f'record: {err}', file=sys.stderr)
+        return 1
+    except Exception as err:  # one line, never a traceback; the bag is still closed below
+        print(f'record: unexpected {type(err).__name__}: {" ".join(str(err).split())}', file=sys.stderr)
+        return 1
+    finally:
+        if recorder is not None:
+            recorder.close()
+            total = sum(recorder.received.values())
+            print(f'record: wrote {total} messages to {recorder.writer.path}', file=sys.stderr)
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
