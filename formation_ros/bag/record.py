@@ -27,6 +27,7 @@ from rclpy.qos import (
     qos_profile_sensor_data,
 )
 
+from .cli import split_ros_args
 from .errors import BagError
 from .topics import DEFAULT_ROBOTS, TopicSpec, convoy_topics
 from .writer import DEFAULT_FLUSH_PERIOD_S, BagWriter
@@ -129,11 +130,10 @@ def _parse(argv: Sequence[str]) -> argparse.Namespace:
 
 def main(args: Sequence[str] | None = None) -> int:
     """Console entry: flags before ``--ros-args``, or ROS parameters after it."""
-    from rclpy.utilities import remove_ros_args
-
     argv = list(sys.argv[1:] if args is None else args)
-    opts = _parse(remove_ros_args(['record', *argv])[1:])
-    rclpy.init(args=['record', *argv])
+    ours, ros_args = split_ros_args(argv)
+    opts = _parse(ours)
+    rclpy.init(args=['record', *ros_args])
     node = None
     recorder = None
     try:
