@@ -18,7 +18,8 @@ class TrackingController:
       follower, ``ẋ_r`` the reference velocity at ``t − τ_j``;
     - (17): ``Θ_d = u/‖u‖``, ``ν = ‖u‖`` (``Θ_d`` is held when ``‖u‖`` vanishes);
     - ``Θ̇_d`` by the dirty derivative ``λ s/(s + λ)`` (the paper's low-pass filter), exactly
-      discretised with zero-order hold of ``Θ_d``;
+      discretised with ``Θ_d`` linear over the step (a zero-order hold would overstate
+      ``ω_d`` by ``λΔt/2``, 10 % at the paper's 20 ms and λ = 10);
     - (23): ``ω_d = Θ_dᵀ Sᵀ Θ̇_d``; (22b)/(24b): ``ω = ω_d + k_o Θ_dᵀ S Θ̂``.
 
     The sign of ``K_β β`` in (22a) is the one that makes (26) hold; with the other sign the
@@ -82,10 +83,6 @@ class TrackingController:
             d = self._decay_b
             self.bx = -g * ex + (self.bx + g * ex) * d
             self.by = -g * ey + (self.by + g * ey) * d
-            # dirty-derivative state follows the previous Θ_d over the step
-            dl = self._decay_l
-            self.wx = self.tdx + (self.wx - self.tdx) * dl
-            self.wy = self.tdy + (self.wy - self.tdy) * dl
         # (22a) / (24a)
         ux = scale * rvx - kb * self.bx
         uy = scale * rvy - kb * self.by
@@ -96,8 +93,16 @@ class TrackingController:
         else:
             nu = 0.0
             tdx, tdy = self.tdx, self.tdy
-        self.tdx, self.tdy = tdx, tdy
         lam = self.lam
+        if dt > 0.0:
+            # dirty derivative ẇ = λ(Θ_d − w), y = λ(Θ_d − w), exact for Θ_d linear over the
+            # step (first-order hold): z = w − Θ_d + r/λ obeys ż = −λz, r = ΔΘ_d/Δt.
+            rx_ = (tdx - self.tdx) / (lam * dt)
+            ry_ = (tdy - self.tdy) / (lam * dt)
+            dl = self._decay_l
+            self.wx = tdx - rx_ + (self.wx - self.tdx + rx_) * dl
+            self.wy = tdy - ry_ + (self.wy - self.tdy + ry_) * dl
+        self.tdx, self.tdy = tdx, tdy
         dtdx = lam * (tdx - self.wx)
         dtdy = lam * (tdy - self.wy)
         omega_d = tdx * dtdy - tdy * dtdx                       # (23): Θ_dᵀ Sᵀ Θ̇_d

@@ -1,0 +1,68 @@
+"""Metrics (the paper's RMS tables) and the formation_sim command."""
+import math
+
+import numpy as np
+import pytest
+
+from formation_ros.core import cli
+from formation_ros.core.metrics import RobotSeries, converge_time, format_table, rms, score, spacing
+
+
+def _series(name, t, x, y, theta, rx, ry, thd, thh):
+    z = np.zeros_like(t)
+    return RobotSeries(name, t, x, y, theta, rx, ry, thd, thh, z, z, z)
+
+
+def test_rms_table_from_known_series():
+    t = np.linspace(0, 10, 1001)
+    one = np.ones_like(t)
+    a = _series("leader", t, 0 * t, 0 * t, 0.1 * one, 0.03 * one, 0.04 * one, 0.3 * one, -0.1 * one)
+    b = _series("follower 1", t, 0 * t + 1.0, 0 * t, 3.1 * one, 1 + 0 * t, 0 * t, -3.1 * one, 3.1 * one)
+    m = score([a, b])
+    assert m.robots[0].rms_distance == pytest.approx(0.05)
+    assert m.robots[0].rms_orientation == pytest.approx(0.2)
+    assert m.robots[0].rms_observation == pytest.approx(0.2)
+    # angles are wrapped: −3.1 − 3.1 is 0.083 rad, not 6.2
+    assert m.robots[1].rms_orientation == pytest.approx(2 * math.pi - 6.2)
+    assert m.min_spacing == pytest.approx(1.0)
+    assert "leader" in format_table(m, "circle") and "0.0330" in format_table(m, "circle")
+
+
+def test_converge_time_and_spacing():
+    t = np.arange(10.0)
+    e = np.array([5, 4, 3, 0.5, 2, 0.5, 0.4, 0.3, 0.2, 0.1])
+    assert converge_time(t, e, 1.0) == 5.0
+    assert converge_time(t, e + 10, 1.0) == math.inf
+    assert rms(np.array([np.nan, 3.0, 4.0])) == pytest.approx(math.sqrt(12.5))
+    z = np.zeros(3)
+    a = _series("a", np.array([0.0, 1, 2]), np.array([0.0, 0, 0]), z, z, z, z, z, z)
+    b = _series("b", np.array([0.0, 2]), np.array([1.0, 3.0]), np.zeros(2), *(np.zeros(2),) * 5)
+    tt, d = spacing([a, b])
+    assert list(d) == pytest.approx([1.0, 2.0, 3.0])
+
+
+def test_cli_single_run_and_csv(tmp_path, capsys):
+    out = tmp_path / "run.csv"
+    assert cli.main(["--followers", "2", "--duration", "20", "--noise", "0.0005", "--csv", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "follower 2" in text and "paper dist" in text and "real time" in text
+    rows = out.read_text().splitlines()
+    assert rows[0].startswith("robot,t,x,y") and len(rows) > 3 * 900
+
+
+def test_cli_paper_reproduction_prints_both_tables(capsys):
+    assert cli.main(["--paper", "--duration", "30"]) == 0
+    text = capsys.readouterr().out
+    assert "circle, a = 3" in text and "lemniscate, a = 5" in text
+    assert "0.2115" in text and "0.2060" in text        # the paper's own figures beside ours
+    assert "Why the figures differ" in text
+
+
+def test_cli_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
+    assert cli.main(["--trajectory", "square"]) == 2
+    assert "unknown trajectory" in capsys.readouterr().err
+    empty = tmp_path / "w.yaml"
+    empty.write_text("")
+    assert cli.main(["--trajectory", "waypoints", "--waypoints-file", str(empty), "--speed", "0.1"]) == 2
+    assert "no waypoints" in capsys.readouterr().err
+    assert cli.main(["--duration", "-1"]) == 2

@@ -1,0 +1,144 @@
+"""Closed loop offline: the whole convoy, no DDS."""
+import math
+
+import numpy as np
+import pytest
+
+from formation_ros.core.agent import Gains, RobotAgent
+from formation_ros.core.errors import FormationError
+from formation_ros.core.metrics import score
+from formation_ros.core.reference import Circle, ReferenceHistory
+from formation_ros.core.sim import SimConfig, simulate
+
+
+def _pair_min(r, i, j, t_from):
+    a, b = r.robots[i], r.robots[j]
+    t = a.t[a.t >= t_from]
+    return float(np.min(np.hypot(np.interp(t, a.t, a.x) - np.interp(t, b.t, b.x),
+                                 np.interp(t, a.t, a.y) - np.interp(t, b.t, b.y))))
+
+
+# The lemniscate crosses itself: two robots whose delays differ by half its period (22.5 s)
+# reach the crossing together, whatever the controller does. With the paper's a = 5 the
+# fifth follower settles ~23.8 s behind the leader and meets it there at every crossing.
+# a = 7 keeps every settled pair away from 22.5 s, and the guard watching every robot ahead
+# (guard_ahead = 5) holds whoever would meet another at the crossing while the delays settle.
+CASES = [("circle", 2, 3.0, 60.0, 3), ("lemniscate", 2, 5.0, 60.0, 3),
+         ("circle", 5, 3.0, 60.0, 3), ("lemniscate", 5, 7.0, 90.0, 5)]
+
+
+@pytest.mark.parametrize("trajectory,followers,a,duration,ahead", CASES)
+def test_convoy_converges_from_postures_off_the_path(trajectory, followers, a, duration, ahead):
+    r = simulate(SimConfig(trajectory=trajectory, followers=followers, duration=duration,
+                           gains=Gains(delay_a=a), seed=1, guard_ahead=ahead))
+    m = score(r.robots, threshold=0.01)
+    assert all(math.isfinite(x.converge_time) for x in m.robots), [x.converge_time for x in m.robots]
+    for rs in r.robots:
+        tail = rs.distance_error[rs.t >= duration - 20.0]
+        # steady state: RMS below 1 mm; on the lemniscate's tight ends the 20 ms sample-and-
+        # hold of the command lets single peaks reach about 1.5 mm
+        assert np.sqrt(np.mean(tail ** 2)) < 1e-3, rs.name
+        assert np.max(tail) < 2e-3, rs.name
+        assert np.all(rs.nu >= 0.0)
+    assert m.min_spacing_formed >= 0.13                              # Khepera III body
+    # the start really was off the path: every robot began with its error above 1 cm
+    assert all(rs.distance_error[0] > 0.01 for rs in r.robots[1:])
+
+
+def test_three_followers_paper_delay_form_stacks_two_followers_the_chain_keeps_them_apart():
+    """The design decision behind delay_form='chain' (see equations.md).
+
+    Proximity guard off, to show the delay law itself: with τ_j = s_j + s_{j−1} followers
+    2 and 3 converge onto the same point; with τ_j = τ_{j−1} + s_j they stay one spacing
+    apart. (With the guard on, the paper's form leaves follower 3 held behind follower 2.)
+    """
+    chain = simulate(SimConfig(followers=3, delay_form="chain", safety_distance=0.0, duration=90))
+    paper = simulate(SimConfig(followers=3, delay_form="paper", safety_distance=0.0, duration=90))
+    assert _pair_min(paper, 2, 3, 60.0) < 0.03
+    assert _pair_min(chain, 2, 3, 60.0) > 0.15
+    taus = [float(rs.tau[-1]) for rs in chain.robots]
+    assert np.all(np.diff(taus) > 2.5)
+    guarded = simulate(SimConfig(followers=3, delay_form="paper", duration=90))
+    assert score(guarded.robots).robots[3].final_distance > 0.05
+
+
+def test_two_followers_both_forms_agree():
+    a = simulate(SimConfig(followers=2, delay_form="chain", duration=20))
+    b = simulate(SimConfig(followers=2, delay_form="paper", duration=20))
+    for ra, rb in zip(a.robots, b.robots):
+        np.testing.assert_allclose(ra.x, rb.x)
+
+
+def test_noise_latency_dropout_still_converge_and_are_seeded():
+    cfg = SimConfig(followers=2, mocap_noise=0.0005, latency=0.03, mocap_rate=100.0,
+                    mocap_dropout=0.2, seed=4)
+    r1, r2 = simulate(cfg), simulate(cfg)
+    np.testing.assert_array_equal(r1.robots[2].x, r2.robots[2].x)
+    assert r1.samples_dropped > 0
+    for rs in r1.robots:
+        assert np.max(rs.distance_error[rs.t > 45]) < 0.02
+    other = simulate(SimConfig(followers=2, mocap_noise=0.0005, seed=5))
+    assert not np.array_equal(other.robots[0].x, r1.robots[0].x)
+
+
+def test_given_initial_postures_are_used():
+    init = [(0.3, 0.0, 1.57), (0.3, -0.3, 1.57)]
+    r = simulate(SimConfig(followers=1, initial=init, duration=1.0))
+    assert r.robots[1].x[0] == pytest.approx(0.3) and r.robots[1].y[0] == pytest.approx(-0.3)
+    with pytest.raises(FormationError, match="initial"):
+        simulate(SimConfig(followers=2, initial=init))
+
+
+@pytest.mark.parametrize("kw,name", [(dict(followers=-1), "followers"), (dict(duration=0), "duration"),
+                                     (dict(mocap_rate=0), "mocap_rate"), (dict(latency=-0.1), "latency"),
+                                     (dict(mocap_dropout=1.0), "mocap_dropout"),
+                                     (dict(mocap_noise=float("nan")), "mocap_noise")])
+def test_bad_sim_config(kw, name):
+    with pytest.raises(FormationError, match=name):
+        simulate(SimConfig(**kw))
+
+
+def test_agent_refuses_bad_input_and_keeps_its_state():
+    ag = RobotAgent(1)
+    with pytest.raises(LookupError):
+        ag.step(0.0, Circle())
+    ag.on_position(0.0, 0.3, -0.2)
+    hist = ReferenceHistory()
+    hist.add(0.0, *Circle().sample(0.0))
+    with pytest.raises(LookupError, match="predecessor"):
+        ag.step(0.0, hist)
+    out = ag.step(0.0, hist, (0.3, 0.0), RobotAgent(0).delay)
+    with pytest.raises(ValueError, match="x"):
+        ag.on_position(0.02, float("nan"), 0.0)
+    with pytest.raises(ValueError, match="rho"):
+        ag.step(0.02, hist, (float("nan"), 0.0), out.delay)
+    assert ag.delay == out.delay and ag.steps == 1
+    with pytest.raises(FormationError, match="k_o"):
+        Gains(k_o=-1.0)
+    with pytest.raises(FormationError, match="index"):
+        RobotAgent(-1)
+    with pytest.raises(FormationError, match="delay_form"):
+        RobotAgent(1, delay_form="sum")
+    with pytest.raises(FormationError, match="unknown gain"):
+        Gains.from_mapping({"k_q": 1.0})
+
+
+def test_pause_restarts_without_windup():
+    """After a fault holds the robot, β restarts at zero and s does not integrate the gap."""
+    hist = ReferenceHistory()
+    ref = Circle()
+    for k in range(3000):
+        hist.add(k * 0.02, *ref.sample(k * 0.02))
+    ag = RobotAgent(1)
+    lead = RobotAgent(0).delay
+    ag.on_position(0.0, 0.3, -0.2)
+    ag.step(0.0, hist, (0.3, 0.0), lead)
+    ag.on_position(0.02, 0.3, -0.2)
+    ag.step(0.02, hist, (0.3, 0.0), lead)
+    s_before = ag.delay_dyn.s
+    ag.pause()
+    assert ag.controller.bx == 0.0 and not ag.has_position
+    ag.on_position(30.0, 0.3, -0.2)
+    out = ag.step(30.0, hist, (0.3, 0.0), lead)
+    assert out.delay.s == pytest.approx(s_before)
+    assert math.isfinite(out.nu) and out.nu < 0.5
