@@ -220,3 +220,12 @@ def test_attitude_observer_refuses_bad_input_without_changing_state():
     assert (obs.c, obs.s, obs.t) == before
     with pytest.raises(FormationError, match="k_a"):
         AttitudeObserver(k_a=-3)
+
+
+def test_attitude_observer_at_rest_never_flips_on_signed_zeros():
+    """Regression: a robot held still with a tiny backward velocity estimate (below
+    min_speed) once produced atan2(0.0, -0.0) = π and turned θ̂ by half a turn."""
+    obs = AttitudeObserver(min_speed=0.005, heading=1.7633574964016845)
+    obs.update(0.88, 0.0, 0.0, 0.0)
+    obs.update(0.9, 0.0, 4.5972662717004564e-05, -2.0786565474922164e-05)
+    assert obs.heading == pytest.approx(1.7633574964016845, abs=1e-12)

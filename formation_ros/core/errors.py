@@ -42,3 +42,10 @@ def non_negative(name: str, value: float) -> float:
     if not math.isfinite(v) or v < 0.0:
         raise ParameterError(f"{name} must be a finite number >= 0, got {value!r}")
     return v
+
+
+def all_finite(xp, **values) -> None:
+    """Array form of :func:`finite`: raise naming the first argument with a NaN or Inf."""
+    for name, v in values.items():
+        if not xp.all(xp.isfinite(v)):
+            raise NonFiniteError(f"{name} must be finite, got {v!r}")

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 
-from .errors import TimeStepError, finite, positive
+from .errors import all_finite, finite, positive
 from .so2 import rotate
 
 
@@ -50,13 +50,14 @@ class VelocityObserver:
 
     A zero or negative step is skipped and counted in :attr:`skipped`. A step longer than
     ``max_gap`` is not integrated across: the observer restarts at the new sample and counts
-    it in :attr:`restarts`.
+    it in :attr:`restarts`. With ``xp=numpy`` positions may be arrays (many runs sampled
+    at the same instants); the update has no state-dependent branch.
     """
 
     __slots__ = ("kappa", "zeta", "max_gap", "initialized", "t", "x", "y", "ex", "ey",
-                 "mux", "muy", "skipped", "restarts", "_dt", "_phi")
+                 "mux", "muy", "skipped", "restarts", "_dt", "_phi", "xp")
 
-    def __init__(self, kappa: float = 20.0, zeta: float = 5.0, max_gap: float = 2.0):
+    def __init__(self, kappa: float = 20.0, zeta: float = 5.0, max_gap: float = 2.0, xp=math):
         self.kappa = positive("kappa", kappa)
         self.zeta = positive("zeta", zeta)
         self.max_gap = positive("max_gap", max_gap)
@@ -64,6 +65,7 @@ class VelocityObserver:
         self.restarts = 0
         self._dt = -1.0
         self._phi = (1.0, 0.0, 0.0, 1.0)
+        self.xp = xp
         self.reset()
 
     def reset(self) -> None:
@@ -80,8 +82,11 @@ class VelocityObserver:
         Raises :class:`~formation_ros.core.errors.NonFiniteError` for a NaN/Inf input,
         leaving the state untouched.
         """
-        if not (math.isfinite(t) and math.isfinite(x) and math.isfinite(y)):
-            finite("t", t), finite("x", x), finite("y", y)
+        if self.xp is math:
+            if not (math.isfinite(t) and math.isfinite(x) and math.isfinite(y)):
+                finite("t", t), finite("x", x), finite("y", y)
+        else:
+            all_finite(self.xp, t=t, x=x, y=y)
         if not self.initialized:
             self._start(t, x, y)
             return True
@@ -137,53 +142,65 @@ class AttitudeObserver:
     """Attitude observer on SO(2) (8): ``R̂̇ = ω̂ S R̂``, ``ω̂ = ω + k_a vᵀ S Θ̂``.
 
     ``R̂`` is kept as the rotation ``Θ̂ = (cos θ̂, sin θ̂)`` and only ever multiplied by
-    rotations, so it stays on the group. Each update over ``[t_prev, t]`` rotates by the
-    angular rate ``ω`` applied in that interval, then applies the exact solution of the
-    correction term ``θ̂̇ = k_a sin(θ_v − θ̂)`` for the interval with ``v`` frozen:
-    ``tan(e'/2) = tan(e/2) exp(−k_a Δt)``, ``e = θ_v − θ̂``. This is what keeps the Lyapunov
-    function (10) non-increasing (14) at any step, where a forward-Euler rule would overshoot
-    once ``k_a Δt > 2``.
+    rotations (then projected back onto the group), so it stays a rotation. Each update over
+    ``[t_prev, t]`` rotates by the angular rate ``ω`` applied in that interval, then applies
+    the exact solution of the correction term ``θ̂̇ = k_a sin(θ_v − θ̂)`` for the interval with
+    ``v`` frozen: ``tan(e'/2) = tan(e/2) exp(−k_a Δt)``, ``e = θ_v − θ̂``. This keeps the
+    Lyapunov function (10) non-increasing (14) at any step, where a forward-Euler rule
+    overshoots once ``k_a Δt > 2``.
 
     Below ``min_speed`` the velocity direction is meaningless and the observer propagates
     with ``ω`` alone. With ``direction < 0`` (moving backwards) the velocity is flipped.
+    At exactly ``e = π`` (an unstable equilibrium of the continuous flow) the update turns
+    ``θ̂`` onto ``θ_v``.
+
+    ``xp`` is ``math`` (one robot) or ``numpy`` (many runs at once, all state as arrays):
+    the update is written without state-dependent branches so the same lines serve both.
     """
 
-    __slots__ = ("k_a", "min_speed", "c", "s", "t", "initialized", "skipped", "omega_hat")
+    __slots__ = ("k_a", "min_speed", "c", "s", "t", "initialized", "skipped", "omega_hat", "xp")
 
-    def __init__(self, k_a: float = 3.0, min_speed: float = 0.005, heading: float = 0.0):
+    def __init__(self, k_a: float = 3.0, min_speed: float = 0.005, heading: float = 0.0,
+                 xp=math):
         self.k_a = positive("k_a", k_a)
         self.min_speed = positive("min_speed", min_speed)
         self.skipped = 0
+        self.xp = xp
         self.reset(heading)
 
-    def reset(self, heading: float | None = None, t: float | None = None) -> None:
+    def reset(self, heading=None, t: float | None = None) -> None:
         """Set ``θ̂`` (kept if None) and forget the time of the last update."""
         if heading is not None:
-            h = finite("heading", heading)
-            self.c, self.s = math.cos(h), math.sin(h)
+            if self.xp is math:
+                heading = finite("heading", heading)
+            self.c, self.s = self.xp.cos(heading), self.xp.sin(heading)
         self.initialized = t is not None
         self.t = 0.0 if t is None else finite("t", t)
         self.omega_hat = 0.0
 
     @property
-    def heading(self) -> float:
+    def heading(self):
         """``θ̂`` in (−π, π]."""
-        return math.atan2(self.s, self.c)
+        return self.xp.atan2(self.s, self.c)
 
     @property
-    def matrix(self) -> tuple[tuple[float, float], tuple[float, float]]:
+    def matrix(self):
         """``R̂ = [Θ̂, SΘ̂]``."""
         return ((self.c, -self.s), (self.s, self.c))
 
-    def update(self, t: float, omega: float, vx: float, vy: float, direction: float = 1.0) -> bool:
+    def update(self, t: float, omega, vx, vy, direction=1.0) -> bool:
         """Advance to time ``t`` with rate ``omega`` over the interval and velocity ``(vx, vy)``.
 
         Returns False (and counts it) for a zero or negative step. The first call only
         stores the time.
         """
-        if not (math.isfinite(t) and math.isfinite(omega) and math.isfinite(vx)
-                and math.isfinite(vy)):
-            finite("t", t), finite("omega", omega), finite("vx", vx), finite("vy", vy)
+        xp = self.xp
+        if xp is math:
+            if not (math.isfinite(t) and math.isfinite(omega) and math.isfinite(vx)
+                    and math.isfinite(vy)):
+                finite("t", t), finite("omega", omega), finite("vx", vx), finite("vy", vy)
+        else:
+            all_finite(xp, t=t, omega=omega, vx=vx, vy=vy)
         if not self.initialized:
             self.initialized = True
             self.t = t
@@ -194,24 +211,17 @@ class AttitudeObserver:
             return False
         self.t = t
         c, s = self.c, self.s
-        # The rotation by ω Δt comes first: v is measured at the end of the interval.
+        speed = xp.sqrt(vx * vx + vy * vy)
+        moving = 1.0 * (speed > self.min_speed)
+        inv = direction * moving / (speed + (1.0 - moving))
+        # v is measured at the end of the interval: compare it with Θ̂ rotated by ω Δt
         wdt = omega * dt
-        cw, sw = math.cos(wdt), math.sin(wdt)
-        c, s = cw * c - sw * s, sw * c + cw * s
-        speed = math.sqrt(vx * vx + vy * vy)
-        delta = 0.0
-        if speed > self.min_speed:
-            if direction < 0.0:
-                vx, vy = -vx, -vy
-            sin_e = (vy * c - vx * s) / speed      # vᵀ S Θ̂ = sin(θ_v − θ̂)
-            cos_e = (vx * c + vy * s) / speed
-            if 1.0 + cos_e > 1e-15:
-                e_new = 2.0 * math.atan2(sin_e * math.exp(-self.k_a * dt), 1.0 + cos_e)
-                delta = math.atan2(sin_e, cos_e) - e_new
+        cw, sw = xp.cos(wdt), xp.sin(wdt)
+        c1, s1 = cw * c - sw * s, sw * c + cw * s
+        sin_e = (vy * c1 - vx * s1) * inv       # vᵀ S Θ̂ = sin(θ_v − θ̂)
+        cos_e = (vx * c1 + vy * s1) * inv + (1.0 - moving)   # not moving: e = 0, never ±π
+        e_new = 2.0 * xp.atan2(sin_e * math.exp(-self.k_a * dt), 1.0 + cos_e)
+        delta = xp.atan2(sin_e, cos_e) - e_new
         self.omega_hat = omega + delta / dt
-        if delta != 0.0:
-            self.c, self.s = rotate(c, s, delta)
-        else:
-            n = math.sqrt(c * c + s * s)
-            self.c, self.s = c / n, s / n
+        self.c, self.s = rotate(c, s, wdt + delta, xp)
         return True

@@ -14,15 +14,16 @@ def wrap(angle: float) -> float:
     return a - math.pi
 
 
-def rotate(c: float, s: float, angle: float) -> tuple[float, float]:
+def rotate(c, s, angle, xp=math):
     """Compose ``Rot(angle)`` with the rotation (c, s), then project back onto SO(2).
 
     The projection (divide by the norm) removes rounding drift, so after any number of
     updates ``R = [[c, -s], [s, c]]`` is orthonormal with det +1 to machine precision.
+    ``xp``: ``math`` for floats, ``numpy`` for arrays.
     """
-    ca = math.cos(angle)
-    sa = math.sin(angle)
+    ca = xp.cos(angle)
+    sa = xp.sin(angle)
     c2 = ca * c - sa * s
     s2 = sa * c + ca * s
-    n = math.sqrt(c2 * c2 + s2 * s2)
+    n = xp.sqrt(c2 * c2 + s2 * s2)
     return c2 / n, s2 / n
