@@ -1,0 +1,72 @@
+"""Start a convoy: the reference trajectory, the leader, one follower per further robot
+and, with sim:=true (the default), one simulated Khepera per robot.
+
+    ros2 launch formation_ros convoy.launch.py                      # simulated convoy
+    ros2 launch formation_ros convoy.launch.py sim:=false           # real robots + mocap
+    ros2 launch formation_ros convoy.launch.py params_file:=my.yaml trajectory:=lemniscate
+
+The robots come from the `robots` parameter of the params file (robots[0] leads).
+Every node gets the params file, then its own overrides (index, use_sim_time).
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import yaml
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+
+from formation_ros.paths import config_file
+
+PACKAGE = 'formation_ros'
+
+
+def robots_in(params_file: str) -> list[str]:
+    """The `robots` list of a ROS 2 params file (any node section, `/**` first)."""
+    with open(params_file, encoding='utf-8') as f:
+        sections: dict[str, Any] = yaml.safe_load(f) or {}
+    ordered = sorted(sections.items(), key=lambda item: item[0] != '/**')
+    for _, section in ordered:
+        robots = ((section or {}).get('ros__parameters') or {}).get('robots')
+        if robots:
+            return [str(name) for name in robots]
+    raise ValueError(f'{params_file}: no ros__parameters.robots list')
+
+
+def _is_true(text: str) -> bool:
+    return text.strip().lower() in ('true', '1', 'yes', 'on')
+
+
+def _nodes(context: Any) -> list[Node]:
+    params_file = LaunchConfiguration('params_file').perform(context)
+    trajectory = LaunchConfiguration('trajectory').perform(context)
+    sim = _is_true(LaunchConfiguration('sim').perform(context))
+    common = {'use_sim_time': _is_true(LaunchConfiguration('use_sim_time').perform(context))}
+    robots = robots_in(params_file)
+
+    def node(executable: str, name: str, **overrides: Any) -> Node:
+        return Node(package=PACKAGE, executable=executable, name=name, output='screen',
+                    parameters=[params_file, {**common, **overrides}])
+
+    reference = {'trajectory': trajectory} if trajectory else {}
+    nodes = [node('trajectory', 'trajectory', **reference), node('leader', 'leader', index=0)]
+    nodes += [node('follower', f'follower_{j}', index=j) for j in range(1, len(robots))]
+    if sim:
+        nodes += [node('khepera_sim', f'khepera_sim_{j}', index=j) for j in range(len(robots))]
+    return nodes
+
+
+def generate_launch_description() -> LaunchDescription:
+    return LaunchDescription([
+        DeclareLaunchArgument('sim', default_value='true', choices=['true', 'false'],
+                              description='start a simulated Khepera per robot'),
+        DeclareLaunchArgument('params_file', default_value=str(config_file('convoy.yaml')),
+                              description='ROS 2 params file given to every node'),
+        DeclareLaunchArgument('trajectory', default_value='',
+                              description="circle | lemniscate | waypoints; '' = the params file's"),
+        DeclareLaunchArgument('use_sim_time', default_value='false', choices=['true', 'false'],
+                              description='run every node on /clock'),
+        OpaqueFunction(function=_nodes),
+    ])

@@ -1,0 +1,159 @@
+"""launch/convoy.launch.py against stand-ins for `launch`/`launch_ros` (not installable here).
+
+The stand-ins take only the keyword arguments the real classes take, record what the
+launch file builds, and evaluate its OpaqueFunction the way `ros2 launch` does: every
+declared argument gets its default unless the command line set it. rclpy is blocked
+while the launch file loads, so this runs on a machine without it.
+"""
+from __future__ import annotations
+
+import importlib.util
+import sys
+import types
+from pathlib import Path
+from typing import Any, Callable
+
+import pytest
+
+from formation_ros.paths import config_file
+
+LAUNCH_FILE = Path(__file__).resolve().parent.parent / 'launch' / 'convoy.launch.py'
+
+
+class DeclareLaunchArgument:
+    def __init__(self, name: str, *, default_value: str | None = None,
+                 description: str | None = None, choices: list[str] | None = None) -> None:
+        if choices is not None and default_value not in choices:
+            raise ValueError(f'{name}: default {default_value!r} not in {choices}')
+        self.name, self.default_value, self.choices = name, default_value, choices
+
+
+class OpaqueFunction:
+    def __init__(self, *, function: Callable[..., Any], args: Any = None,
+                 kwargs: Any = None) -> None:
+        self.function = function
+
+
+class LaunchConfiguration:
+    def __init__(self, variable_name: str, *, default: str | None = None) -> None:
+        self.variable_name = variable_name
+
+    def perform(self, context: types.SimpleNamespace) -> str:
+        return context.launch_configurations[self.variable_name]
+
+
+class LaunchDescription:
+    def __init__(self, initial_entities: list[Any] | None = None) -> None:
+        self.entities = list(initial_entities or [])
+
+
+class Node:
+    def __init__(self, *, executable: str, package: str | None = None, name: str | None = None,
+                 namespace: str | None = None, parameters: list[Any] | None = None,
+                 remappings: list[Any] | None = None, ros_arguments: list[str] | None = None,
+                 arguments: list[str] | None = None, output: str = 'log') -> None:
+        self.executable, self.package, self.name = executable, package, name
+        self.parameters = parameters or []
+
+    @property
+    def overrides(self) -> dict[str, Any]:
+        merged: dict[str, Any] = {}
+        for item in self.parameters:
+            if isinstance(item, dict):
+                merged.update(item)
+        return merged
+
+
+def _module(name: str, **attrs: Any) -> types.ModuleType:
+    module = types.ModuleType(name)
+    module.__dict__.update(attrs)
+    return module
+
+
+def launch(monkeypatch: pytest.MonkeyPatch, **argv: str) -> list[Node]:
+    """`ros2 launch formation_ros convoy.launch.py k:=v ...`: the Node actions it starts."""
+    fakes = {
+        'launch': _module('launch', LaunchDescription=LaunchDescription),
+        'launch.actions': _module('launch.actions', DeclareLaunchArgument=DeclareLaunchArgument,
+                                  OpaqueFunction=OpaqueFunction),
+        'launch.substitutions': _module('launch.substitutions',
+                                        LaunchConfiguration=LaunchConfiguration),
+        'launch_ros': _module('launch_ros'),
+        'launch_ros.actions': _module('launch_ros.actions', Node=Node),
+        'rclpy': None,  # importing it would raise ImportError
+    }
+    for name, module in fakes.items():
+        monkeypatch.setitem(sys.modules, name, module)
+    spec = importlib.util.spec_from_file_location('convoy_launch', LAUNCH_FILE)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+
+    description = module.generate_launch_description()
+    declared = {e.name: e for e in description.entities if isinstance(e, DeclareLaunchArgument)}
+    assert set(declared) == {'sim', 'params_file', 'trajectory', 'use_sim_time'}
+    assert set(argv) <= set(declared), f'unknown launch arguments {set(argv) - set(declared)}'
+    context = types.SimpleNamespace(
+        launch_configurations={n: argv.get(n, d.default_value) for n, d in declared.items()})
+    nodes: list[Node] = []
+    for entity in description.entities:
+        if isinstance(entity, OpaqueFunction):
+            nodes += entity.function(context) or []
+        elif isinstance(entity, Node):
+            nodes.append(entity)
+    assert all(isinstance(n, Node) for n in nodes)
+    return nodes
+
+
+def started(nodes: list[Node]) -> list[tuple[str, int | None]]:
+    return [(n.executable, n.overrides.get('index')) for n in nodes]
+
+
+def test_default_is_the_simulated_three_robot_convoy(monkeypatch: pytest.MonkeyPatch) -> None:
+    nodes = launch(monkeypatch)
+    assert started(nodes) == [
+        ('trajectory', None), ('leader', 0), ('follower', 1), ('follower', 2),
+        ('khepera_sim', 0), ('khepera_sim', 1), ('khepera_sim', 2)]
+    default_params = str(config_file('convoy.yaml'))
+    for n in nodes:
+        assert n.package == 'formation_ros'
+        assert n.parameters[0] == default_params
+        assert n.overrides['use_sim_time'] is False
+    assert 'trajectory' not in nodes[0].overrides  # the params file decides
+    assert len({n.name for n in nodes}) == len(nodes)
+
+
+def five_robots(tmp_path: Path) -> str:
+    path = tmp_path / 'five.yaml'
+    path.write_text('/**:\n  ros__parameters:\n'
+                    '    robots: [r0, r1, r2, r3, r4]\n    control_period: 0.02\n')
+    return str(path)
+
+
+def test_five_robot_params_file_on_real_robots(monkeypatch: pytest.MonkeyPatch,
+                                               tmp_path: Path) -> None:
+    params = five_robots(tmp_path)
+    nodes = launch(monkeypatch, params_file=params, sim='false')
+    assert started(nodes) == [('trajectory', None), ('leader', 0), ('follower', 1),
+                              ('follower', 2), ('follower', 3), ('follower', 4)]
+    assert all(n.parameters[0] == params for n in nodes)
+
+
+def test_five_robot_simulation_with_overrides(monkeypatch: pytest.MonkeyPatch,
+                                              tmp_path: Path) -> None:
+    nodes = launch(monkeypatch, params_file=five_robots(tmp_path), trajectory='lemniscate',
+                   use_sim_time='true')
+    sims = [index for executable, index in started(nodes) if executable == 'khepera_sim']
+    assert sims == [0, 1, 2, 3, 4]
+    assert nodes[0].executable == 'trajectory'
+    assert nodes[0].overrides['trajectory'] == 'lemniscate'
+    assert all(n.overrides['use_sim_time'] is True for n in nodes)
+    assert len({n.name for n in nodes}) == len(nodes)
+
+
+def test_params_file_without_robots_is_refused(monkeypatch: pytest.MonkeyPatch,
+                                               tmp_path: Path) -> None:
+    path = tmp_path / 'norobots.yaml'
+    path.write_text('/**:\n  ros__parameters:\n    control_period: 0.02\n')
+    with pytest.raises(ValueError, match='robots'):
+        launch(monkeypatch, params_file=str(path))
