@@ -1,0 +1,12 @@
+"""The console scripts the package must install (fixed names; see setup.py)."""
+CONSOLE_SCRIPTS: dict[str, str] = {
+    'trajectory': 'formation_ros.nodes.trajectory_node:main',
+    'leader': 'formation_ros.nodes.robot_node:leader_main',
+    'follower': 'formation_ros.nodes.robot_node:follower_main',
+    'khepera_sim': 'formation_ros.nodes.khepera_sim:main',
+    'convoy': 'formation_ros.tools.convoy:main',
+    'record': 'formation_ros.bag.record:main',
+    'replay': 'formation_ros.bag.replay:main',
+    'report': 'formation_ros.bag.report:main',
+    'formation_sim': 'formation_ros.core.cli:main',
+}
