@@ -1,4 +1,4 @@
-"""ament_python package definition; see setup.cfg for why the script paths matter."""
+"""ament_python package definition (setup.cfg and pyproject.toml: where the scripts go)."""
 import os
 from glob import glob
 
