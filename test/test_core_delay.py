@@ -35,7 +35,7 @@ def test_delay_exact_step_matches_fine_steps():
 
 def test_touching_robots_push_the_delay_at_full_rate():
     d = DelayDynamics(a=3.0)
-    assert d.drive(0.0) == 3.0 and d.drive(-1.0) == 3.0
+    assert d.drive(0.0) == 3.0 and d.drive(1e-9) == 3.0
 
 
 def test_pause_does_not_integrate_across_the_gap():

@@ -73,7 +73,7 @@ class ControlOutput(NamedTuple):
     delay: DelayInfo
     vel_x: float          # velocity observer (28)
     vel_y: float
-    held: bool = False    # the proximity guard holds this follower at zero
+    held: float = 0.0     # 1 while the proximity guard holds this follower at zero
 
 
 class RobotAgent:
@@ -87,8 +87,8 @@ class RobotAgent:
 
     def __init__(self, index: int, gains: Gains | None = None, robot: RobotModel | None = None,
                  delay_form: str = "chain", control_period: float = 0.02,
-                 init_heading: float = 0.0, safety_distance: float = 0.0,
-                 clearance: float = 0.02):
+                 init_heading=0.0, safety_distance: float = 0.0,
+                 clearance: float = 0.02, xp=math):
         if int(index) != index or index < 0:
             raise ParameterError(f"index must be an integer >= 0, got {index!r}")
         if delay_form not in DELAY_FORMS:
@@ -98,10 +98,11 @@ class RobotAgent:
         self.robot = robot
         self.delay_form = delay_form
         self.control_period = positive("control_period", control_period)
-        self.velocity = VelocityObserver(g.kappa, g.zeta, g.max_gap)
-        self.attitude = AttitudeObserver(g.k_a, g.min_speed, finite("init_heading", init_heading))
-        self.controller = TrackingController(g.k_eta, g.k_beta, g.k_o, g.lambda_c)
-        self.delay_dyn = DelayDynamics(g.delay_a, g.delay_b, g.delay_gamma, g.delay_s0) \
+        self.xp = xp
+        self.velocity = VelocityObserver(g.kappa, g.zeta, g.max_gap, xp)
+        self.attitude = AttitudeObserver(g.k_a, g.min_speed, init_heading, xp)
+        self.controller = TrackingController(g.k_eta, g.k_beta, g.k_o, g.lambda_c, xp=xp)
+        self.delay_dyn = DelayDynamics(g.delay_a, g.delay_b, g.delay_gamma, g.delay_s0, xp) \
             if self.index > 0 else None
         self.delay = LEADER_DELAY
         self.omega_applied = 0.0
@@ -112,7 +113,7 @@ class RobotAgent:
         self.steps = 0
         self.safety_distance = non_negative("safety_distance", safety_distance)
         self.clearance = non_negative("clearance", clearance)
-        self.held = False
+        self.held = 0.0
         self.rho = math.inf
 
     @property
@@ -149,6 +150,7 @@ class RobotAgent:
             raise LookupError("no position received yet")
         if not math.isfinite(t):
             finite("t", t)
+        xp = self.xp
         vx, vy = self.velocity.velocity
         att = self.attitude
         att.update(t, self.omega_applied, vx, vy, 1.0)
@@ -158,35 +160,35 @@ class RobotAgent:
         else:
             if predecessor is None or upstream is None:
                 raise LookupError("a follower needs the predecessor's position and delay")
-            rho = math.hypot(predecessor[0] - x, predecessor[1] - y)
+            rho = xp.hypot(predecessor[0] - x, predecessor[1] - y)
             self.rho = rho
             s, s_dot = self.delay_dyn.step(t, rho)
             d = combine_delay(self.delay_form, upstream, s, s_dot)
-            if self.safety_distance > 0.0:
+            sd = self.safety_distance
+            if sd > 0.0:
                 near = rho
                 for ox, oy in others:
-                    dd = math.hypot(ox - x, oy - y)
-                    if dd < near:
-                        near = dd
-                if near < self.safety_distance:
-                    self.held = True
-                elif near > self.safety_distance + self.clearance:
-                    self.held = False
+                    dd = xp.hypot(ox - x, oy - y)
+                    near = 0.5 * (near + dd - abs(near - dd))       # min, branch-free
+                # held below sd, released above sd + clearance, unchanged in between
+                close = 1.0 * (near < sd)
+                self.held = close + (1.0 - close) * self.held * (near <= sd + self.clearance)
         self.delay = d
         rx, ry, rvx, rvy = reference.sample(t - d.tau)
         ch, sh = att.c, att.s
         nu, omega, tdx, tdy, ex, ey = self.controller.step(
             t, rx, ry, rvx, rvy, 1.0 - d.tau_dot, x, y, ch, sh)
         held = self.held
-        if held:
-            self.controller.reset(math.atan2(sh, ch))
-            nu = omega = 0.0
-        elif self.robot is not None:
+        if self.robot is not None:
             nu, omega = self.robot.saturate(nu, omega)
+        if self.delay_dyn is not None and self.safety_distance > 0.0:
+            self.controller.hold(held, ch, sh)
+            nu = nu * (1.0 - held)
+            omega = omega * (1.0 - held)
         self.omega_applied = omega
         self.last_step = t
         self.steps += 1
-        return ControlOutput(t, nu, omega, rx, ry, math.atan2(tdy, tdx), math.atan2(sh, ch),
+        return ControlOutput(t, nu, omega, rx, ry, xp.atan2(tdy, tdx), xp.atan2(sh, ch),
                              ex, ey, d, vx, vy, held)
 
     def pause(self) -> None:

@@ -24,13 +24,16 @@ class TrackingController:
 
     The sign of ``K_β β`` in (22a) is the one that makes (26) hold; with the other sign the
     position loop is a saddle (see ``test_core_controller``).
+
+    ``xp`` is ``math`` for one robot or ``numpy`` for many runs at once (state as arrays,
+    the time step shared); the step has no state-dependent branch.
     """
 
     __slots__ = ("k_eta", "k_beta", "k_o", "lam", "nu_eps", "bx", "by", "wx", "wy",
-                 "tdx", "tdy", "t", "initialized", "_dt", "_decay_b", "_decay_l")
+                 "tdx", "tdy", "t", "initialized", "_dt", "_decay_b", "_decay_l", "xp")
 
     def __init__(self, k_eta: float = 4.0, k_beta: float = 3.5, k_o: float = 3.0,
-                 lam: float = 10.0, nu_eps: float = 1e-9):
+                 lam: float = 10.0, nu_eps: float = 1e-9, xp=math):
         self.k_eta = positive("k_eta", k_eta)
         self.k_beta = positive("k_beta", k_beta)
         self.k_o = positive("k_o", k_o)
@@ -38,16 +41,30 @@ class TrackingController:
         self.nu_eps = positive("nu_eps", nu_eps)
         self._dt = -1.0
         self._decay_b = self._decay_l = 1.0
+        self.xp = xp
         self.reset()
 
-    def reset(self, heading: float | None = None) -> None:
+    def reset(self, heading=None) -> None:
         """Zero β and restart the dirty derivative (no windup after a pause)."""
         self.bx = self.by = 0.0
         self.initialized = False
         self.t = 0.0
-        h = 0.0 if heading is None else finite("heading", heading)
-        self.tdx, self.tdy = math.cos(h), math.sin(h)
+        h = 0.0 if heading is None else heading
+        if self.xp is math:
+            h = finite("heading", h)
+        self.tdx, self.tdy = self.xp.cos(h), self.xp.sin(h)
         self.wx, self.wy = self.tdx, self.tdy
+
+    def hold(self, held, ch, sh) -> None:
+        """Where ``held`` is 1 (the robot is held at zero), zero β and restart the dirty
+        derivative at ``Θ̂ = (ch, sh)``; where 0, change nothing."""
+        keep = 1.0 - held
+        self.bx = self.bx * keep
+        self.by = self.by * keep
+        self.tdx = self.tdx * keep + ch * held
+        self.tdy = self.tdy * keep + sh * held
+        self.wx = self.wx * keep + ch * held
+        self.wy = self.wy * keep + sh * held
 
     def step(self, t: float, rx: float, ry: float, rvx: float, rvy: float, scale: float,
              x: float, y: float, ch: float, sh: float) -> tuple[float, float, float, float, float, float]:
@@ -86,13 +103,12 @@ class TrackingController:
         # (22a) / (24a)
         ux = scale * rvx - kb * self.bx
         uy = scale * rvy - kb * self.by
-        nu = math.sqrt(ux * ux + uy * uy)
-        if nu > self.nu_eps:                                    # (17)
-            tdx = ux / nu
-            tdy = uy / nu
-        else:
-            nu = 0.0
-            tdx, tdy = self.tdx, self.tdy
+        nu = self.xp.sqrt(ux * ux + uy * uy)
+        ok = 1.0 * (nu > self.nu_eps)                           # (17); Θ_d held if u ≈ 0
+        inv = ok / (nu + (1.0 - ok))
+        tdx = ux * inv + self.tdx * (1.0 - ok)
+        tdy = uy * inv + self.tdy * (1.0 - ok)
+        nu = nu * ok
         lam = self.lam
         if dt > 0.0:
             # dirty derivative ẇ = λ(Θ_d − w), y = λ(Θ_d − w), exact for Θ_d linear over the

@@ -4,7 +4,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from .errors import ParameterError, finite, non_negative, positive
+from .errors import ParameterError, all_finite, finite, non_negative, positive
 
 DELAY_FORMS = ("chain", "paper")
 
@@ -25,12 +25,14 @@ class DelayDynamics:
     """Delay dynamics (19): ``ṡ_j = −γ s_j + a (1 − exp(−b/ρ̃_j))``, ``s_j(0) = s_0 ≥ 0``.
 
     ``ρ̃_j`` is the distance to the robot ahead. Integrated exactly with ``ρ̃`` held over the
-    step: ``s ← s* + (s − s*) e^{−γΔt}``, ``s* = (a/γ)(1 − e^{−b/ρ̃})``.
+    step: ``s ← s* + (s − s*) e^{−γΔt}``, ``s* = (a/γ)(1 − e^{−b/ρ̃})``. ``xp``: ``math`` or
+    ``numpy`` (``ρ̃`` and ``s`` as arrays over many runs).
     """
 
-    __slots__ = ("a", "b", "gamma", "s0", "s", "s_dot", "t", "initialized")
+    __slots__ = ("a", "b", "gamma", "s0", "s", "s_dot", "t", "initialized", "xp")
 
-    def __init__(self, a: float = 3.0, b: float = 1.0, gamma: float = 1.0, s0: float = 0.0):
+    def __init__(self, a: float = 3.0, b: float = 1.0, gamma: float = 1.0, s0: float = 0.0,
+                 xp=math):
         self.a = positive("delay a", a)
         self.b = positive("delay b", b)
         self.gamma = positive("delay gamma", gamma)
@@ -39,22 +41,24 @@ class DelayDynamics:
         self.s_dot = 0.0
         self.t = 0.0
         self.initialized = False
+        self.xp = xp
 
     def pause(self) -> None:
         """Keep ``s`` but do not integrate across the time until the next step (no windup)."""
         self.initialized = False
         self.s_dot = 0.0
 
-    def drive(self, rho: float) -> float:
-        """The input term ``a (1 − exp(−b/ρ̃))`` of (19); ``ρ̃ ≤ 0`` counts as touching."""
-        if rho <= 1e-12:
-            return self.a
-        return self.a * (1.0 - math.exp(-self.b / rho))
+    def drive(self, rho):
+        """The input term ``a (1 − exp(−b/ρ̃))`` of (19); ``ρ̃ = 0`` counts as touching."""
+        return self.a * (1.0 - self.xp.exp(-self.b / (self.xp.fabs(rho) + 1e-300)))
 
-    def step(self, t: float, rho: float) -> tuple[float, float]:
+    def step(self, t: float, rho) -> tuple:
         """Advance to time ``t`` with distance ``rho``; returns ``(s, ṡ)``."""
-        if not math.isfinite(rho):
-            finite("rho", rho)
+        if self.xp is math:
+            if not math.isfinite(rho):
+                finite("rho", rho)
+        else:
+            all_finite(self.xp, rho=rho)
         drive = self.drive(rho)
         if self.initialized:
             dt = t - self.t

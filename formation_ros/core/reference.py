@@ -258,23 +258,66 @@ class ReferenceHistory:
                     self._vx[-1], self._vy[-1])
         i = bisect.bisect_right(ts, t, 0, n) - 1
         t0 = ts[i]
+        return _hermite((t - t0) / (ts[i + 1] - t0), ts[i + 1] - t0,
+                        self._x[i], self._x[i + 1], self._y[i], self._y[i + 1],
+                        self._vx[i], self._vx[i + 1], self._vy[i], self._vy[i + 1])
+
+    def arrays(self):
+        """The samples as numpy arrays ``(t, x, y, vx, vy)`` (a copy)."""
+        import numpy as np
+
+        return tuple(np.array(a) for a in (self._t, self._x, self._y, self._vx, self._vy))
+
+
+class FrozenHistory:
+    """A filled :class:`ReferenceHistory` answering many times at once (numpy arrays).
+
+    Same answers as :meth:`ReferenceHistory.sample`, element by element: for the batch of
+    runs, whose followers all ask at their own ``t − τ``.
+    """
+
+    def __init__(self, history: ReferenceHistory):
+        self.t, self.x, self.y, self.vx, self.vy = history.arrays()
+        if self.t.size < 2:
+            raise LookupError("a frozen history needs at least two samples")
+
+    def sample(self, t):
+        import numpy as np
+
+        ts = self.t
+        t = np.asarray(t, dtype=float)
+        i = np.clip(np.searchsorted(ts, t, side="right") - 1, 0, ts.size - 2)
+        t0 = ts[i]
         h = ts[i + 1] - t0
-        s = (t - t0) / h
-        s2 = s * s
-        s3 = s2 * s
-        h00 = 2.0 * s3 - 3.0 * s2 + 1.0
-        h10 = (s3 - 2.0 * s2 + s) * h
-        h01 = 1.0 - h00
-        h11 = (s3 - s2) * h
-        d00 = (6.0 * s2 - 6.0 * s) / h
-        d10 = 3.0 * s2 - 4.0 * s + 1.0
-        d11 = 3.0 * s2 - 2.0 * s
-        x0, x1, y0, y1 = self._x[i], self._x[i + 1], self._y[i], self._y[i + 1]
-        vx0, vx1, vy0, vy1 = self._vx[i], self._vx[i + 1], self._vy[i], self._vy[i + 1]
-        return (h00 * x0 + h10 * vx0 + h01 * x1 + h11 * vx1,
-                h00 * y0 + h10 * vy0 + h01 * y1 + h11 * vy1,
-                d00 * (x0 - x1) + d10 * vx0 + d11 * vx1,
-                d00 * (y0 - y1) + d10 * vy0 + d11 * vy1)
+        x, y, vx, vy = _hermite((t - t0) / h, h, self.x[i], self.x[i + 1], self.y[i],
+                                self.y[i + 1], self.vx[i], self.vx[i + 1], self.vy[i],
+                                self.vy[i + 1])
+        before = t <= ts[0]
+        after = t >= ts[-1]
+        dt = t - ts[-1]
+        x = np.where(before, self.x[0], np.where(after, self.x[-1] + self.vx[-1] * dt, x))
+        y = np.where(before, self.y[0], np.where(after, self.y[-1] + self.vy[-1] * dt, y))
+        vx = np.where(before, 0.0, np.where(after, self.vx[-1], vx))
+        vy = np.where(before, 0.0, np.where(after, self.vy[-1], vy))
+        return x, y, vx, vy
+
+
+def _hermite(s, h, x0, x1, y0, y1, vx0, vx1, vy0, vy1):
+    """Cubic Hermite interpolation at ``s ∈ [0, 1]`` of a step of length ``h``: position and
+    its time derivative. Floats or numpy arrays."""
+    s2 = s * s
+    s3 = s2 * s
+    h00 = 2.0 * s3 - 3.0 * s2 + 1.0
+    h10 = (s3 - 2.0 * s2 + s) * h
+    h01 = 1.0 - h00
+    h11 = (s3 - s2) * h
+    d00 = (6.0 * s2 - 6.0 * s) / h
+    d10 = 3.0 * s2 - 4.0 * s + 1.0
+    d11 = 3.0 * s2 - 2.0 * s
+    return (h00 * x0 + h10 * vx0 + h01 * x1 + h11 * vx1,
+            h00 * y0 + h10 * vy0 + h01 * y1 + h11 * vy1,
+            d00 * (x0 - x1) + d10 * vx0 + d11 * vx1,
+            d00 * (y0 - y1) + d10 * vy0 + d11 * vy1)
 
 
 def make_trajectory(name: str, waypoints_file: str = "", speed: float | None = None,

@@ -32,14 +32,12 @@ class RobotModel:
         """Scale ``(ν, ω)`` so that neither wheel exceeds its top speed.
 
         Both wheels are scaled by the same factor, so the turning radius ``ν/ω`` is kept
-        (clipping one wheel would bend the path).
+        (clipping one wheel would bend the path). Floats or numpy arrays.
         """
-        half = 0.5 * self.axle_length * omega
-        m = max(abs(nu + half), abs(nu - half))
-        if m > self.max_wheel_speed:
-            k = self.max_wheel_speed / m
-            return nu * k, omega * k
-        return nu, omega
+        vmax = self.max_wheel_speed
+        m = abs(nu) + abs(0.5 * self.axle_length * omega)   # = max(|ν + Lω/2|, |ν − Lω/2|)
+        k = 2.0 * vmax / (m + vmax + abs(m - vmax))          # = vmax / max(m, vmax), branch-free
+        return nu * k, omega * k
 
     def wheel_speeds(self, nu: float, omega: float) -> tuple[float, float]:
         """``(left, right)`` wheel rim speeds [m/s] for ``(ν, ω)``."""
@@ -59,20 +57,17 @@ def preset(name: str) -> RobotModel:
         raise FormationError(f"unknown robot model {name!r}: use one of {sorted(PRESETS)}") from None
 
 
-def unicycle_step(x: float, y: float, theta: float, nu: float, omega: float,
-                  dt: float) -> tuple[float, float, float]:
+def unicycle_step(x, y, theta, nu, omega, dt: float, xp=math):
     """Exact solution of the unicycle (1) ``ẋ = νΘ``, ``θ̇ = ω`` for ``(ν, ω)`` held ``dt``.
 
     Written as ``Δx = ν dt sinc(ω dt/2) Θ(θ + ω dt/2)``, exact for any step and smooth
-    through ``ω = 0``.
+    through ``ω = 0``. ``xp``: ``math`` for floats, ``numpy`` for arrays.
     """
     half = 0.5 * omega * dt
-    if abs(half) < 1e-4:
-        k = nu * dt * (1.0 - half * half / 6.0)
-    else:
-        k = nu * dt * math.sin(half) / half
+    hs = half + (half == 0.0) * 1e-300       # sin(h)/h → 1 at h = 0, no branch
+    k = nu * dt * xp.sin(hs) / hs
     mid = theta + half
-    return x + k * math.cos(mid), y + k * math.sin(mid), theta + 2.0 * half
+    return x + k * xp.cos(mid), y + k * xp.sin(mid), theta + 2.0 * half
 
 
 class SimRobot:

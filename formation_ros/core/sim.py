@@ -111,7 +111,7 @@ def simulate(cfg: SimConfig) -> SimResult:
     gauss = rng.gauss
     rand = rng.random
     period = cfg.control_period
-    next_ref = 0.0
+    ref_k = 0
     meas: list[tuple[float, float] | None] = [None] * n
     delays: list[DelayInfo | None] = [None] * n
     pending: list[list[tuple[float, float, float]]] = [[] for _ in range(n)]
@@ -119,9 +119,9 @@ def simulate(cfg: SimConfig) -> SimResult:
     dropped = 0
     for k in range(steps + 1):
         t = k * h
-        while next_ref <= t + 1e-12:
-            history.add(next_ref, *ref.sample(next_ref))
-            next_ref += period
+        while ref_k * period <= t + 1e-9:          # no accumulated rounding in the stamps
+            history.add(ref_k * period, *ref.sample(ref_k * period))
+            ref_k += 1
         for j in range(n):
             rb = robots[j]
             ag = agents[j]
