@@ -1,0 +1,61 @@
+"""Shared bits of the benchmarks: machine description, timing, result records."""
+from __future__ import annotations
+
+import json
+import os
+import platform
+import statistics
+import subprocess
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+
+RESULTS = Path(__file__).resolve().parent / "results"
+
+
+def machine() -> dict:
+    model = "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"cores": os.cpu_count(), "cpu": model, "python": platform.python_version(),
+            "date": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+            "commit": _git_rev()}
+
+
+def _git_rev() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                              text=True, cwd=Path(__file__).parent, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def per_call_ns(fn, n: int, repeats: int = 7, warmup: int = 2000) -> list[float]:
+    """``fn(i)`` timed ``repeats`` times over ``n`` calls each, after a warm-up; ns per call."""
+    for i in range(warmup):
+        fn(i)
+    out = []
+    for _ in range(repeats):
+        t0 = time.perf_counter_ns()
+        for i in range(n):
+            fn(i)
+        out.append((time.perf_counter_ns() - t0) / n)
+    return out
+
+
+def summary(samples: list[float]) -> dict:
+    s = sorted(samples)
+    return {"median": statistics.median(s), "min": s[0], "max": s[-1], "n": len(s)}
+
+
+def save(name: str, record: dict) -> Path:
+    RESULTS.mkdir(exist_ok=True)
+    record = {"machine": machine(), **record}
+    path = RESULTS / f"{name}.json"
+    path.write_text(json.dumps(record, indent=2, default=float) + "\n")
+    return path
