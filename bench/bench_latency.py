@@ -1,0 +1,226 @@
+"""Latency from a mocap PoseStamped being published to the Twist that answers it, over
+Fast DDS on loopback, for the leader and a follower, against a bare rclpy relay measured in
+the same run.
+
+The harness (this process) plays mocap at 100 Hz on a circle, the reference at 50 Hz and,
+for the follower, the predecessor's pose and delay. A Twist is matched to the last pose
+published before it arrived (poses are 10 ms apart, latencies well under that). The robot
+nodes are event-driven: a pose that finds a control step due is answered at once, so about
+every other pose (20 ms control period) gets a command.
+"""
+from __future__ import annotations
+
+import math
+import os
+import signal
+import statistics
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+os.environ.setdefault("ROS_DOMAIN_ID", str(150 + os.getpid() % 50))
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+import rclpy  # noqa: E402
+from geometry_msgs.msg import PoseStamped, Transform, Twist  # noqa: E402
+from geometry_msgs.msg import Twist as TwistMsg  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import save  # noqa: E402
+
+N_SAMPLES = int(os.environ.get("LATENCY_SAMPLES", "2500"))
+BIN = Path(sys.executable).parent
+HERE = Path(__file__).resolve().parent
+REL = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def _circle(t: float):
+    w = math.pi / 15
+    return 0.3 * math.cos(w * t), 0.3 * math.sin(w * t), -0.3 * w * math.sin(w * t), 0.3 * w * math.cos(w * t)
+
+
+class Harness(Node):
+    def __init__(self, robot: str, pred: str | None):
+        super().__init__("latency_harness")
+        self.pose_pub = self.create_publisher(PoseStamped, f"/vrpn_mocap/{robot}/pose", 10)
+        self.pred_pub = self.create_publisher(PoseStamped, f"/vrpn_mocap/{pred}/pose", 10) if pred else None
+        self.delay_pub = self.create_publisher(JointState, f"/{pred}/delay", 10) if pred else None
+        self.ref_pub = self.create_publisher(MultiDOFJointTrajectory, "/formation/reference", REL)
+        self.create_subscription(TwistMsg, f"/{robot}/cmd_vel", self.on_cmd, 100)
+        self.lock = threading.Lock()
+        self.sent: list[int] = []        # perf_counter_ns at publish, in order
+        self.got: list[int] = []
+        self.nonzero = 0
+
+    def on_cmd(self, msg: Twist) -> None:
+        now = time.perf_counter_ns()
+        with self.lock:
+            self.got.append(now)
+            if msg.linear.x != 0.0 or msg.angular.z != 0.0:
+                self.nonzero += 1
+
+    def pose(self, pub, t: float, x: float, y: float) -> None:
+        m = PoseStamped()
+        m.header.frame_id = "world"
+        ns = self.get_clock().now().nanoseconds
+        m.header.stamp.sec, m.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+        m.pose.position.x, m.pose.position.y = x, y
+        m.pose.orientation.w = 1.0
+        pub.publish(m)
+
+    def reference(self, t: float) -> None:
+        x, y, vx, vy = _circle(t)
+        msg = MultiDOFJointTrajectory()
+        msg.header.frame_id = "world"
+        ns = self.get_clock().now().nanoseconds
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+        p = MultiDOFJointTrajectoryPoint()
+        tr = Transform()
+        tr.translation.x, tr.translation.y = x, y
+        tr.rotation.w = 1.0
+        v = TwistMsg()
+        v.linear.x, v.linear.y = vx, vy
+        p.transforms.append(tr)
+        p.velocities.append(v)
+        p.accelerations.append(TwistMsg())
+        msg.points.append(p)
+        self.ref_pub.publish(msg)
+
+    def delay(self) -> None:
+        m = JointState()
+        ns = self.get_clock().now().nanoseconds
+        m.header.stamp.sec, m.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+        m.name = ["tau", "s"]
+        m.position = [0.0, 0.0]
+        m.velocity = [0.0, 0.0]
+        self.delay_pub.publish(m)
+
+
+def _play(h: Harness, follower: bool, n: int, record: bool, stop: threading.Event) -> None:
+    """100 Hz mocap; reference (and predecessor delay) at 50 Hz; deadline sleeps."""
+    t0 = time.perf_counter()
+    for k in range(n):
+        if stop.is_set():
+            return
+        target = t0 + k * 0.01
+        while True:
+            d = target - time.perf_counter()
+            if d <= 0:
+                break
+            time.sleep(min(d, 0.002))
+        t = k * 0.01
+        if k % 2 == 0:
+            h.reference(t)
+            if follower:
+                h.delay()
+                px, py, _, _ = _circle(t)
+                h.pose(h.pred_pub, t, px, py)
+        x, y, _, _ = _circle(t - (3.0 if follower else 0.0))
+        stamp = time.perf_counter_ns()
+        h.pose(h.pose_pub, t, x + 0.002, y)
+        if record:
+            with h.lock:
+                h.sent.append(stamp)
+
+
+def _match(sent: list[int], got: list[int]) -> list[float]:
+    """For each command, µs since the last pose published before it arrived."""
+    out, i = [], 0
+    for g in got:
+        while i + 1 < len(sent) and sent[i + 1] <= g:
+            i += 1
+        if sent and sent[i] <= g and g - sent[i] < 10_000_000:
+            out.append((g - sent[i]) / 1000.0)
+    return out
+
+
+def _pct(v: list[float], q: float) -> float:
+    s = sorted(v)
+    return s[min(len(s) - 1, int(q * len(s)))]
+
+
+def measure(kind: str) -> dict:
+    if kind == "relay":
+        cmd = [sys.executable, str(HERE / "relay.py")]
+        robot, pred = "khepera0", None
+    else:
+        exe = BIN / kind
+        robot, pred = ("khepera0", None) if kind == "leader" else ("khepera1", "khepera0")
+        idx = "0" if kind == "leader" else "1"
+        cmd = [str(exe), "--ros-args", "-p", f"index:={idx}", "--log-level", "warn"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
+    h = Harness(robot, pred)
+    ex = rclpy.executors.SingleThreadedExecutor()
+    ex.add_node(h)
+    spin = threading.Thread(target=ex.spin, daemon=True)
+    spin.start()
+    stop = threading.Event()
+    try:
+        # warm up until the node answers with real commands (deadline 30 s)
+        warm = threading.Thread(target=_play, args=(h, pred is not None, 3000, False, stop), daemon=True)
+        warm.start()
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline and h.nonzero < 50:
+            time.sleep(0.05)
+        stop.set()
+        warm.join()
+        if h.nonzero < 50:
+            err = proc.stderr.read1(4000).decode(errors="replace") if proc.poll() is not None else ""
+            raise RuntimeError(f"{kind}: no commands within 30 s {err}")
+        with h.lock:
+            h.sent.clear()
+            h.got.clear()
+        stop.clear()
+        _play(h, pred is not None, N_SAMPLES, True, stop)
+        time.sleep(0.2)
+        with h.lock:
+            lat = _match(list(h.sent), list(h.got))
+    finally:
+        ex.shutdown()
+        h.destroy_node()
+        os.killpg(proc.pid, signal.SIGINT)
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+    return {"median_us": statistics.median(lat), "p99_us": _pct(lat, 0.99), "n": len(lat),
+            "poses": N_SAMPLES}
+
+
+def main() -> dict:
+    rclpy.init()
+    try:
+        res = {"relay_before": measure("relay"), "leader": measure("leader"),
+               "follower": measure("follower"), "relay_after": measure("relay")}
+    finally:
+        rclpy.try_shutdown()
+    # the baseline is measured before and after the nodes, to see drift in the machine's load
+    a, b = res["relay_before"], res["relay_after"]
+    res["relay"] = base = {"median_us": (a["median_us"] + b["median_us"]) / 2,
+                           "p99_us": (a["p99_us"] + b["p99_us"]) / 2, "n": a["n"] + b["n"]}
+    for k in ("leader", "follower"):
+        r = res[k]
+        r["median_ratio"] = r["median_us"] / base["median_us"]
+        r["p99_ratio"] = r["p99_us"] / base["p99_us"]
+        r["meets_target"] = r["median_ratio"] <= 1.3 and r["p99_ratio"] <= 2.0
+    res["command"] = "python bench/bench_latency.py"
+    res["method"] = __doc__.strip().splitlines()[0]
+    print("mocap sample -> command latency over Fast DDS (loopback):")
+    for k in ("relay_before", "relay_after", "relay", "leader", "follower"):
+        r = res[k]
+        extra = "" if k.startswith("relay") else (f"   median {r['median_ratio']:.2f}x relay (target <= 1.3x), "
+                                         f"p99 {r['p99_ratio']:.2f}x (target <= 2x): "
+                                         f"{'met' if r['meets_target'] else 'MISSED'}")
+        print(f"  {k:9s} median {r['median_us']:7.0f} us  p99 {r['p99_us']:7.0f} us  (n={r['n']}){extra}")
+    save("latency", res)
+    return res
+
+
+if __name__ == "__main__":
+    main()
