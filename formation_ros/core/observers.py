@@ -12,6 +12,10 @@ from .errors import all_finite, finite, positive
 from .so2 import rotate
 
 
+MIN_STEP = 1e-9
+"""Steps shorter than this (ROS stamps have nanosecond resolution) count as duplicates."""
+
+
 def _observer_transition(kappa: float, zeta: float, dt: float) -> tuple[float, float, float, float]:
     """``exp(A dt)`` for ``A = [[-κ, -1], [ζ, 0]]``, the error dynamics of (28).
 
@@ -48,7 +52,7 @@ class VelocityObserver:
     coordinates ``e = x − x̂`` the dynamics are ``ė = ẋ − κe − μ``, ``μ̇ = ζe``: linear with a
     constant input, so one 2×2 matrix exponential per step is exact and stable for any step.
 
-    A zero or negative step is skipped and counted in :attr:`skipped`. A step longer than
+    A zero or negative step (or one under :data:`MIN_STEP`) is skipped and counted in :attr:`skipped`. A step longer than
     ``max_gap`` is not integrated across: the observer restarts at the new sample and counts
     it in :attr:`restarts`. With ``xp=numpy`` positions may be arrays (many runs sampled
     at the same instants); the update has no state-dependent branch.
@@ -91,7 +95,7 @@ class VelocityObserver:
             self._start(t, x, y)
             return True
         dt = t - self.t
-        if dt <= 0.0:
+        if dt < MIN_STEP:
             self.skipped += 1
             return False
         if dt > self.max_gap:
@@ -206,7 +210,7 @@ class AttitudeObserver:
             self.t = t
             return True
         dt = t - self.t
-        if dt <= 0.0:
+        if dt < MIN_STEP:
             self.skipped += 1
             return False
         self.t = t
