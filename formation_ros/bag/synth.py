@@ -130,3 +130,60 @@ def circle_path(t: Sequence[float] | np.ndarray, *, radius: float = 0.3, period:
     heading = w * t + 0.5 * math.pi
     yaw = np.arctan2(np.sin(heading + yaw_offset), np.cos(heading + yaw_offset))
     return x, y, yaw
+
+
+def write_convoy_bag(path: str | Path, series: Sequence[Any], names: Sequence[str], *,
+                     origin_ns: int = 1_700_000_000 * 1_000_000_000, recv_lag_ns: int = 300_000) -> Path:
+    """A convoy run in the contract's topics, from ``core.metrics.RobotSeries`` (e.g. the core's sim).
+
+    At each control tick t of robot N: ``/vrpn_mocap/N/pose`` (true pose), ``/N/estimated_pose``
+    (position, θ̂), ``/N/desired_pose`` (x_d(t − τ), θ_d), ``/N/tracking_error``, ``/N/cmd_vel``
+    (ν, ω), ``/N/delay`` (τ; the series has no s, written as NaN); plus the leader's
+    ``/formation/reference`` with ``time_from_start`` = t. Stamps are ``origin_ns + t``, receive
+    times ``recv_lag_ns`` later. Written with :class:`~formation_ros.bag.writer.BagWriter`.
+    """
+    from .topics import (JOINT_STATE, MULTI_DOF_TRAJECTORY, POSE_STAMPED, TWIST, VECTOR3_STAMPED,
+                         mocap_topic)
+    from .writer import BagWriter
+
+    ts = ros2_store()
+    T = ts.types
+    out = Path(path)
+    events: list[tuple[int, str, Any]] = []
+    for s, name in zip(series, names):
+        for k in range(len(s.t)):
+            t = origin_ns + int(round(float(s.t[k]) * 1e9))
+            r = t + recv_lag_ns
+            events.append((r, mocap_topic(name), pose_stamped(ts, t, s.x[k], s.y[k], s.theta[k])))
+            events.append((r + 1000, f'/{name}/estimated_pose', pose_stamped(ts, t, s.x[k], s.y[k], s.theta_hat[k])))
+            events.append((r + 2000, f'/{name}/desired_pose', pose_stamped(ts, t, s.ref_x[k], s.ref_y[k], s.theta_d[k])))
+            ex, ey = s.ref_x[k] - s.x[k], s.ref_y[k] - s.y[k]
+            events.append((r + 3000, f'/{name}/tracking_error', T[VECTOR3_STAMPED](
+                header=_header(ts, t, 'world'), vector=_vec3(ts, ex, ey, math.hypot(ex, ey)))))
+            events.append((r + 4000, f'/{name}/cmd_vel', twist(ts, s.nu[k], s.omega[k])))
+            events.append((r + 5000, f'/{name}/delay', T[JOINT_STATE](
+                header=_header(ts, t, ''), name=['tau', 's'], position=np.array([s.tau[k], math.nan]),
+                velocity=np.array([math.nan, math.nan]), effort=np.array([], dtype=float))))
+    lead = series[0]
+    for k in range(len(lead.t)):
+        t = origin_ns + int(round(float(lead.t[k]) * 1e9))
+        q = T['geometry_msgs/msg/Quaternion'](x=0.0, y=0.0, z=0.0, w=1.0)
+        tf = T['geometry_msgs/msg/Transform'](translation=_vec3(ts, lead.ref_x[k], lead.ref_y[k]), rotation=q)
+        zero = T['geometry_msgs/msg/Twist'](linear=_vec3(ts), angular=_vec3(ts))
+        pt = T['trajectory_msgs/msg/MultiDOFJointTrajectoryPoint'](
+            transforms=[tf], velocities=[zero], accelerations=[zero],
+            time_from_start=T['builtin_interfaces/msg/Duration'](sec=int((t - origin_ns) // 1_000_000_000),
+                                                                 nanosec=int((t - origin_ns) % 1_000_000_000)))
+        events.append((t + 100, '/formation/reference', T[MULTI_DOF_TRAJECTORY](
+            header=_header(ts, t, 'world'), joint_names=['x_d'], points=[pt])))
+    events.sort(key=lambda e: e[0])
+    with BagWriter(out, custom_data={'formation_ros.robots': ','.join(names), 'formation_ros.source': 'simulated'}) as w:
+        for name in names:
+            w.add_topic(mocap_topic(name), POSE_STAMPED)
+            for suffix, typ in (('estimated_pose', POSE_STAMPED), ('desired_pose', POSE_STAMPED),
+                                ('tracking_error', VECTOR3_STAMPED), ('cmd_vel', TWIST), ('delay', JOINT_STATE)):
+                w.add_topic(f'/{name}/{suffix}', typ)
+        w.add_topic('/formation/reference', MULTI_DOF_TRAJECTORY)
+        for t_ns, topic, msg in events:
+            w.write(topic, t_ns, msg)
+    return out

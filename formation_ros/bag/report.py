@@ -1,0 +1,505 @@
+"""``report BAG [--out DIR]``: the paper's RMS table, figures and a CSV from a bag.
+
+Two kinds of bag:
+
+* a convoy run (ours: ``/N/desired_pose`` and friends present): each robot's series is taken
+  at its control ticks (the ``desired_pose`` stamps) and scored by ``core.metrics.score``:
+  distance ``‖x̃‖``, orientation ``θ_d − θ``, observation ``θ − θ̂`` (θ from the cameras), and
+  the minimum inter-robot distance;
+* a foreign bag (only mocap positions and the rigid body's orientation, someone else's
+  experiment, ``--pose``): ``core.scoring`` re-runs the velocity (28) and attitude (8)
+  observers offline from the positions, estimates the constant offset between the rigid
+  body's yaw and the direction of travel, and scores ``θ̂`` after removing it. The angular rate
+  comes from a command or odometry topic (``--omega-topic``, or found in the bag).
+
+No equation is implemented here: the math is the core's. This module reads, aligns, prints
+and draws (matplotlib, non-interactive Agg backend).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import fnmatch
+import math
+import os
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from .errors import BagError
+from .io import Bag, open_bag, pose_sample, stamp_ns
+from .topics import (
+    COMMAND_TYPES, JOINT_STATE, MULTI_DOF_TRAJECTORY, ODOMETRY, POSE_STAMPED, POSE_TYPES, TWIST,
+    TWIST_STAMPED, mocap_topic,
+)
+
+NS = 1_000_000_000
+
+
+# --------------------------------------------------------------------------- reading
+
+
+@dataclass
+class PoseArrays:
+    stamp_ns: np.ndarray  # int64: header stamp (receive time for Pose2D)
+    recv_ns: np.ndarray   # int64
+    x: np.ndarray
+    y: np.ndarray
+    yaw: np.ndarray
+
+
+def pose_arrays(bag: Bag, topic: str, frame: str = 'world') -> PoseArrays:
+    """A pose topic with integer-nanosecond times (no float rounding of epoch stamps)."""
+    typ = bag.require(topic, POSE_TYPES)
+    rows_i, rows_f = [], []
+    for m in bag.messages([topic]):
+        s = pose_sample(typ, m.msg, m.t_ns, frame)
+        rows_i.append((s.stamp_ns, m.t_ns))
+        rows_f.append((s.position[0], s.position[1], s.yaw))
+    ai = np.array(rows_i, dtype=np.int64).reshape(-1, 2)
+    af = np.array(rows_f, dtype=float).reshape(-1, 3)
+    return PoseArrays(ai[:, 0], ai[:, 1], af[:, 0], af[:, 1], af[:, 2])
+
+
+def rate_arrays(bag: Bag, topic: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(time_ns, nu, omega) of a command or odometry topic; Twist has no stamp: receive time."""
+    typ = bag.require(topic, COMMAND_TYPES + (ODOMETRY,))
+    t, nu, om = [], [], []
+    for m in bag.messages([topic]):
+        if typ == TWIST:
+            t.append(m.t_ns)
+            tw = m.msg
+        elif typ == TWIST_STAMPED:
+            t.append(stamp_ns(m.msg.header.stamp))
+            tw = m.msg.twist
+        else:
+            t.append(stamp_ns(m.msg.header.stamp))
+            tw = m.msg.twist.twist
+        nu.append(tw.linear.x)
+        om.append(tw.angular.z)
+    return np.array(t, dtype=np.int64), np.array(nu, dtype=float), np.array(om, dtype=float)
+
+
+def _nearest(src_t: np.ndarray, dst_t: np.ndarray) -> np.ndarray:
+    """Index of the sample of ``src_t`` (sorted) nearest to each ``dst_t``."""
+    if src_t.size == 0:
+        return np.full(dst_t.shape, -1)
+    i = np.searchsorted(src_t, dst_t)
+    i = np.clip(i, 1, src_t.size - 1) if src_t.size > 1 else np.zeros_like(i)
+    if src_t.size > 1:
+        left = src_t[i - 1]
+        right = src_t[i]
+        i = np.where(np.abs(dst_t - left) <= np.abs(right - dst_t), i - 1, i)
+    return i
+
+
+def _take(values: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    out = np.full(idx.shape, math.nan)
+    ok = idx >= 0
+    out[ok] = values[idx[ok]]
+    return out
+
+
+def _sorted(t: np.ndarray, *cols: np.ndarray) -> tuple[np.ndarray, ...]:
+    order = np.argsort(t, kind='stable')
+    return (t[order], *(c[order] for c in cols))
+
+
+def find_robots(bag: Bag) -> list[str]:
+    """Robot names of a convoy bag: those with ``/N/desired_pose``, leader (sorted first) first."""
+    names = []
+    for topic in bag.topics:
+        if fnmatch.fnmatchcase(topic, '/*/desired_pose') and topic.count('/') == 2:
+            names.append(topic.split('/')[1])
+    return sorted(names)
+
+
+def run_origin_ns(bag: Bag, robots: Sequence[str]) -> int:
+    """t = 0 of the run: the reference's start (stamp − time_from_start), else the first tick."""
+    if '/formation/reference' in bag.topics and bag.topics['/formation/reference'] == MULTI_DOF_TRAJECTORY:
+        for m in bag.messages(['/formation/reference']):
+            if m.msg.points:
+                tfs = m.msg.points[0].time_from_start
+                return stamp_ns(m.msg.header.stamp) - (int(tfs.sec) * NS + int(tfs.nanosec))
+    first = []
+    for r in robots:
+        topic = f'/{r}/desired_pose'
+        for m in bag.messages([topic]):
+            first.append(stamp_ns(m.msg.header.stamp))
+            break
+    if not first:
+        raise BagError('no control tick in the bag: every /N/desired_pose topic is empty')
+    return min(first)
+
+
+def convoy_series(bag: Bag, robots: Sequence[str] | None = None) -> tuple[list[Any], list[str], int]:
+    """Each robot's ``core.metrics.RobotSeries`` at its control ticks.
+
+    Tick times: ``/N/desired_pose`` stamps (x_d(t − τ_j), θ_d). At each tick: the measured
+    position and θ̂ from ``/N/estimated_pose`` (same stamp, else the nearest), θ from the mocap
+    sample ``/vrpn_mocap/N/pose`` nearest in stamp, ν and ω from the nearest ``/N/cmd_vel``
+    (Twist: by receive time, matched to the tick's receive time), τ from ``/N/delay``.
+    Returns (series, robot names, origin in ns).
+    """
+    from formation_ros.core.metrics import RobotSeries
+
+    names = list(robots) if robots else find_robots(bag)
+    if not names:
+        raise BagError(f'{bag.path} is not a convoy run (no /N/desired_pose topic); for a foreign bag name '
+                       f'its pose topic with --pose; it has: {bag.describe_topics()}')
+    origin = run_origin_ns(bag, names)
+    series = []
+    for j, name in enumerate(names):
+        des = pose_arrays(bag, bag_topic(bag, f'/{name}/desired_pose', (POSE_STAMPED,)))
+        tick, tick_recv, rx, ry, th_d = _sorted(des.stamp_ns, des.recv_ns, des.x, des.y, des.yaw)
+        est = pose_arrays(bag, bag_topic(bag, f'/{name}/estimated_pose', (POSE_STAMPED,)))
+        et, ex, ey, eth = _sorted(est.stamp_ns, est.x, est.y, est.yaw)
+        ie = _nearest(et, tick)
+        moc = pose_arrays(bag, bag_topic(bag, mocap_topic(name), POSE_TYPES))
+        mt, mx, my, myaw = _sorted(moc.stamp_ns, moc.x, moc.y, moc.yaw)
+        im = _nearest(mt, tick)
+        x = np.where(ie >= 0, _take(ex, ie), _take(mx, im))
+        y = np.where(ie >= 0, _take(ey, ie), _take(my, im))
+        nu = omega = np.full(tick.shape, math.nan)
+        cmd_topic = f'/{name}/cmd_vel'
+        if cmd_topic in bag.topics:
+            ct, cnu, com = rate_arrays(bag, cmd_topic)
+            ct, cnu, com = _sorted(ct, cnu, com)
+            ref_t = tick_recv if bag.topics[cmd_topic] == TWIST else tick
+            ic = _nearest(ct, ref_t)
+            nu, omega = _take(cnu, ic), _take(com, ic)
+        tau = np.full(tick.shape, math.nan)
+        delay_topic = f'/{name}/delay'
+        if delay_topic in bag.topics and bag.topics[delay_topic] == JOINT_STATE:
+            dt_, dtau = [], []
+            for m in bag.messages([delay_topic]):
+                dt_.append(stamp_ns(m.msg.header.stamp))
+                names_j = list(m.msg.name)
+                k = names_j.index('tau') if 'tau' in names_j else 0
+                dtau.append(float(m.msg.position[k]) if len(m.msg.position) > k else math.nan)
+            dts, dtaus = _sorted(np.array(dt_, dtype=np.int64), np.array(dtau, dtype=float))
+            tau = _take(dtaus, _nearest(dts, tick))
+        label = 'leader' if j == 0 else f'follower {j}'
+        series.append(RobotSeries(label, (tick - origin) / 1e9, x, y, _take(myaw, im), rx, ry, th_d,
+                                  _take(eth, ie), nu, omega, tau))
+    return series, names, origin
+
+
+def bag_topic(bag: Bag, topic: str, types: Sequence[str]) -> str:
+    bag.require(topic, types)
+    return topic
+
+
+# --------------------------------------------------------------------------- foreign bags
+
+
+@dataclass
+class ForeignScore:
+    topic: str
+    omega_topic: str | None
+    samples: int
+    burst_fraction: float  # share of steps < 1 ms
+    max_gap: float
+    offset: float          # rigid-body yaw minus direction of travel [rad]
+    rms: float             # heading RMS over the run [rad]
+    rms_after: float       # heading RMS from t_from on
+    t_from: float
+    skipped: int
+    t: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    yaw: np.ndarray
+    theta_hat: np.ndarray
+
+
+def pick_omega_topic(bag: Bag, pose_topic: str) -> str | None:
+    """A command or odometry topic for ``pose_topic``'s robot, if the bag makes it unambiguous."""
+    if bag.topics.get(pose_topic) == ODOMETRY:
+        return pose_topic
+    cands = [n for n, t in bag.topics.items() if t in COMMAND_TYPES + (ODOMETRY,) and n != pose_topic]
+    ns = pose_topic.strip('/').split('/')[0]
+    same = [n for n in cands if n.strip('/').split('/')[0] == ns]
+    if len(same) == 1:
+        return same[0]
+    return cands[0] if len(cands) == 1 else None
+
+
+def score_foreign(bag: Bag, topic: str, omega_topic: str | None = None, *, t_from: float = 5.0,
+                  frame: str = 'world') -> ForeignScore:
+    """Re-run the core's observers over one recorded robot and score θ̂ (``core.scoring``)."""
+    from formation_ros.core.errors import FormationError
+    from formation_ros.core.scoring import observe_heading, score_heading
+
+    p = pose_arrays(bag, topic, frame)
+    if len(p.x) < 3:
+        raise BagError(f'{topic} has {len(p.x)} samples: too few to score')
+    if not np.isfinite(p.yaw).any():
+        raise BagError(f'{topic} has no orientation (zero quaternions): nothing to score θ̂ against')
+    t_ns, x, y, yaw = _sorted(p.stamp_ns, p.x, p.y, p.yaw)
+    t0 = int(t_ns[0])
+    t = (t_ns - t0) / 1e9
+    om_t = om = None
+    if omega_topic:
+        ot, _, ov = rate_arrays(bag, omega_topic)
+        om_t, om = (ot - t0) / 1e9, ov
+    try:
+        est = observe_heading(t, x, y, om_t, om)
+        rms_all, offset = score_heading(est, yaw)
+        rms_after, _ = score_heading(est, yaw, offset, t_from=t_from)
+    except FormationError as err:
+        raise BagError(f'{topic}: {err}') from None
+    dt = np.diff(t)
+    return ForeignScore(topic, omega_topic, len(t), float(np.mean(dt < 1e-3)) if dt.size else 0.0,
+                        float(dt.max()) if dt.size else 0.0, offset, rms_all, rms_after, t_from,
+                        int(est.skipped), t, x, y, yaw, est.theta_hat)
+
+
+def format_foreign(scores: Sequence[ForeignScore]) -> str:
+    head = (f"{'pose topic':<28} {'samples':>7} {'<1ms':>5} {'max gap[s]':>10} {'offset[rad]':>11} "
+            f"{'heading RMS[rad]':>16} {'after t0+':>9} {'[rad]':>7}  omega from")
+    lines = [head, '-' * len(head)]
+    for s in scores:
+        lines.append(f'{s.topic:<28} {s.samples:7d} {100 * s.burst_fraction:4.0f}% {s.max_gap:10.3f} '
+                     f'{s.offset:11.4f} {s.rms:16.4f} {s.t_from:8.1f}s {s.rms_after:7.4f}  '
+                     f'{s.omega_topic or "none (omega = 0)"}')
+    lines.append('offset: constant angle from the direction of travel to the rigid body\'s yaw, removed '
+                 'before scoring theta_hat (observers re-run offline from positions alone)')
+    return '\n'.join(lines)
+
+
+# --------------------------------------------------------------------------- output
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _label(s: Any, names: Sequence[str], j: int) -> str:
+    return f'{s.name} ({names[j]})' if names else s.name
+
+
+def write_convoy_figures(series: Sequence[Any], names: Sequence[str], out: Path) -> list[Path]:
+    """PNGs like the paper's Figures 3–10."""
+    plt = _plt()
+    paths = []
+    colors = plt.rcParams['axes.prop_cycle'].by_key()['color']
+
+    def save(fig: Any, name: str) -> None:
+        fig.tight_layout()
+        p = out / name
+        fig.savefig(p, dpi=120)
+        plt.close(fig)
+        paths.append(p)
+
+    # paths with the robots drawn at two instants
+    fig, ax = plt.subplots(figsize=(6.4, 6.0))
+    lead = series[0]
+    ax.plot(lead.ref_x, lead.ref_y, 'k--', lw=1, label='desired path $x_d(t)$')
+    t_all = np.concatenate([s.t for s in series if s.t.size])
+    instants = [float(np.nanmin(t_all)) + 0.25 * float(np.nanmax(t_all) - np.nanmin(t_all)),
+                float(np.nanmax(t_all))]
+    for j, s in enumerate(series):
+        c = colors[j % len(colors)]
+        ax.plot(s.x, s.y, color=c, lw=1.2, label=_label(s, names, j))
+        for k, ti in enumerate(instants):
+            if not s.t.size:
+                continue
+            i = int(np.argmin(np.abs(s.t - ti)))
+            ax.add_patch(plt.Circle((s.x[i], s.y[i]), 0.065, fill=k == 1, alpha=0.35 if k == 1 else 0.9,
+                                    color=c, lw=1.2))
+            if np.isfinite(s.theta[i]):
+                ax.annotate('', xy=(s.x[i] + 0.08 * math.cos(s.theta[i]), s.y[i] + 0.08 * math.sin(s.theta[i])),
+                            xytext=(s.x[i], s.y[i]), arrowprops=dict(arrowstyle='->', color=c))
+    ax.set_aspect('equal', adjustable='datalim')
+    ax.set_xlabel('x [m]')
+    ax.set_ylabel('y [m]')
+    ax.set_title(f'Paths; robots drawn at t = {instants[0]:.1f} s (outline) and {instants[1]:.1f} s (filled)')
+    ax.legend(loc='upper right', fontsize=8)
+    ax.grid(True, alpha=0.3)
+    save(fig, 'paths.png')
+
+    def over_time(name: str, key: Any, ylabel: str, title: str, skip_leader: bool = False) -> None:
+        fig, ax = plt.subplots(figsize=(7.0, 3.6))
+        for j, s in enumerate(series):
+            if skip_leader and j == 0:
+                continue
+            ax.plot(s.t, key(s), color=colors[j % len(colors)], lw=1.0, label=_label(s, names, j))
+        ax.set_xlabel('t [s]')
+        ax.set_ylabel(ylabel)
+        ax.set_title(title)
+        ax.legend(fontsize=8)
+        ax.grid(True, alpha=0.3)
+        save(fig, name)
+
+    over_time('distance_error.png', lambda s: s.distance_error, r'$\|\tilde{x}\|$ [m]', 'Distance error')
+    over_time('orientation_error.png', lambda s: s.orientation_error, r'$\tilde{\theta} = \theta_d - \theta$ [rad]',
+              'Orientation error')
+    over_time('observation_error.png', lambda s: s.observation_error, r'$\bar{\theta} = \theta - \hat{\theta}$ [rad]',
+              'Observation error')
+    over_time('delays.png', lambda s: s.tau, r'$\tau_j$ [s]', 'Delays', skip_leader=len(series) > 1)
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7.0, 5.4), sharex=True)
+    for j, s in enumerate(series):
+        a1.plot(s.t, s.nu, color=colors[j % len(colors)], lw=1.0, label=_label(s, names, j))
+        a2.plot(s.t, s.omega, color=colors[j % len(colors)], lw=1.0, label=_label(s, names, j))
+    a1.set_ylabel(r'$\nu$ [m/s]')
+    a2.set_ylabel(r'$\omega$ [rad/s]')
+    a2.set_xlabel('t [s]')
+    a1.set_title('Linear and angular velocity commands')
+    a1.legend(fontsize=8)
+    for a in (a1, a2):
+        a.grid(True, alpha=0.3)
+    save(fig, 'velocities.png')
+    return paths
+
+
+def write_convoy_csv(series: Sequence[Any], names: Sequence[str], path: Path) -> Path:
+    with path.open('w', newline='') as fh:
+        w = csv.writer(fh)
+        w.writerow(['robot', 'name', 't', 'x', 'y', 'theta', 'ref_x', 'ref_y', 'theta_d', 'theta_hat',
+                    'nu', 'omega', 'tau', 'distance_error', 'orientation_error', 'observation_error'])
+        for j, s in enumerate(series):
+            cols = (s.t, s.x, s.y, s.theta, s.ref_x, s.ref_y, s.theta_d, s.theta_hat, s.nu, s.omega, s.tau,
+                    s.distance_error, s.orientation_error, s.observation_error)
+            for row in zip(*cols):
+                w.writerow([s.name, names[j] if names else '', *(f'{v:.9g}' for v in row)])
+    return path
+
+
+def write_foreign_outputs(scores: Sequence[ForeignScore], out: Path) -> list[Path]:
+    plt = _plt()
+    paths = []
+    colors = plt.rcParams['axes.prop_cycle'].by_key()['color']
+    fig, ax = plt.subplots(figsize=(6.0, 6.0))
+    for j, s in enumerate(scores):
+        ax.plot(s.x, s.y, color=colors[j % len(colors)], lw=1.0, label=s.topic)
+    ax.set_aspect('equal', adjustable='datalim')
+    ax.set_xlabel('x [m]')
+    ax.set_ylabel('y [m]')
+    ax.set_title('Recorded paths')
+    ax.legend(fontsize=8)
+    ax.grid(True, alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out / 'paths.png', dpi=120)
+    plt.close(fig)
+    paths.append(out / 'paths.png')
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7.0, 5.4), sharex=True)
+    for j, s in enumerate(scores):
+        c = colors[j % len(colors)]
+        truth = np.arctan2(np.sin(s.yaw - s.offset), np.cos(s.yaw - s.offset))
+        a1.plot(s.t, truth, color=c, lw=1.0, label=s.topic)
+        a1.plot(s.t, s.theta_hat, color=c, lw=1.0, ls='--')
+        err = np.arctan2(np.sin(truth - s.theta_hat), np.cos(truth - s.theta_hat))
+        a2.plot(s.t, err, color=c, lw=1.0, label=s.topic)
+    a1.set_ylabel('heading [rad]')
+    a1.set_title(r'Heading: recorded yaw − offset (solid), observer $\hat\theta$ (dashed)')
+    a1.legend(fontsize=7)
+    a2.set_ylabel(r'$\theta - \hat\theta$ [rad]')
+    a2.set_xlabel('t [s] (from the first sample)')
+    a2.legend(fontsize=7)
+    for a in (a1, a2):
+        a.grid(True, alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out / 'heading.png', dpi=120)
+    plt.close(fig)
+    paths.append(out / 'heading.png')
+    p = out / 'heading.csv'
+    with p.open('w', newline='') as fh:
+        w = csv.writer(fh)
+        w.writerow(['topic', 't', 'x', 'y', 'yaw', 'yaw_minus_offset', 'theta_hat'])
+        for s in scores:
+            truth = np.arctan2(np.sin(s.yaw - s.offset), np.cos(s.yaw - s.offset))
+            for row in zip(s.t, s.x, s.y, s.yaw, truth, s.theta_hat):
+                w.writerow([s.topic, *(f'{v:.9g}' for v in row)])
+    paths.append(p)
+    return paths
+
+
+# --------------------------------------------------------------------------- CLI
+
+
+def _parse(argv: Sequence[str]) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog='report', description="The paper's RMS table, figures and CSV from a bag.")
+    p.add_argument('bag', help='rosbag2 folder (MCAP or sqlite3), .mcap file or ROS 1 .bag')
+    p.add_argument('--out', '-o', default='', help='folder for the PNG figures and the CSV (none if not given)')
+    p.add_argument('--robots', default='', help='convoy robot names, leader first (default: found in the bag)')
+    p.add_argument('--paper', choices=['circle', 'lemniscate'], default=None,
+                   help="print the paper's Table 2 (circle) or 3 (lemniscate) beside ours")
+    p.add_argument('--threshold', type=float, default=0.01, help='convergence threshold on ||x~|| [m]')
+    p.add_argument('--pose', nargs='+', default=[], metavar='TOPIC',
+                   help='foreign bag: pose topic(s) with positions and true orientation to score')
+    p.add_argument('--omega-topic', default='', help='foreign bag: command or odometry topic giving omega')
+    p.add_argument('--frame', default='world', help='frame for Pose2D topics (no header)')
+    p.add_argument('--t-from', type=float, default=5.0,
+                   help='foreign bag: also give the heading RMS from this many seconds on (default 5)')
+    return p.parse_args(list(argv))
+
+
+def report(argv: Sequence[str]) -> str:
+    """Run the report; returns the text it prints. Raises BagError for bad input."""
+    opts = _parse(argv)
+    out = Path(opts.out) if opts.out else None
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+    with open_bag(opts.bag) as bag:
+        notes = [f'warning: {w}' for w in bag.warnings]
+        convoy = not opts.pose and bool(find_robots(bag))
+        if convoy:
+            from formation_ros.core.metrics import format_table, score
+
+            robots = [r for r in opts.robots.split(',') if r] or None
+            series, names, _ = convoy_series(bag, robots)
+            table = format_table(score(series, opts.threshold), opts.paper)
+            text = '\n'.join([*notes, f'convoy run {bag.path}: ' + ', '.join(f'{s.name} = {n}' for s, n in zip(series, names)),
+                              table])
+            if out is not None:
+                files = write_convoy_figures(series, names, out)
+                files.append(write_convoy_csv(series, names, out / 'timeseries.csv'))
+                text += '\nwrote ' + ', '.join(str(f) for f in files)
+            return text
+        topics = opts.pose or [n for n, t in sorted(bag.topics.items()) if t in POSE_TYPES
+                               and not n.endswith(('/estimated_pose', '/desired_pose'))]
+        if not topics:
+            raise BagError(f'{bag.path} has no pose topic to score; it has: {bag.describe_topics()}')
+        scores = []
+        for topic in topics:
+            om = opts.omega_topic or pick_omega_topic(bag, topic)
+            if opts.omega_topic:
+                bag.require(opts.omega_topic, COMMAND_TYPES + (ODOMETRY,))
+            scores.append(score_foreign(bag, topic, om, t_from=opts.t_from, frame=opts.frame))
+        text = '\n'.join([*notes, f'foreign bag {bag.path}:', format_foreign(scores)])
+        if out is not None:
+            files = write_foreign_outputs(scores, out)
+            text += '\nwrote ' + ', '.join(str(f) for f in files)
+        return text
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """Console entry: one-line errors and a non-zero exit for bad input, never a traceback."""
+    from .cli import split_ros_args
+
+    argv, _ = split_ros_args(list(sys.argv[1:] if args is None else args))
+    try:
+        print(report(argv))
+        return 0
+    except BagError as err:
+        print(f'report: {err}', file=sys.stderr)
+        return 1
+    except Exception as err:  # noqa: BLE001 - one line, never a traceback
+        if os.environ.get('FORMATION_ROS_DEBUG'):
+            raise
+        print(f'report: unexpected {type(err).__name__}: {" ".join(str(err).split())} '
+              f'(FORMATION_ROS_DEBUG=1 shows the traceback)', file=sys.stderr)
+        return 1
+
+
+if __name__ == '__main__':
+    sys.exit(main())
