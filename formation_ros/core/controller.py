@@ -91,7 +91,7 @@ class TrackingController:
                 self.t = t
         kb = self.k_beta
         if dt > 0.0:
-            if dt != self._dt:
+            if abs(dt - self._dt) > 1e-12 * dt:  # same step up to rounding: reuse the decays
                 self._dt = dt
                 self._decay_b = math.exp(-(kb + self.k_eta) * dt)
                 self._decay_l = math.exp(-self.lam * dt)

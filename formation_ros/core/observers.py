@@ -102,7 +102,7 @@ class VelocityObserver:
             self.restarts += 1
             self._start(t, x, y)
             return True
-        if dt != self._dt:
+        if abs(dt - self._dt) > 1e-12 * dt:      # same step up to rounding: reuse Φ
             self._phi = _observer_transition(self.kappa, self.zeta, dt)
             self._dt = dt
         p11, p12, p21, p22 = self._phi

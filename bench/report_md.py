@@ -1,0 +1,117 @@
+"""BENCHMARKS.md from bench/results/*.json (called by run_all.py)."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+OUT = HERE.parent / "BENCHMARKS.md"
+
+
+def _load(name: str) -> dict | None:
+    p = HERE / "results" / f"{name}.json"
+    return json.loads(p.read_text()) if p.exists() else None
+
+
+def _machine(r: dict) -> str:
+    m = r["machine"]
+    return (f"*{m['cores']} cores, {m['cpu']}, Python {m['python']}, {m['date']}, commit "
+            f"{m['commit']}; command `{r.get('command', '?')}`*")
+
+
+def _ok(flag: bool) -> str:
+    return "met" if flag else "**missed**"
+
+
+def tick(r: dict) -> list[str]:
+    f, e, n = r["float"], r["empty"], r["numpy"]
+    return [
+        "## Per-tick cost of one robot",
+        _machine(r), "",
+        "One follower's full control tick: velocity observer (28) on the new sample, attitude "
+        "observer (8), delay (19), reference lookup at t − τ (Hermite interpolation in the "
+        "history), controller (24) and saturation. Baseline in the same run: the same calls with "
+        f"empty bodies. {r['samples']}; `perf_counter_ns`; median of the repeats.", "",
+        "| variant | µs per tick | vs. empty |", "|---|---|---|",
+        f"| empty bodies (call overhead) | {e['median']:.2f} | 1.0× |",
+        f"| **plain floats (used)** | **{f['median']:.2f}** | {r['ratio_float_to_empty']:.1f}× |",
+        f"| numpy, same core with `xp=numpy` on single values | {n['median']:.2f} | "
+        f"{n['median'] / e['median']:.1f}× |", "",
+        f"Target ≤ {r['target_us']:g} µs: {_ok(r['meets_target'])}. Plain floats are "
+        f"{r['ratio_numpy_to_float']:.1f}× faster than numpy for 2-vectors (a β update: "
+        f"{r['vec2_floats']['median'] * 1000:.0f} ns with floats, {r['vec2_numpy']['median'] * 1000:.0f} ns "
+        "with numpy arrays of shape (2,)), so the nodes run on floats; numpy is used where it wins, "
+        "across many runs at once (below).", ""]
+
+
+def offline(r: dict) -> list[str]:
+    a, b, c = r["three_robots_60s"], r["fifty_robots_60s"], r["batch_1000_runs"]
+    return [
+        "## Offline simulation speed (no DDS)",
+        _machine(r), "",
+        "The paper's experiment (circle, leader + 2 followers, 60 s, 20 ms control, Table 1 gains) "
+        "through the same core the nodes run; wall time of `simulate()`, median of 7 after a "
+        "warm-up. The batch runs 1000 seeded three-robot experiments in lock-step on numpy arrays "
+        "through the same classes (`xp=numpy`); `test_core_batch.py` checks it reproduces single "
+        "runs to 1e-9.", "",
+        "| run | wall time | × real time | target | |", "|---|---|---|---|---|",
+        f"| 3 robots, 60 s | {a['median'] * 1000:.1f} ms | {a['realtime_factor']:.0f}× | ≤ 120 ms | {_ok(a['median'] <= 0.12)} |",
+        f"| 50 robots, 60 s | {b['median']:.2f} s | {b['realtime_factor']:.0f}× | ≥ 20× | {_ok(b['realtime_factor'] >= 20)} |",
+        f"| 1000 × 3 robots, 60 s, numpy batch | {c['median']:.2f} s | {60000 / c['median']:.0f}× | ≤ 30 s | {_ok(c['median'] <= 30)} |",
+        "", f"The batch is {c['speedup_vs_sequential']:.0f}× faster than 1000 single runs one after the other.", ""]
+
+
+def latency(r: dict) -> list[str]:
+    lines = ["## Latency: mocap sample to command over DDS", _machine(r), "",
+             "The harness publishes `PoseStamped` at 100 Hz (and the reference at 50 Hz; for the "
+             "follower, the predecessor's pose and delay) and timestamps each publish and each "
+             "`Twist` received with `perf_counter_ns`; a command is matched to the last pose "
+             "published before it. Baseline: a bare rclpy relay (pose in, Twist out, no computation, "
+             "same QoS), measured before and after the nodes.", "",
+             "| process | median µs | p99 µs | commands | median vs relay | p99 vs relay | |",
+             "|---|---|---|---|---|---|---|"]
+    for k in ("relay_before", "relay_after", "leader", "follower"):
+        x = r[k]
+        if k.startswith("relay"):
+            lines.append(f"| bare relay ({k.split('_')[1]}) | {x['median_us']:.0f} | {x['p99_us']:.0f} | {x['n']} | | | |")
+        else:
+            lines.append(f"| {k} | {x['median_us']:.0f} | {x['p99_us']:.0f} | {x['n']} | "
+                         f"{x['median_ratio']:.2f}× | {x['p99_ratio']:.2f}× | {_ok(x['meets_target'])} |")
+    lines += ["", "Targets: median within 1.3× and p99 within 2× of the relay. The nodes are "
+              "event-driven: a pose that finds a control step due (90 % of the 20 ms period since "
+              "the last) is answered in its own callback, so no timer wait is added.", ""]
+    if r.get("note"):
+        lines += [r["note"], ""]
+    return lines
+
+
+def generic(name: str, title: str):
+    def fmt(r: dict) -> list[str]:
+        return [f"## {title}", _machine(r), "", *r.get("markdown", ["(no figures)"]), ""]
+    return fmt
+
+
+SECTIONS = [("tick", tick), ("offline", offline), ("latency", latency),
+            ("fast", generic("fast", "Faster than real time over DDS")),
+            ("scale", generic("scale", "Convoy size on one machine")),
+            ("soak", generic("soak", "Soak run"))]
+
+
+def write() -> Path:
+    lines = ["# Benchmarks", "",
+             "Measured with `.venv/bin/python bench/run_all.py` (one command runs them all and "
+             "rewrites this file from `bench/results/*.json`). Benchmarks are not tests: they print "
+             "figures and ratios, and CI does not run them. These machines are shared and noisy, so "
+             "every speed is also given as a ratio to a baseline measured in the same run.", ""]
+    for name, fmt in SECTIONS:
+        r = _load(name)
+        if r is None:
+            lines += [f"## {name}", "", "Not measured yet in this checkout.", ""]
+        else:
+            lines += fmt(r)
+    OUT.write_text("\n".join(lines) + "\n")
+    return OUT
+
+
+if __name__ == "__main__":
+    print(write())
