@@ -390,3 +390,27 @@ def _finish(node: Node, prog: str) -> int:
 def param_values(specs: Iterable[Param]) -> Mapping[str, Any]:
     """The defaults of ``specs`` (for documentation and tests)."""
     return {p.name: p.default for p in specs}
+
+
+def param_table(specs: Iterable[Param]) -> str:
+    """A Markdown table of ``specs`` (docs/nodes.md is generated from the nodes' specs)."""
+    rows = ["| parameter | default | range | runtime | description |",
+            "|---|---|---|---|---|"]
+    for p in specs:
+        rng = ""
+        if p.lo is not None or p.hi is not None:
+            rng = f"[{'' if p.lo is None else p.lo}, {'' if p.hi is None else p.hi}]"
+        choices = getattr(p.check, "choices", None)
+        if choices:
+            rng = " \\| ".join(choices)
+        default = p.default
+        if isinstance(default, bool):
+            default = str(default).lower()
+        elif default == "":
+            default = '""'
+        elif isinstance(default, list):
+            default = "[" + ", ".join(map(str, default)) + "]"
+        desc = (p.description + (f" ({p.constraints})" if p.constraints else "")).replace("|", "\\|")
+        rows.append(f"| `{p.name}` | `{default}` | {rng} | "
+                    f"{'read-only' if p.read_only else 'yes'} | {desc} |")
+    return "\n".join(rows) + "\n"

@@ -56,6 +56,18 @@ FOLLOWER = "follower"
 GAIN_NAMES = ("k_a", "k_eta", "k_beta", "k_o", "lambda_c", "kappa", "zeta",
               "delay_a", "delay_b", "delay_gamma")
 GAIN_HI = 1e4
+GAIN_DOC = {
+    "k_a": "attitude observer gain k_a of (8), > 0",
+    "k_eta": "position loop K_eta = k_eta I of (21)/(22a), > 0",
+    "k_beta": "auxiliary state K_beta = k_beta I of (21)/(22a), > 0",
+    "k_o": "attitude loop gain k_o of (22b)/(24b), > 0 (not in the paper's Table 1)",
+    "lambda_c": "dirty-derivative cutoff lambda of (23) [rad/s], > 0",
+    "kappa": "velocity observer kappa of (28), > 0",
+    "zeta": "velocity observer zeta of (28), > 0",
+    "delay_a": "delay dynamics a of (19) (3 circle, 5 lemniscate), > 0",
+    "delay_b": "delay dynamics b of (19) [m], > 0",
+    "delay_gamma": "delay dynamics gamma of (19) [1/s], > 0",
+}
 SAFETY_MARGIN = 0.03     # default safety distance = body diameter + this [m]
 
 _LEVEL = {RUNNING: DiagnosticStatus.OK, WAITING: DiagnosticStatus.WARN,
@@ -85,8 +97,8 @@ def robot_params(role: str) -> list[Param]:
 def control_params(body_diameter: float) -> list[Param]:
     """Gains, timing, safety and topic parameters."""
     g = Gains()
-    gains = [Param(n, float(getattr(g, n)), f"gain {n} (paper Table 1; see equations.md)",
-                   positive, lo=0.0, hi=GAIN_HI) for n in GAIN_NAMES]
+    gains = [Param(n, float(getattr(g, n)), GAIN_DOC[n], positive, lo=0.0, hi=GAIN_HI)
+             for n in GAIN_NAMES]
     return gains + [
         Param("delay_s0", g.delay_s0, "initial delay state s_j(0) >= 0 [s]", non_negative,
               lo=0.0, hi=GAIN_HI, read_only=True),
@@ -266,8 +278,9 @@ class RobotNode(Node):
         self._clock = self.get_clock()
         self.create_timer(self.control_period, self._tick)
         self.create_timer(1.0, self._publish_diagnostics)
+        model_desc = self.model.name + (f" with {', '.join(over)} from parameters" if over else "")
         self.get_logger().info(
-            f"{role} robot {index} '{name}' ({self.model.name}, max wheel speed "
+            f"{role} robot {index} '{name}' ({model_desc}, max wheel speed "
             f"{self.model.max_wheel_speed} m/s, safety distance {cp['safety_distance']} m): "
             f"mocap {mocap.format(name=name)} -> {cmd_topic}"
             + (f"; follows '{self.pred_name}'" if self.pred is not None else ""))
