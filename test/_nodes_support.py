@@ -25,7 +25,7 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 import rclpy  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
-from geometry_msgs.msg import PoseStamped, Twist  # noqa: E402
+from geometry_msgs.msg import PoseStamped, Twist, TwistStamped  # noqa: E402
 from rclpy.context import Context  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
@@ -125,8 +125,11 @@ class World:
     MOCAP_PERIOD = 0.01
     REF_EVERY = 2                  # reference and the robot ahead's delay at 50 Hz
 
-    def __init__(self, index: int = 0, lag: float = 2.5, frame: str = "world"):
+    def __init__(self, index: int = 0, lag: float = 2.5, frame: str = "world",
+                 stamped: bool = False):
         self.index = index
+        self.stamped = stamped
+        self.cmd_stamps: deque = deque(maxlen=100000)   # (monotonic, header stamp [s])
         self.name = ROBOTS[index]
         self.frame = frame
         self.circle = Circle()
@@ -173,7 +176,8 @@ class World:
             self.pred_delay_pub = n.create_publisher(JointState, f"/{pred}/delay", RELIABLE_QOS)
             self.pred_status_pub = n.create_publisher(DiagnosticStatus, f"/{pred}/status",
                                                       RELIABLE_QOS)
-        n.create_subscription(Twist, f"/{self.name}/cmd_vel", self._on_cmd, RELIABLE_QOS)
+        n.create_subscription(TwistStamped if stamped else Twist, f"/{self.name}/cmd_vel",
+                              self._on_cmd, RELIABLE_QOS)
         n.create_subscription(DiagnosticStatus, f"/{self.name}/status", self._on_status,
                               RELIABLE_QOS)
         n.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, RELIABLE_QOS)
@@ -277,7 +281,11 @@ class World:
 
     # ------------------------------------------------------------ records
 
-    def _on_cmd(self, msg: Twist) -> None:
+    def _on_cmd(self, msg) -> None:
+        if self.stamped:
+            st = msg.header.stamp
+            self.cmd_stamps.append((time.monotonic(), st.sec + st.nanosec * 1e-9, self.now()))
+            msg = msg.twist
         with self.lock:
             self.robot.command(msg.linear.x, msg.angular.z)
         self.cmds.append((time.monotonic(), msg.linear.x, msg.angular.z))

@@ -30,8 +30,9 @@ def rig(tmp_path):
     """``rig(role, index, *params)`` → (world, node process); both cleaned up."""
     made = []
 
-    def make(role: str = "follower", index: int = 1, *params: str, lag: float = 3.5):
-        w = World(index=index, lag=lag)
+    def make(role: str = "follower", index: int = 1, *params: str, lag: float = 3.5,
+             stamped: bool = False):
+        w = World(index=index, lag=lag, stamped=stamped)
         p = NodeProcess(node_cmd(role, *params, index=index), tmp_path, f"{role}{index}")
         made.append((w, p))
         assert w.wait_running(25), f"node never ran:\n{p.output()}"
@@ -268,3 +269,16 @@ def test_a_negative_gain_update_is_refused_and_values_stay(rig):
     t = time.monotonic()
     assert wait_for(lambda: w.moving_since(t), 1)
     assert "parameters updated: k_a=2.5" in p.output()
+
+
+def test_stamped_commands_carry_the_node_clock_and_end_with_zero(rig):
+    w, p = rig("leader", 0, "cmd_vel_stamped:=true", stamped=True)
+    time.sleep(0.3)
+    recent = [c for c in list(w.cmd_stamps) if c[0] > time.monotonic() - 0.25]
+    assert len(recent) > 5
+    for _, stamp, now_rx in recent:
+        assert 0.0 <= now_rx - stamp < 0.1          # stamped when sent, on the same clock
+    p.signal(signal.SIGTERM)
+    assert p.wait(timeout=10) == 0
+    assert wait_for(lambda: w.cmds[-1][1:] == (0.0, 0.0), 2)
+    assert_clean_log(p)
