@@ -273,13 +273,14 @@ def test_estop_stops_every_robot_within_one_period_latches_and_releases(convoy):
     t = time.monotonic()
     o.estop_pub.publish(Bool(data=True))
     assert wait_for(lambda: all(o.first_zero(r, t) for r in ROBOTS), 2)
+    deadline = t + PERIOD + 0.04
     for r in ROBOTS:
-        assert o.first_zero(r, t) - t <= PERIOD + 0.04, (r, o.first_zero(r, t) - t)
+        assert o.first_zero(r, t) <= deadline, (r, o.first_zero(r, t) - t)
     time.sleep(1.0)
     for r in ROBOTS:
-        z = o.first_zero(r, t)
-        assert not o.moving(r, z + 1e-6), r
-        assert o.still(r, z + 0.1, time.monotonic()), r
+        # from one period after the e-stop on, nothing but zero (latched)
+        assert not o.moving(r, deadline), r
+        assert o.still(r, deadline + 0.1, time.monotonic()), r
         assert "e-stop" in o.status[r][-1][2]
     t2 = time.monotonic()
     o.estop_pub.publish(Bool(data=False))

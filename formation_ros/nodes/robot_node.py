@@ -500,7 +500,8 @@ class RobotNode(Node):
 
     def _on_pred_status(self, msg: DiagnosticStatus) -> None:
         if msg.level == DiagnosticStatus.ERROR:
-            self.sup.raise_flag("upstream", f"{self.pred_name} in fault ({msg.message})")
+            # a stable reason (not the predecessor's changing text): one warning per fault
+            self.sup.raise_flag("upstream", f"{self.pred_name} in fault")
         else:
             self.sup.clear_flag("upstream")
         self._update_health(self._now())
@@ -535,9 +536,11 @@ class RobotNode(Node):
                 self.publish_zero()
                 self.agent.pause()
                 self._fault_since = now
-            if h.state == FAULT and ch.new_reasons:
+            if h.state == FAULT and ch.previous.state != FAULT:
                 log.warning(f"fault: {', '.join(ch.new_reasons)}; robot stopped"
                             + self._stale_detail(now))
+            elif h.state == FAULT and ch.new_reasons:     # one warning per fault
+                log.info(f"still stopped, now also: {', '.join(ch.new_reasons)}")
             elif h.state == WAITING:
                 log.info(h.message)
         else:
