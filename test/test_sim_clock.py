@@ -46,15 +46,31 @@ def test_schedule_pause_and_speed_change_are_continuous():
 
 
 def test_schedule_never_runs_ahead_of_wall_time_times_speed():
-    s = ClockSchedule(speed=3.0, step=0.0007, max_rate=1e6)
+    for lock in (False, True):
+        s = ClockSchedule(speed=3.0, step=0.0007, max_rate=1e6, lock_to_wall=lock)
+        s.set_paused(False, 0)
+        last = 0
+        for w in range(0, 2 * NS, 233_333):     # ticks less than a step apart: no slips
+            t = s.tick(w)
+            assert last <= t <= 3 * w
+            assert 3 * w - t < s.step_ns + 3
+            assert t % s.step_ns == 0
+            last = t
+        assert s.slips == 0
+
+
+def test_a_late_tick_slips_one_step_instead_of_jumping():
+    s = ClockSchedule(speed=4.0, step=0.001, max_rate=1000.0)   # 4 ms steps, 1 ms wall
     s.set_paused(False, 0)
-    last = 0
-    for w in range(0, 2 * NS, 333_333):
-        t = s.sim_ns(w)
-        assert last <= t <= 3 * w
-        assert 3 * w - t < s.step_ns + 3
-        assert t % s.step_ns == 0
-        last = t
+    assert s.tick(1_000_000) == 4_000_000
+    assert s.tick(51_000_000) == 8_000_000       # 50 ms late: one step, not 200 ms
+    assert (s.slips, s.slipped_ns) == (1, 196_000_000)
+    assert s.next_wall_ns(8_000_000) == 52_000_000   # and on at 4x from there
+    assert s.tick(52_000_000) == 12_000_000
+    locked = ClockSchedule(speed=4.0, step=0.001, max_rate=1000.0, lock_to_wall=True)
+    locked.set_paused(False, 0)
+    locked.tick(1_000_000)
+    assert locked.tick(51_000_000) == 204_000_000 and locked.slips == 0
 
 
 # ---------------------------------------------------------------- over DDS
@@ -143,8 +159,11 @@ def test_clock_runs_at_speed_on_a_step_grid(ros):
     mw = sum(a for a, _ in run) / n
     ms = sum(b for _, b in run) / n
     slope = sum((a - mw) * (b - ms) for a, b in run) / sum((a - mw) ** 2 for a, _ in run)
-    assert slope == pytest.approx(5.0, rel=0.05)
-    assert "running at 5x real time" in err
+    # never faster than asked; slower only by the slips of a loaded machine
+    assert 3.0 < slope < 5.0 * 1.03
+    steps = [b2 - b1 for (_, b1), (_, b2) in zip(run, run[1:])]
+    assert sum(d == 5_000_000 for d in steps) >= 0.95 * len(steps), "no jumps"
+    assert "running at 5x real time" in err and "x real time achieved" in err
 
 
 def test_clock_holds_for_subscribers_and_while_paused(ros):

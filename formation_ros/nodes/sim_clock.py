@@ -2,13 +2,14 @@
 ``speed`` × real time (faster than real time for ``speed > 1``).
 
 Run it as its own process (``python -m formation_ros.nodes.sim_clock --ros-args -p
-speed:=4.0``; the ``convoy`` runner does). Simulated time is locked to the wall clock:
+speed:=4.0``; the ``convoy`` runner does). Simulated time follows the wall clock:
 ``t_sim = start + speed × (wall time since start, less paused time)``, published in steps
 of ``step`` seconds of simulated time (1 ms by default), but never more than
 ``max_rate`` messages per wall second — above that the step grows to
 ``speed / max_rate``, because every node pays a callback per ``/clock`` message. If the
-publisher is late (a loaded machine), it publishes the current time, not a burst of
-stale steps: simulated time never runs faster than asked and never drifts.
+publisher wakes up late (a loaded machine), simulated time slips by one step instead of
+jumping (:class:`ClockSchedule`): it never runs faster than asked and never jumps, at the
+price of a slightly longer run; ``lock_to_wall`` keeps it exactly on wall time instead.
 
 ``paused`` holds the clock (it keeps publishing the held time at ``hold_rate``, so nodes
 that start late learn it); it can be set at run time (``ros2 param set``, or the convoy
@@ -44,19 +45,30 @@ CLOCK_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 class ClockSchedule:
     """The pure part of the clock: simulated time as a function of wall time.
 
-    ``sim_ns(wall_ns)`` is ``start + speed × (wall − wall_ref)`` from the last rebase,
-    quantised down to whole steps; pause and speed changes rebase, so simulated time is
-    continuous across them.
+    ``sim_ns(wall_ns)`` is ``sim_ref + speed × (wall − wall_ref)``, quantised down to whole
+    steps; pause and speed changes rebase, so simulated time is continuous across them.
+
+    :meth:`tick` is what the publisher sends. When it wakes up late by more than a step (a
+    loaded machine), simulated time *slips*: it advances by one step only and the schedule
+    restarts from there, so it never jumps — a jump of, say, 200 ms would look like a
+    mocap outage to every watchdog of the convoy. The run then takes a little longer in
+    wall time; ``slips`` and ``slipped_ns`` say how much. ``lock_to_wall`` instead keeps
+    simulated time exactly at ``speed`` × wall time and jumps.
     """
 
-    def __init__(self, speed: float, step: float, max_rate: float, start: float = 0.0):
+    def __init__(self, speed: float, step: float, max_rate: float, start: float = 0.0,
+                 lock_to_wall: bool = False):
         self.speed = speed
         self.base_step = step
         self.max_rate = max_rate
+        self.lock_to_wall = lock_to_wall
         self.sim_ref = int(round(start * NS))
         self.wall_ref: int | None = None
         self.paused = True
         self.step_ns = self._step_ns()
+        self.last: int | None = None
+        self.slips = 0
+        self.slipped_ns = 0
 
     def _step_ns(self) -> int:
         return max(1, int(round(max(self.base_step, self.speed / self.max_rate) * NS)))
@@ -72,6 +84,21 @@ class ClockSchedule:
         if raw <= self.sim_ref:
             return self.sim_ref
         return raw - (raw - self.sim_ref) % self.step_ns
+
+    def tick(self, wall_ns: int) -> int:
+        """The simulated time to publish at ``wall_ns`` (see the class docstring)."""
+        t = self.sim_ns(wall_ns)
+        last = self.last
+        if (not self.lock_to_wall and not self.paused and last is not None
+                and t > last + self.step_ns):
+            self.slips += 1
+            self.slipped_ns += t - (last + self.step_ns)
+            t = last + self.step_ns
+            self.sim_ref = t
+            self.wall_ref = wall_ns
+        if last is None or t > last:
+            self.last = t
+        return t
 
     def next_wall_ns(self, sim_ns: int) -> int:
         """Wall time at which the step after ``sim_ns`` is reached."""
@@ -103,6 +130,8 @@ def clock_params() -> list[Param]:
         Param("start", 0.0, "simulated time at the start [s]", non_negative, lo=0.0, hi=1e9,
               read_only=True),
         Param("paused", False, "hold the clock (settable at run time)"),
+        Param("lock_to_wall", False, "keep exactly speed x wall time, jumping when late "
+              "(default: slip one step at a time, never jump)", read_only=True),
         Param("hold_rate", 20.0, "messages per wall second while paused", positive,
               lo=0.1, hi=1000.0),
         Param("min_subscribers", 0, "hold at the start until this many /clock "
@@ -119,7 +148,8 @@ class SimClock(Node):
         if self.get_parameter("use_sim_time").value:
             raise ParameterError("parameter 'use_sim_time': must be false for the clock source")
         self.params = v = ParameterSet(self, clock_params())
-        self.sched = ClockSchedule(v["speed"], v["step"], v["max_rate"], v["start"])
+        self.sched = ClockSchedule(v["speed"], v["step"], v["max_rate"], v["start"],
+                                   v["lock_to_wall"])
         self.want_paused = bool(v["paused"])
         self.hold_rate = v["hold_rate"]
         self.min_subscribers = v["min_subscribers"]
@@ -131,7 +161,7 @@ class SimClock(Node):
         v.on_change(("paused", "speed", "step", "max_rate", "hold_rate"), self._apply)
         self.published = 0
         self.late_max_ns = 0
-        self.skipped = 0       # wake-ups so late that whole steps were skipped
+        self.run_wall_ns = 0   # wall time spent running (not paused)
         self.thread = None
         if start_thread:
             self.thread = threading.Thread(target=self.publish_loop, args=(lambda: not self.stop.is_set(),),
@@ -153,10 +183,14 @@ class SimClock(Node):
         self.wake.set()
         if self.thread is not None:
             self.thread.join(timeout=2.0)
+        sc = self.sched
+        sim = (sc.last or 0) - int(round(self.params["start"] * NS))
+        real = sim / self.run_wall_ns if self.run_wall_ns else math.nan
         self.get_logger().info(
-            f"stopped at {self.sched.sim_ns(time.monotonic_ns()) / NS:.3f} s simulated, "
-            f"{self.published} messages, {self.skipped} late by more than a step, "
-            f"latest {self.late_max_ns / 1e6:.2f} ms (wall)")
+            f"stopped at {(sc.last or 0) / NS:.3f} s simulated: {self.published} messages, "
+            f"{real:.3f}x real time achieved ({sc.speed:g}x asked), {sc.slips} slip(s) "
+            f"losing {sc.slipped_ns / NS:.3f} s simulated, latest wake-up "
+            f"{self.late_max_ns / 1e6:.2f} ms late")
 
     def _publish(self, sim_ns: int) -> None:
         msg = Clock()
@@ -168,6 +202,7 @@ class SimClock(Node):
         """Publish until ``ok()`` is false."""
         sched = self.sched
         last = None
+        prev_wall = None
         while ok():
             hold = int(NS / self.hold_rate)
             now = time.monotonic_ns()
@@ -181,18 +216,18 @@ class SimClock(Node):
                         f"running at {sched.speed:g}x real time, steps of "
                         f"{sched.step_ns / 1e6:g} ms, {self.pub.get_subscription_count()} "
                         f"subscriber(s)")
+                if running and prev_wall is not None and not sched.paused:
+                    self.run_wall_ns += now - prev_wall
+                prev_wall = now
                 sched.set_paused(not running, now)
-                t = sched.sim_ns(now)
+                t = sched.tick(now)
                 nxt = now + hold if sched.paused else sched.next_wall_ns(t)
             if t != last or sched.paused:
                 self._publish(t)
                 last = t
             now2 = time.monotonic_ns()
             if not sched.paused and now2 > nxt:
-                late = now2 - nxt
-                self.late_max_ns = max(self.late_max_ns, late)
-                if late * sched.speed > sched.step_ns:
-                    self.skipped += 1
+                self.late_max_ns = max(self.late_max_ns, now2 - nxt)
             wait = (nxt - now2) / NS
             if wait > 0:
                 if sched.paused:
