@@ -23,7 +23,9 @@ pace does not depend on callbacks. SIGINT/SIGTERM end it cleanly (exit 0).
 """
 from __future__ import annotations
 
+import importlib
 import math
+import struct
 import sys
 import threading
 import time
@@ -136,7 +138,66 @@ def clock_params() -> list[Param]:
               lo=0.1, hi=1000.0),
         Param("min_subscribers", 0, "hold at the start until this many /clock "
               "subscriptions match", int_at_least(0), lo=0, hi=100000, read_only=True),
+        Param("pace_topics", [""], "'pkg/msg/Type:/topic' streams with a std_msgs/Header "
+              "first; the clock does not run more than max_lag ahead of any of them",
+              pace_list, read_only=True),
+        Param("max_lag", 0.06, "simulated seconds the clock may run ahead of a pace stream",
+              positive, lo=1e-3, hi=60.0),
+        Param("silent_after", 0.5, "wall seconds after which a quiet pace stream is not "
+              "waited for (until it publishes again)", positive, lo=1e-3, hi=60.0),
     ]
+
+
+def pace_list(v) -> list[str]:
+    """``pace_topics``: ``pkg/msg/Type:/topic`` items (an empty string means none)."""
+    out = []
+    for item in v:
+        if not item:
+            continue
+        typ, sep, topic = item.partition(":")
+        if not sep or typ.count("/") != 2 or not topic.startswith("/"):
+            raise ValueError(f"want 'pkg/msg/Type:/topic' items, got {item!r}")
+        out.append(item)
+    return out
+
+
+def header_stamp_ns(raw: bytes) -> int | None:
+    """The ``header.stamp`` of a serialized message whose first field is a std_msgs/Header
+    (CDR: 4 bytes of encapsulation, then int32 sec and uint32 nanosec) without
+    deserializing it."""
+    if len(raw) < 12:
+        return None
+    endian = "<" if raw[1] & 1 else ">"
+    sec, nsec = struct.unpack_from(endian + "iI", raw, 4)
+    return sec * NS + nsec
+
+
+class PaceStream:
+    """The newest stamp of one paced topic, and when (wall) it last published."""
+
+    __slots__ = ("topic", "stamp_ns", "wall_ns", "wake")
+
+    def __init__(self, topic: str, wake: threading.Event | None = None):
+        self.topic = topic
+        self.stamp_ns: int | None = None
+        self.wall_ns = 0
+        self.wake = wake
+
+    def on_raw(self, raw: bytes) -> None:
+        st = header_stamp_ns(raw)
+        if st is not None and (self.stamp_ns is None or st > self.stamp_ns):
+            self.stamp_ns = st
+        self.wall_ns = time.monotonic_ns()
+        if self.wake is not None:
+            self.wake.set()
+
+
+def behind(streams, sim_ns: int, max_lag_ns: int, silent_ns: int, wall_ns: int):
+    """The streams more than ``max_lag`` behind ``sim_ns``; a stream that never published,
+    or has been quiet for ``silent`` wall time, is not waited for."""
+    return [s for s in streams
+            if s.stamp_ns is not None and wall_ns - s.wall_ns < silent_ns
+            and sim_ns - s.stamp_ns > max_lag_ns]
 
 
 class SimClock(Node):
@@ -158,7 +219,29 @@ class SimClock(Node):
         self.wake = threading.Event()
         self.stop = threading.Event()
         self.pub = self.create_publisher(Clock, "/clock", CLOCK_QOS)
-        v.on_change(("paused", "speed", "step", "max_rate", "hold_rate"), self._apply)
+        v.on_change(("paused", "speed", "step", "max_rate", "hold_rate", "max_lag",
+                     "silent_after"), self._apply)
+        self.max_lag_ns = int(v["max_lag"] * NS)
+        self.silent_ns = int(v["silent_after"] * NS)
+        self.streams: list[PaceStream] = []
+        for item in v["pace_topics"]:
+            typ, _, topic = item.partition(":")
+            pkg, _, name = typ.split("/")
+            try:
+                cls = getattr(importlib.import_module(f"{pkg}.msg"), name)
+            except (ImportError, AttributeError):
+                raise ParameterError(f"parameter 'pace_topics': no message type {typ!r}") from None
+            if "header" not in cls.get_fields_and_field_types() or \
+                    next(iter(cls.get_fields_and_field_types())) != "header":
+                raise ParameterError(f"parameter 'pace_topics': {typ} does not start with a "
+                                     "std_msgs/Header")
+            st = PaceStream(topic, self.wake)
+            self.streams.append(st)
+            # reliable (the publishers are), raw: only the stamp is read
+            self.create_subscription(cls, topic, st.on_raw, QoSProfile(
+                depth=10, reliability=ReliabilityPolicy.RELIABLE), raw=True)
+        self.held_wall_ns = 0  # wall time the pace streams held the clock
+        self.holds = 0
         self.published = 0
         self.late_max_ns = 0
         self.run_wall_ns = 0   # wall time spent running (not paused)
@@ -173,6 +256,8 @@ class SimClock(Node):
             now = time.monotonic_ns()
             self.want_paused = bool(v["paused"])
             self.hold_rate = v["hold_rate"]
+            self.max_lag_ns = int(v["max_lag"] * NS)
+            self.silent_ns = int(v["silent_after"] * NS)
             self.sched.base_step = v["step"]
             self.sched.max_rate = v["max_rate"]
             self.sched.set_speed(v["speed"], now)
@@ -185,12 +270,15 @@ class SimClock(Node):
             self.thread.join(timeout=2.0)
         sc = self.sched
         sim = (sc.last or 0) - int(round(self.params["start"] * NS))
-        real = sim / self.run_wall_ns if self.run_wall_ns else math.nan
+        wall = self.run_wall_ns + self.held_wall_ns
+        real = sim / wall if wall else math.nan
         self.get_logger().info(
             f"stopped at {(sc.last or 0) / NS:.3f} s simulated: {self.published} messages, "
             f"{real:.3f}x real time achieved ({sc.speed:g}x asked), {sc.slips} slip(s) "
             f"losing {sc.slipped_ns / NS:.3f} s simulated, latest wake-up "
-            f"{self.late_max_ns / 1e6:.2f} ms late")
+            f"{self.late_max_ns / 1e6:.2f} ms late"
+            + (f"; held {self.holds} time(s), {self.held_wall_ns / NS:.3f} s wall in all, "
+               f"waiting for {len(self.streams)} pace stream(s)" if self.streams else ""))
 
     def _publish(self, sim_ns: int) -> None:
         msg = Clock()
@@ -203,6 +291,7 @@ class SimClock(Node):
         sched = self.sched
         last = None
         prev_wall = None
+        was_held = False
         while ok():
             hold = int(NS / self.hold_rate)
             now = time.monotonic_ns()
@@ -216,13 +305,28 @@ class SimClock(Node):
                         f"running at {sched.speed:g}x real time, steps of "
                         f"{sched.step_ns / 1e6:g} ms, {self.pub.get_subscription_count()} "
                         f"subscriber(s)")
-                if running and prev_wall is not None and not sched.paused:
-                    self.run_wall_ns += now - prev_wall
+                held = False
+                if running and self.streams and sched.last is not None:
+                    held = bool(behind(self.streams, sched.last, self.max_lag_ns,
+                                       self.silent_ns, now))
+                if running and prev_wall is not None:
+                    if sched.paused and was_held:
+                        self.held_wall_ns += now - prev_wall
+                    elif not sched.paused:
+                        self.run_wall_ns += now - prev_wall
                 prev_wall = now
-                sched.set_paused(not running, now)
+                if held and not was_held:
+                    self.holds += 1
+                was_held = held
+                sched.set_paused(not running or held, now)
                 t = sched.tick(now)
-                nxt = now + hold if sched.paused else sched.next_wall_ns(t)
-            if t != last or sched.paused:
+                if held:
+                    nxt = now + 5_000_000        # look again on the next pace message
+                elif sched.paused:
+                    nxt = now + hold
+                else:
+                    nxt = sched.next_wall_ns(t)
+            if t != last or (sched.paused and not held):
                 self._publish(t)
                 last = t
             now2 = time.monotonic_ns()
@@ -231,8 +335,11 @@ class SimClock(Node):
             wait = (nxt - now2) / NS
             if wait > 0:
                 if sched.paused:
-                    self.wake.wait(wait)
                     self.wake.clear()
+                    if held and not behind(self.streams, sched.last, self.max_lag_ns,
+                                           self.silent_ns, time.monotonic_ns()):
+                        continue      # caught up between the check and here
+                    self.wake.wait(wait)
                 else:
                     time.sleep(wait)
 

@@ -1,0 +1,924 @@
+"""``convoy``: a whole simulated convoy over DDS, for hosts without ``ros2 launch``.
+
+Starts, each in its own process: the ``trajectory`` node, the ``leader``, ``n`` ``follower``
+nodes, ``n + 1`` ``khepera_sim`` robots and (unless ``--wall-clock``) the ``sim_clock``
+that drives ``/clock`` at ``--speed`` × real time, every node with ``use_sim_time:=true``.
+It waits for discovery with a deadline, starts the clock, prints one progress line per
+second (simulated time, each robot's ‖x̃‖ and delay τ, the closest pair), and at the end
+the paper's RMS table, scored by :mod:`formation_ros.core.metrics` on series built by
+:func:`formation_ros.tools.series.build_series` — the same code as the offline simulation
+and the bag report.
+
+Processes: every child is the leader of its own process group (so a terminal's Ctrl-C
+reaches only this runner, which then stops them in order: robot nodes first, so they send
+their zero command while the simulators still listen) and gets ``PR_SET_PDEATHSIG`` so it
+is terminated even if this runner is killed with SIGKILL. Stopping is SIGINT to the group,
+then SIGKILL after ``--stop-timeout``. Exit status: 0 when the convoy formed; 1 when a child
+crashed or exited unclean, the convoy did not form, or discovery timed out; 2 on bad
+arguments; 130/143 after SIGINT/SIGTERM.
+"""
+from __future__ import annotations
+
+import argparse
+import ctypes
+import json
+import math
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import yaml
+
+from formation_ros.core.agent import Gains
+from formation_ros.core.metrics import format_table, score
+from formation_ros.core.reference import make_trajectory
+from formation_ros.core.sim import default_layout
+from formation_ros.tools.series import build_series, robot_label, yaw_from_quaternion
+
+NS = 1_000_000_000
+PACKAGE_ROOT = Path(__file__).resolve().parents[2]   # the folder holding formation_ros/
+
+#: console script -> the module fallback (``python -m <module> [argv...]``)
+EXECUTABLES = {
+    "trajectory": ("formation_ros.nodes.trajectory_node", []),
+    "leader": ("formation_ros.nodes.robot_node", ["leader"]),
+    "follower": ("formation_ros.nodes.robot_node", ["follower"]),
+    "khepera_sim": ("formation_ros.nodes.khepera_sim", []),
+    "sim_clock": ("formation_ros.nodes.sim_clock", []),
+}
+
+EXIT_OK, EXIT_FAIL, EXIT_USAGE = 0, 1, 2
+END_MARGIN = 0.2     # simulated seconds run past --duration so every stream covers the end
+
+
+def auto_clock_step(speed: float) -> float:
+    """The /clock step for ``speed``: the mocap period (10 ms) while that costs at most 250
+    messages a wall second, else the control period (20 ms). Coarser steps would merge
+    control periods (a robot steps at most once per tick), so the step stops there and
+    the rate grows instead."""
+    return 0.01 if speed <= 2.5 else 0.02
+
+
+def find_executable(name: str) -> list[str]:
+    """How to start ``name``: its console script next to ``sys.executable`` (a venv's
+    ``bin/``), else in ``<prefix>/lib/formation_ros/`` (a colcon install), else
+    ``python -m`` its module with this interpreter."""
+    candidates = [Path(sys.executable).parent / name]
+    # colcon: <prefix>/lib/pythonX.Y/site-packages/formation_ros -> <prefix>/lib/formation_ros
+    pkg = Path(__file__).resolve().parents[1]
+    for parent in pkg.parents:
+        if parent.name == "lib":
+            candidates.append(parent / "formation_ros" / name)
+            break
+    for c in candidates:
+        if c.is_file() and os.access(c, os.X_OK):
+            return [str(c)]
+    module, extra = EXECUTABLES[name]
+    return [sys.executable, "-m", module, *extra]
+
+
+def ros_value(v) -> str:
+    """A parameter value for ``-p name:=value`` that rcl reads back with the same type
+    (a float always carries a ``.`` or an exponent, so it stays a double)."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        if not math.isfinite(v):
+            raise ValueError(f"non-finite parameter value {v!r}")
+        return repr(v)
+    if isinstance(v, (list, tuple)):
+        if not all(isinstance(x, str) for x in v):
+            raise ValueError(f"only lists of strings are passed with -p, got {v!r}")
+        return "[" + ", ".join("'" + x.replace("'", "''") + "'" for x in v) + "]"
+    return str(v)
+
+
+# ------------------------------------------------------------------ the plan
+@dataclass
+class Child:
+    name: str            # also its node name
+    exe: str             # console-script name
+    params: dict = field(default_factory=dict)
+    group: str = "node"  # stop order: "node" first, then "sim", then "clock"
+
+
+@dataclass
+class Plan:
+    robots: list[str]
+    trajectory: str
+    duration: float
+    speed: float
+    sim_time: bool
+    children: list[Child]
+    params_files: list[str]
+    initial: list[tuple[float, float, float]]
+    merged: dict = field(default_factory=dict)    # every node's parameters, as far as known
+
+
+def _yaml_params(path: str) -> dict:
+    """The ``ros__parameters`` that apply to every node in a params file (``/**`` and
+    the bare wildcard forms)."""
+    with open(path) as f:
+        data = yaml.safe_load(f) or {}
+    out = {}
+    for key, val in data.items():
+        if key in ("/**", "**") and isinstance(val, dict):
+            out.update(val.get("ros__parameters", {}) or {})
+    return out
+
+
+def default_params_file() -> str | None:
+    """The package's ``config/convoy.yaml`` if it can be found (colcon share, pip prefix or
+    the source tree), else None: the nodes' defaults are the same Table 1 values."""
+    try:
+        from formation_ros.paths import config_file  # packaging's helper, when present
+        return str(config_file("convoy.yaml"))
+    except Exception:  # noqa: BLE001 - ImportError or FileNotFoundError
+        p = PACKAGE_ROOT / "config" / "convoy.yaml"
+        return str(p) if p.is_file() else None
+
+
+def make_plan(a: argparse.Namespace, workdir: Path) -> Plan:
+    base = a.params_file or default_params_file()
+    user = _yaml_params(base) if base else {}
+    if a.robots is not None:
+        names = list(user.get("robots") or [])
+        robots = names[:a.robots] if len(names) >= a.robots else [f"khepera{j}" for j in range(a.robots)]
+    else:
+        robots = list(user.get("robots") or ["khepera0", "khepera1", "khepera2"])
+    trajectory = a.trajectory or user.get("trajectory", "circle")
+    common: dict = {"robots": robots, "trajectory": trajectory}
+    if a.wall_clock:
+        common["use_sim_time"] = False
+    else:
+        common["use_sim_time"] = True
+    if trajectory == "lemniscate" and "delay_a" not in user:
+        common["delay_a"] = 5.0            # the paper's a_j for the lemniscate
+    if trajectory == "waypoints":
+        wp = a.waypoints or user.get("waypoints_file") or str(PACKAGE_ROOT / "config" / "waypoints_example.yaml")
+        common["waypoints_file"] = str(Path(wp).resolve())
+    for item in a.set or []:
+        key, sep, val = item.partition(":=")
+        common[key] = yaml.safe_load(val)
+    overrides = workdir / "convoy_overrides.yaml"
+    overrides.write_text(yaml.safe_dump({"/**": {"ros__parameters": common}}))
+    files = ([base] if base else []) + [str(overrides)]
+    merged = dict(user)
+    merged.update(common)
+
+    ref = make_trajectory(trajectory, common.get("waypoints_file", ""))
+    initial = default_layout(ref, len(robots), a.spacing, random.Random(a.seed))
+    children = []
+    if not a.wall_clock:
+        children.append(Child("sim_clock", "sim_clock", {
+            "use_sim_time": False, "speed": float(a.speed), "paused": True,
+            "step": float(a.clock_step), "max_rate": 10000.0}, group="clock"))
+        if not a.no_pace:
+            # the clock never runs more than max_lag ahead of any robot's control steps or
+            # of the reference: a busy machine slows simulated time down instead of making
+            # the convoy's inputs look stale to its watchdogs
+            children[0].params["pace_topics"] = (
+                [f"geometry_msgs/msg/PoseStamped:/{r}/desired_pose" for r in robots]
+                + ["trajectory_msgs/msg/MultiDOFJointTrajectory:/formation/reference"])
+    children.append(Child("trajectory", "trajectory",
+                          {} if not a.wall_clock else {"autostart": False}))
+    for j in range(len(robots)):
+        if j == 0:
+            children.append(Child("leader", "leader", {"index": 0}))
+        else:
+            children.append(Child(f"follower_{j}", "follower", {"index": j}))
+    for j, (x, y, th) in enumerate(initial):
+        p = {"index": j, "x": float(x), "y": float(y), "theta": float(th),
+             "seed": int(a.seed), "mocap_noise": float(a.noise)}
+        if a.random_orientation:
+            p["random_orientation"] = True
+        if a.latency:
+            p["latency"] = float(a.latency)
+        if a.dropout:
+            p["dropout"] = float(a.dropout)
+        children.append(Child(f"khepera_sim_{j}", "khepera_sim", p, group="sim"))
+    if not a.wall_clock:
+        # the clock also holds until its own publisher has matched every node's /clock
+        # subscription (each child but the clock, and the runner's monitor)
+        children[0].params["min_subscribers"] = len(children)
+    return Plan(robots, trajectory, a.duration, a.speed, not a.wall_clock, children, files,
+                initial, merged)
+
+
+def child_argv(c: Child, plan: Plan) -> list[str]:
+    argv = find_executable(c.exe) + ["--ros-args"]
+    if c.exe != "sim_clock":
+        for f in plan.params_files:
+            argv += ["--params-file", f]
+    for k, v in c.params.items():
+        argv += ["-p", f"{k}:={ros_value(v)}"]
+    argv += ["-r", f"__node:={c.name}"]
+    return argv
+
+
+# ------------------------------------------------------------------ processes
+_PR_SET_PDEATHSIG = 1
+
+
+def _child_setup(parent_pid: int, libc) -> None:  # runs in the child between fork and exec
+    if libc is not None:
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+    if os.getppid() != parent_pid:   # the runner died before prctl took effect
+        os._exit(1)
+
+
+class Processes:
+    """The children: each in its own session (process group), terminated with the runner."""
+
+    def __init__(self, log_dir: Path, env: dict):
+        self.log_dir = log_dir
+        self.env = env
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.groups: dict[str, str] = {}
+        self.stopping: set[str] = set()
+        self.logs: dict[str, Path] = {}
+        self.cpu: dict[str, float] = {}     # CPU seconds (user + system) of exited children
+        try:
+            self.libc = ctypes.CDLL("libc.so.6", use_errno=True) if sys.platform == "linux" else None
+        except OSError:
+            self.libc = None
+
+    def start(self, name: str, argv: list[str], group: str) -> None:
+        log = self.log_dir / f"{name}.log"
+        self.logs[name] = log
+        f = open(log, "wb")
+        pid, libc = os.getpid(), self.libc
+        try:
+            p = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=f, stderr=subprocess.STDOUT,
+                                 env=self.env, start_new_session=True,
+                                 preexec_fn=lambda: _child_setup(pid, libc))
+        finally:
+            f.close()
+        self.procs[name] = p
+        self.groups[name] = group
+
+    def _reap(self, name: str) -> int | None:
+        """The exit code if ``name`` has exited (reaped with ``wait4`` to keep its CPU time),
+        else None."""
+        p = self.procs[name]
+        if p.returncode is not None:
+            return p.returncode
+        try:
+            pid, status, usage = os.wait4(p.pid, os.WNOHANG)
+        except ChildProcessError:
+            p.poll()
+            return p.returncode
+        if pid == 0:
+            return None
+        p.returncode = os.waitstatus_to_exitcode(status)
+        self.cpu[name] = usage.ru_utime + usage.ru_stime
+        return p.returncode
+
+    def crashed(self) -> list[tuple[str, int]]:
+        """Children that exited without being asked to."""
+        out = []
+        for n in self.procs:
+            if n not in self.stopping:
+                rc = self._reap(n)
+                if rc is not None:
+                    out.append((n, rc))
+        return out
+
+    def _signal(self, p: subprocess.Popen, sig: int) -> None:
+        try:
+            os.killpg(p.pid, sig)
+        except (ProcessLookupError, PermissionError):
+            pass
+
+    def stop(self, names: Sequence[str], timeout: float) -> dict[str, int]:
+        """SIGINT each one's group, wait up to ``timeout`` s, then SIGKILL what is left.
+        Returns the exit codes; a killed child reports ``-9``."""
+        for n in names:
+            self.stopping.add(n)
+            if self.procs[n].poll() is None:
+                self._signal(self.procs[n], signal.SIGINT)
+        end = time.monotonic() + timeout
+        left = [n for n in names if self._reap(n) is None]
+        while left and time.monotonic() < end:
+            time.sleep(0.01)
+            left = [n for n in left if self._reap(n) is None]
+        for n in left:
+            self._signal(self.procs[n], signal.SIGKILL)
+        while left:
+            time.sleep(0.01)
+            left = [n for n in left if self._reap(n) is None]
+        # anything a child left in its group (none expected) goes too
+        for n in names:
+            self._signal(self.procs[n], signal.SIGKILL)
+        return {n: self.procs[n].returncode for n in names}
+
+    def stop_all(self, timeout: float) -> dict[str, int]:
+        codes = {}
+        for group in ("node", "sim", "clock"):
+            names = [n for n, g in self.groups.items() if g == group]
+            if names:
+                codes.update(self.stop(names, timeout))
+        return codes
+
+    def tail(self, name: str, lines: int = 15) -> str:
+        try:
+            text = self.logs[name].read_text(errors="replace").splitlines()
+        except OSError:
+            return ""
+        return "\n".join(text[-lines:])
+
+
+# ------------------------------------------------------------------ the monitor node
+class Stop(Exception):
+    def __init__(self, signum: int):
+        self.signum = signum
+
+
+class Monitor:
+    """Subscribes to every robot's topics on ``node`` and keeps plain lists for scoring."""
+
+    def __init__(self, node, robots: list[str], stamped: bool = False):
+        from diagnostic_msgs.msg import DiagnosticStatus
+        from geometry_msgs.msg import PoseStamped, Twist, TwistStamped, Vector3Stamped
+        from sensor_msgs.msg import JointState
+        from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+        # A deep reliable history on every subscription: this monitor must not lose
+        # samples when it falls behind for a moment (each publisher is reliable, the mocap
+        # one included), or the scores would have holes. Robot nodes use sensor-data QoS.
+        deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+
+        self.node = node
+        self.clock = node.get_clock()
+        self.robots = robots
+        n = len(robots)
+        self.mocap = [[] for _ in range(n)]
+        self.desired = [[] for _ in range(n)]
+        self.estimated = [[] for _ in range(n)]
+        self.cmd = [[] for _ in range(n)]
+        self.delay = [[] for _ in range(n)]
+        self.err = [math.nan] * n
+        self.tau = [math.nan] * n
+        self.status: list[tuple[int, str]] = [(-1, "no status yet")] * n
+        self.faults = [0] * n
+        self.t_start: float | None = None
+        self.subs = []
+        sub = node.create_subscription
+
+        def st(m):
+            return m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+
+        for j, name in enumerate(robots):
+            def on_mocap(m, j=j):
+                p, q = m.pose.position, m.pose.orientation
+                self.mocap[j].append((st(m), p.x, p.y, q.x, q.y, q.z, q.w))
+
+            def on_desired(m, j=j):
+                p, q = m.pose.position, m.pose.orientation
+                self.desired[j].append((st(m), p.x, p.y, 2.0 * math.atan2(q.z, q.w)))
+
+            def on_est(m, j=j):
+                q = m.pose.orientation
+                self.estimated[j].append((st(m), 2.0 * math.atan2(q.z, q.w)))
+
+            def on_cmd(m, j=j):
+                tw = m.twist if stamped else m
+                self.cmd[j].append((self.clock.now().nanoseconds * 1e-9, tw.linear.x, tw.angular.z))
+
+            def on_delay(m, j=j):
+                if m.position:
+                    self.delay[j].append((st(m), m.position[0]))
+                    self.tau[j] = m.position[0]
+
+            def on_err(m, j=j):
+                self.err[j] = m.vector.z
+
+            error = ord(DiagnosticStatus.ERROR)
+
+            def on_status(m, j=j):
+                level = m.level if isinstance(m.level, int) else ord(m.level)  # a 'byte' field
+                if level == error and self.status[j][0] != error:
+                    self.faults[j] += 1
+                self.status[j] = (level, m.message)
+
+            self.subs += [
+                sub(PoseStamped, f"/vrpn_mocap/{name}/pose", on_mocap, deep),
+                sub(PoseStamped, f"/{name}/desired_pose", on_desired, deep),
+                sub(PoseStamped, f"/{name}/estimated_pose", on_est, deep),
+                sub(TwistStamped if stamped else Twist, f"/{name}/cmd_vel", on_cmd, deep),
+                sub(JointState, f"/{name}/delay", on_delay, deep),
+                sub(Vector3Stamped, f"/{name}/tracking_error", on_err, deep),
+                sub(DiagnosticStatus, f"/{name}/status", on_status, deep),
+            ]
+
+        def on_ref(m):
+            if self.t_start is None and m.points:
+                tfs = m.points[0].time_from_start
+                if tfs.sec or tfs.nanosec:
+                    self.t_start = st(m) - (tfs.sec + tfs.nanosec * 1e-9)
+
+        self.subs.append(sub(MultiDOFJointTrajectory, "/formation/reference", on_ref, deep))
+
+    def unmatched(self) -> list[str]:
+        return [s.topic_name for s in self.subs if s.get_publisher_count() == 0]
+
+    def now(self) -> float:
+        return self.clock.now().nanoseconds * 1e-9
+
+    def positions(self) -> list[tuple[float, float] | None]:
+        return [(m[-1][1], m[-1][2]) if m else None for m in self.mocap]
+
+    def min_gap(self) -> float:
+        pos = [p for p in self.positions() if p is not None]
+        d = [math.dist(pos[i], pos[k]) for i in range(len(pos)) for k in range(i + 1, len(pos))]
+        return min(d) if d else math.nan
+
+    def series(self, t_from: float, t_to: float, orientation_is_true: bool = True):
+        out = []
+        for j in range(len(self.robots)):
+            d = np.array(self.desired[j], dtype=float).reshape(-1, 4)
+            m = np.array(self.mocap[j], dtype=float).reshape(-1, 7)
+            e = np.array(self.estimated[j], dtype=float).reshape(-1, 2)
+            c = np.array(self.cmd[j], dtype=float).reshape(-1, 3)
+            tau = np.array(self.delay[j], dtype=float).reshape(-1, 2)
+            th = (yaw_from_quaternion(m[:, 3], m[:, 4], m[:, 5], m[:, 6]) if orientation_is_true
+                  else np.full(m.shape[0], np.nan))
+            out.append(build_series(robot_label(j), (d[:, 0], d[:, 1], d[:, 2], d[:, 3]),
+                                    (m[:, 0], m[:, 1], m[:, 2], th), (e[:, 0], e[:, 1]),
+                                    (c[:, 0], c[:, 1], c[:, 2]), (tau[:, 0], tau[:, 1]),
+                                    t0=t_from, t_range=(t_from, t_to)))
+        return out
+
+
+# ------------------------------------------------------------------ main
+def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(
+        prog="convoy", description="Run a simulated convoy over DDS: trajectory, leader, "
+        "followers and one khepera_sim per robot, each its own process; live progress and "
+        "the paper's RMS table at the end.")
+    ap.add_argument("--robots", type=int, default=None,
+                    help="robots in the convoy, leader included (default: the params file's "
+                    "robots list, else 3)")
+    ap.add_argument("--duration", type=float, default=60.0, help="simulated seconds of "
+                    "trajectory (default 60, the paper's runs)")
+    ap.add_argument("--trajectory", choices=("circle", "lemniscate", "waypoints"), default=None,
+                    help="default: the params file's, else circle")
+    ap.add_argument("--waypoints", default=None, help="waypoint file for --trajectory waypoints")
+    ap.add_argument("--params-file", default=None, help="ROS params file for every node "
+                    "(default: the package's config/convoy.yaml)")
+    ap.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall "
+                    "second (default 1 = real time); e.g. 4 runs the 60 s circle in 15 s")
+    ap.add_argument("--clock-step", type=float, default=None,
+                    help="simulated seconds per /clock message; default 0.01 (the mocap "
+                    "period: each tick carries one sample, every other one a control step) "
+                    "up to --speed 2.5, 0.02 (the control period) above: every /clock "
+                    "message costs every node a callback")
+    ap.add_argument("--no-pace", action="store_true",
+                    help="let simulated time run at --speed even when the convoy falls behind "
+                    "(default: the clock waits for the slowest robot)")
+    ap.add_argument("--wall-clock", action="store_true", help="no /clock: every node on the "
+                    "system clock, as in the lab (real time only)")
+    ap.add_argument("--noise", type=float, default=0.0, help="mocap noise std per axis [m]")
+    ap.add_argument("--latency", type=float, default=0.0, help="mocap latency [s]")
+    ap.add_argument("--dropout", type=float, default=0.0, help="mocap dropout probability")
+    ap.add_argument("--random-orientation", action="store_true",
+                    help="the simulators publish random orientations (robot nodes must not "
+                    "care; orientation scores are then not available)")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the initial postures and noise")
+    ap.add_argument("--spacing", type=float, default=0.2,
+                    help="initial spacing along the path start [m] (default 0.2)")
+    ap.add_argument("--set", action="append", metavar="NAME:=VALUE",
+                    help="extra parameter for every node (repeatable)")
+    ap.add_argument("--record", default=None, metavar="DIR", help="record the run to a bag in DIR")
+    ap.add_argument("--form-threshold", type=float, default=0.01,
+                    help="the convoy formed if every robot's RMS ||x~|| over the last 10%% of "
+                    "the run is below this [m] (default 0.01)")
+    ap.add_argument("--startup-timeout", type=float, default=90.0,
+                    help="wall seconds to wait for every process and topic (default 90)")
+    ap.add_argument("--stop-timeout", type=float, default=10.0,
+                    help="wall seconds a child gets to exit after SIGINT before SIGKILL")
+    ap.add_argument("--log-dir", default=None, help="keep each child's output here "
+                    "(default: a temporary folder, removed after a clean run)")
+    ap.add_argument("--json", default=None, metavar="FILE", help="write the figures as JSON")
+    ap.add_argument("--save-series", default=None, metavar="FILE.npz",
+                    help="save every robot's scored series (numpy .npz) for plotting")
+    ap.add_argument("--quiet", action="store_true", help="no progress lines")
+    a = ap.parse_args(argv)
+    if a.robots is not None and not 1 <= a.robots <= 200:
+        ap.error(f"--robots must be in 1..200, got {a.robots}")
+    if a.clock_step is None:
+        a.clock_step = auto_clock_step(a.speed)
+    for name in ("duration", "speed", "clock_step", "spacing", "form_threshold", "startup_timeout",
+                 "stop_timeout"):
+        v = getattr(a, name)
+        if not (math.isfinite(v) and v > 0):
+            ap.error(f"--{name.replace('_', '-')} must be > 0, got {v}")
+    for name in ("noise", "latency"):
+        v = getattr(a, name)
+        if not (math.isfinite(v) and v >= 0):
+            ap.error(f"--{name} must be >= 0, got {v}")
+    if not 0 <= a.dropout < 1:
+        ap.error(f"--dropout must be in [0, 1), got {a.dropout}")
+    if a.wall_clock and a.speed != 1.0:
+        ap.error("--wall-clock runs in real time: drop --speed")
+    for item in a.set or []:
+        if ":=" not in item or not item.partition(":=")[0]:
+            ap.error(f"--set wants NAME:=VALUE, got {item!r}")
+    if a.params_file and not Path(a.params_file).is_file():
+        ap.error(f"--params-file {a.params_file}: no such file")
+    if a.waypoints and not Path(a.waypoints).is_file():
+        ap.error(f"--waypoints {a.waypoints}: no such file")
+    return a
+
+
+class Runner:
+    def __init__(self, a: argparse.Namespace):
+        self.a = a
+        self.stop_signal: int | None = None
+        self.t_wall0 = time.monotonic()
+        self.keep_logs = a.log_dir is not None
+        self.log_dir = Path(a.log_dir) if a.log_dir else Path(tempfile.mkdtemp(prefix="convoy-"))
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        self.plan = make_plan(a, self.log_dir)
+        env = dict(os.environ)
+        env["PYTHONPATH"] = os.pathsep.join(
+            [str(PACKAGE_ROOT)] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
+        env.setdefault("PYTHONUNBUFFERED", "1")
+        env.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
+        self.procs = Processes(self.log_dir, env)
+        self.failures: list[str] = []
+        self.crashed: set[str] = set()
+        self.result: dict = {}
+        self.codes: dict[str, int] = {}
+
+    def say(self, text: str) -> None:
+        print(text, flush=True)
+
+    def wall(self) -> float:
+        return time.monotonic() - self.t_wall0
+
+    def _on_signal(self, signum, frame):
+        # only a flag: every wait loop checks it (check_children), so no exception is ever
+        # raised from inside an rclpy call
+        if self.stop_signal is None:
+            self.stop_signal = signum
+
+    def check_children(self) -> None:
+        """Raise :class:`Stop` after SIGINT/SIGTERM, RuntimeError if a child exited."""
+        if self.stop_signal is not None:
+            raise Stop(self.stop_signal)
+        bad = self.procs.crashed()
+        if bad:
+            for name, rc in bad:
+                self.crashed.add(name)
+                self.failures.append(f"{name} exited with code {rc} before the end")
+            raise RuntimeError("a process of the convoy exited: " + ", ".join(
+                f"{n} (code {rc})" for n, rc in bad))
+
+    def stop_children(self) -> None:
+        codes = self.procs.stop_all(self.a.stop_timeout)
+        self.codes.update(codes)
+
+    def run(self) -> int:
+        a, plan = self.a, self.plan
+        signal.signal(signal.SIGINT, self._on_signal)
+        signal.signal(signal.SIGTERM, self._on_signal)
+        node = ex = mon = None
+        code = EXIT_FAIL
+        try:
+            mode = (f"simulated time at {a.speed:g}x real time" if plan.sim_time
+                    else "the wall clock (real time)")
+            self.say(f"convoy: {len(plan.robots)} robots {plan.robots} on the {plan.trajectory}, "
+                     f"{a.duration:g} s on {mode}; logs in {self.log_dir}")
+            for c in plan.children:      # before rclpy starts its threads (fork safety)
+                self.check_children()
+                self.procs.start(c.name, child_argv(c, plan), c.group)
+            node, ex, mon = self._start_ros()
+            self._wait_discovery(node, ex, mon)
+            self._start_motion(node, ex, mon)
+            self._run_loop(ex, mon)
+            self.stop_children()
+            code = self._finish(mon, interrupted=False)
+        except Stop:
+            self.say(f"\nconvoy: {signal.Signals(self.stop_signal).name}: stopping")
+            self.stop_children()
+            if mon is not None and mon.t_start is not None:
+                try:
+                    self._finish(mon, interrupted=True)
+                except Exception as e:  # noqa: BLE001 - partial data; still clean up
+                    self.say(f"convoy: no table ({e})")
+            code = 128 + self.stop_signal
+        except RuntimeError as e:
+            self.say(f"convoy: {e}")
+            code = EXIT_FAIL
+        finally:
+            # a second Ctrl-C must not leave orphans: ignore signals until all are stopped
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
+            self.stop_children()
+            unclean = {n: rc for n, rc in self.codes.items() if rc != 0 and n not in self.crashed}
+            if unclean:
+                for n, rc in unclean.items():
+                    self.say(f"convoy: {n} did not exit cleanly (code {rc}); its last lines:\n"
+                             + self.procs.tail(n))
+                if code == EXIT_OK:
+                    code = EXIT_FAIL
+            for name in sorted(self.crashed):
+                self.say(f"--- {name} (last lines of {self.procs.logs.get(name)}):\n"
+                         + self.procs.tail(name))
+            self.result["exit_codes"] = self.codes
+            self.result["failures"] = self.failures
+            self.result["exit"] = code
+            if node is not None:
+                self._close_ros(node, ex)
+            if a.json:
+                Path(a.json).write_text(json.dumps(self.result, indent=2, default=float))
+            if code == EXIT_OK and not self.keep_logs:
+                shutil.rmtree(self.log_dir, ignore_errors=True)
+            elif code != EXIT_OK:
+                self.say(f"convoy: logs kept in {self.log_dir}")
+            signal.signal(signal.SIGINT, signal.SIG_DFL)
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        return code
+
+    # ---- ROS side
+    def _start_ros(self):
+        import rclpy
+        from rclpy.node import Node
+        from rclpy.parameter import Parameter
+        from rclpy.signals import SignalHandlerOptions
+
+        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+        self.rclpy = rclpy
+        node = Node("convoy_monitor", parameter_overrides=[
+            Parameter("use_sim_time", value=self.plan.sim_time)])
+        stamped = bool(self.plan.merged.get("cmd_vel_stamped", False))
+        mon = Monitor(node, self.plan.robots, stamped=stamped)
+        self.recorder = None
+        if self.a.record:
+            self.recorder = self._start_recorder(node)
+        try:
+            from rclpy.experimental import EventsExecutor
+            ex = EventsExecutor()
+        except ImportError:
+            from rclpy.executors import SingleThreadedExecutor
+            ex = SingleThreadedExecutor()
+        ex.add_node(node)
+        return node, ex, mon
+
+    def _start_recorder(self, node):
+        try:
+            from formation_ros.bag.record import Recorder  # the bag branch's recorder
+            from formation_ros.bag.writer import BagWriter
+        except ImportError as e:
+            raise RuntimeError(f"--record needs formation_ros.bag ({e})") from None
+        out = Path(self.a.record)
+        writer = BagWriter(out)
+        self.say(f"convoy: recording to {out}")
+        return Recorder(node, writer, self.plan.robots)
+
+    def _close_ros(self, node, ex) -> None:
+        try:
+            if self.recorder is not None:
+                self.recorder.close()
+        finally:
+            ex.shutdown()
+            node.destroy_node()
+            self.rclpy.try_shutdown()
+
+    def _spin(self, ex, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while True:
+            left = end - time.monotonic()
+            if left <= 0:
+                return
+            ex.spin_once(timeout_sec=min(left, 0.05))
+
+    def _wait_discovery(self, node, ex, mon: Monitor) -> None:
+        plan = self.plan
+        n = len(plan.robots)
+        want_nodes = {c.name for c in plan.children}
+        deadline = time.monotonic() + self.a.startup_timeout
+        last_note = 0.0
+        while True:
+            self.check_children()
+            seen = set(node.get_node_names())
+            missing = sorted(want_nodes - seen)
+            topics = []
+            for j, name in enumerate(plan.robots):
+                # each count includes this monitor's own subscription
+                if node.count_subscribers(f"/{name}/cmd_vel") < 2:       # + the simulator
+                    topics.append(f"/{name}/cmd_vel (simulator)")
+                want = 2 if j == n - 1 else 3       # + its robot node (+ the follower behind)
+                if node.count_subscribers(f"/vrpn_mocap/{name}/pose") < want:
+                    topics.append(f"/vrpn_mocap/{name}/pose (robot nodes)")
+                if j < n - 1 and node.count_subscribers(f"/{name}/delay") < 2:
+                    topics.append(f"/{name}/delay (follower behind)")
+            if node.count_subscribers("/formation/reference") < n + 1:
+                topics.append("/formation/reference (subscribers)")
+            unmatched = mon.unmatched()
+            if plan.sim_time:
+                clock_subs = node.count_subscribers("/clock")
+                want_clock = len(plan.children)       # every node but the clock, + this monitor
+                if clock_subs < want_clock:
+                    topics.append(f"/clock ({clock_subs}/{want_clock} subscribers)")
+            if not missing and not topics and not unmatched:
+                self.say(f"convoy: all {len(want_nodes)} processes up and discovered "
+                         f"({self.wall():.1f} s)")
+                return
+            if time.monotonic() > deadline:
+                self.failures.append("discovery timed out")
+                raise RuntimeError(
+                    f"discovery timed out after {self.a.startup_timeout:g} s: missing nodes "
+                    f"{missing}, topics {topics}, unmatched {unmatched}")
+            if time.monotonic() - last_note > 5.0 and self.wall() > 5.0 and not self.a.quiet:
+                last_note = time.monotonic()
+                self.say(f"convoy: waiting for {len(missing)} node(s) {missing[:4]} and "
+                         f"{len(topics) + len(unmatched)} topic(s) ({self.wall():.0f} s)")
+            self._spin(ex, 0.1)
+
+    def _start_motion(self, node, ex, mon: Monitor) -> None:
+        """Unpause the clock (simulated time) or call the trajectory's ~/start (wall)."""
+        deadline = time.monotonic() + 30.0
+        if self.plan.sim_time:
+            from rclpy.parameter import Parameter
+            from rclpy.parameter_client import AsyncParameterClient
+            client = AsyncParameterClient(node, "sim_clock")
+            while not client.services_are_ready():
+                self.check_children()
+                if time.monotonic() > deadline:
+                    raise RuntimeError("the sim_clock's parameter service never appeared")
+                self._spin(ex, 0.05)
+            fut = client.set_parameters([Parameter("paused", value=False)])
+            what = "start the clock"
+        else:
+            from std_srvs.srv import Trigger
+            cli = node.create_client(Trigger, "/trajectory/start")
+            while not cli.service_is_ready():
+                self.check_children()
+                if time.monotonic() > deadline:
+                    raise RuntimeError("the trajectory's ~/start service never appeared")
+                self._spin(ex, 0.05)
+            fut = cli.call_async(Trigger.Request())
+            what = "start the trajectory"
+        while not fut.done():
+            self.check_children()
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"could not {what}: no answer")
+            self._spin(ex, 0.05)
+        self.t_motion_wall = time.monotonic()
+        self.say(f"convoy: {what}: go ({self.wall():.1f} s)")
+
+    def _run_loop(self, ex, mon: Monitor) -> None:
+        a = self.a
+        first_deadline = time.monotonic() + max(60.0, 10.0 / a.speed)
+        # a generous bound on the whole run: it must not hang if simulated time stalls
+        run_deadline = time.monotonic() + 3.0 * a.duration / a.speed + 120.0
+        next_print = time.monotonic() + 1.0
+        while True:
+            self._spin(ex, 0.1)
+            self.check_children()
+            now_wall = time.monotonic()
+            if mon.t_start is None or not all(mon.desired):
+                if now_wall > first_deadline:
+                    silent = [r for r, d in zip(self.plan.robots, mon.desired) if not d]
+                    self.failures.append("convoy did not form")
+                    raise RuntimeError(
+                        "the convoy did not start: " + ("no reference in motion"
+                                                        if mon.t_start is None else
+                                                        f"no control output from {silent}"))
+            else:
+                t = mon.now() - mon.t_start
+                if t >= a.duration + END_MARGIN:    # the last samples of the run are in
+                    self.t_end_wall = now_wall
+                    return
+            if now_wall > run_deadline:
+                self.failures.append("run stalled")
+                raise RuntimeError("the run stalled: simulated time did not reach the end")
+            if not a.quiet and now_wall >= next_print:
+                next_print += 1.0
+                self.say(self._progress(mon))
+
+    def _progress(self, mon: Monitor) -> str:
+        t = mon.now() - mon.t_start if mon.t_start is not None else math.nan
+        errs = " ".join(f"{e * 100:5.2f}" if math.isfinite(e) else "  -  " for e in mon.err)
+        taus = " ".join(f"{x:4.2f}" if math.isfinite(x) else " -  " for x in mon.tau[1:])
+        bad = [f"{self.plan.robots[j]}: {m}" for j, (lvl, m) in enumerate(mon.status) if lvl >= 2]
+        line = (f"t={t:6.1f} s (wall {time.monotonic() - self.t_motion_wall:5.1f} s) | "
+                f"|x~| cm: {errs} | tau s: {taus or '-'} | closest {mon.min_gap():.3f} m")
+        if bad:
+            line += " | " + "; ".join(bad)
+        return line
+
+    def _finish(self, mon: Monitor, interrupted: bool) -> int:
+        a, plan = self.a, self.plan
+        if mon.t_start is None:
+            raise RuntimeError("no data: the trajectory never started")
+        t0 = mon.t_start
+        end = t0 + a.duration
+        robots = mon.series(t0, end, orientation_is_true=not a.random_orientation)
+        if any(r.t.size == 0 for r in robots):
+            raise RuntimeError("no data from " + ", ".join(
+                plan.robots[j] for j, r in enumerate(robots) if r.t.size == 0))
+        m = score(robots, threshold=a.form_threshold)
+        if a.save_series:
+            cols = ("t", "x", "y", "theta", "ref_x", "ref_y", "theta_d", "theta_hat", "nu",
+                    "omega", "tau")
+            np.savez(a.save_series, robots=np.array(plan.robots), **{
+                f"{c}_{j}": getattr(r, c) for j, r in enumerate(robots) for c in cols})
+        paper = plan.trajectory if len(plan.robots) == 3 and plan.trajectory in (
+            "circle", "lemniscate") else None
+        wall_run = getattr(self, "t_end_wall", time.monotonic()) - self.t_motion_wall
+        sim_run = min(mon.now() - t0, a.duration)
+        self.say("")
+        self.say(f"RMS over the run ({sim_run:.1f} s simulated in {wall_run:.1f} s wall, "
+                 f"{sim_run / wall_run:.2f}x real time; formed = every robot's final RMS "
+                 f"||x~|| < {a.form_threshold:g} m):")
+        self.say(format_table(m, paper))
+        try:
+            off = score(offline_prediction(plan, a).robots, threshold=a.form_threshold)
+            self.say("offline simulation of the same set-up (core.sim, no DDS): distance "
+                     + " ".join(f"{r.rms_distance:.4f}" for r in off.robots) + ", orientation "
+                     + " ".join(f"{r.rms_orientation:.4f}" for r in off.robots)
+                     + ", observation " + " ".join(f"{r.rms_observation:.4f}" for r in off.robots))
+            self.result["offline"] = [{"name": r.name, "rms_distance": r.rms_distance,
+                                       "rms_orientation": r.rms_orientation,
+                                       "rms_observation": r.rms_observation}
+                                      for r in off.robots]
+        except Exception as e:  # noqa: BLE001 - a comparison only; never fail the run on it
+            self.say(f"(no offline comparison: {e})")
+        formed = all(r.final_distance < a.form_threshold for r in m.robots)
+        self.say("faults seen (status ERROR): " + ", ".join(
+            f"{plan.robots[j]} {k}" for j, k in enumerate(mon.faults)))
+        cpu = dict(self.procs.cpu)
+        if cpu:
+            import resource
+            ru = resource.getrusage(resource.RUSAGE_SELF)
+            cpu["convoy (this runner)"] = ru.ru_utime + ru.ru_stime
+            self.say(f"CPU seconds: {sum(cpu.values()):.1f} in all (" + ", ".join(
+                f"{n} {c:.1f}" for n, c in cpu.items()) + ")")
+        self.result["cpu_s"] = cpu
+        self.result.update({
+            "robots": plan.robots, "trajectory": plan.trajectory, "speed": a.speed,
+            "sim_time": plan.sim_time, "duration": a.duration,
+            "wall_run_s": wall_run, "sim_run_s": sim_run,
+            "wall_total_s": self.wall(), "formed": formed, "interrupted": interrupted,
+            "faults": mon.faults, "min_spacing": m.min_spacing,
+            "min_spacing_formed": m.min_spacing_formed, "formed_time": m.formed_time,
+            "initial": plan.initial,
+            "rows": [{"name": r.name, "rms_distance": r.rms_distance,
+                      "rms_orientation": r.rms_orientation, "rms_observation": r.rms_observation,
+                      "converge_time": r.converge_time, "final_distance": r.final_distance,
+                      "samples": int(s.t.size)}
+                     for r, s in zip(m.robots, robots)],
+        })
+        if interrupted:
+            return EXIT_FAIL
+        if not formed:
+            self.failures.append("convoy did not form")
+            self.say(f"convoy: the convoy did not form (final RMS ||x~|| "
+                     + ", ".join(f"{r.final_distance:.4f}" for r in m.robots) + " m)")
+            return EXIT_FAIL
+        self.say(f"convoy: formed; {self.wall():.1f} s wall in all")
+        return EXIT_OK
+
+
+def offline_prediction(plan: Plan, a: argparse.Namespace):
+    """The core's offline simulation of the same set-up (initial postures, gains, mocap
+    rate and noise, seed): what the DDS run should reproduce."""
+    from dataclasses import fields
+
+    from formation_ros.core.sim import SimConfig, simulate
+
+    m = plan.merged
+    names = {f.name for f in fields(Gains)}
+    gains = Gains.from_mapping({k: v for k, v in m.items() if k in names})
+    traj = (make_trajectory("waypoints", m.get("waypoints_file", ""))
+            if plan.trajectory == "waypoints" else plan.trajectory)
+    cfg = SimConfig(trajectory=traj, followers=len(plan.robots) - 1, duration=a.duration,
+                    control_period=float(m.get("control_period", 0.02)),
+                    mocap_rate=float(m.get("mocap_rate", 100.0)), mocap_noise=a.noise,
+                    mocap_dropout=a.dropout, latency=0.0, seed=a.seed,
+                    initial=plan.initial, heading_guess=float(m.get("init_heading", 0.0)),
+                    gains=gains, delay_form=str(m.get("delay_form", "chain")))
+    return simulate(cfg)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    a = parse_args(argv)
+    return Runner(a).run()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
