@@ -2,17 +2,19 @@
 from __future__ import annotations
 
 import os
+import random
 import signal
 import subprocess
 import sys
 import time
 
-os.environ.setdefault("ROS_DOMAIN_ID", str(160 + os.getpid() % 40))
+os.environ.setdefault("ROS_DOMAIN_ID", str(random.SystemRandom().randrange(150, 232)))
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 import pytest  # noqa: E402
 
-from formation_ros.nodes.sim_clock import ClockSchedule  # noqa: E402
+from formation_ros.nodes.sim_clock import (ClockSchedule, PaceStream, behind,  # noqa: E402
+                                           header_stamp_ns, pace_list)
 
 NS = 1_000_000_000
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -38,6 +40,13 @@ def test_schedule_pause_and_speed_change_are_continuous():
     assert s.sim_ns(1 * NS) == 7 * NS
     s.set_paused(True, 1 * NS)
     assert s.sim_ns(50 * NS) == 7 * NS                  # held while paused
+    s.set_paused(False, 50 * NS)
+    assert s.tick(50 * NS + 5_000_000) == 7 * NS + 10_000_000
+    s.set_paused(True, 50 * NS + 9_000_000)            # frozen at what tick() gave out,
+    assert s.sim_ns(60 * NS) == 7 * NS + 10_000_000     # not at 7.018 where it had got to
+    s = ClockSchedule(speed=2.0, step=0.001, max_rate=1e5, start=5.0)
+    s.set_paused(False, 0)
+    s.set_paused(True, 1 * NS)
     s.set_paused(False, 50 * NS)
     assert s.sim_ns(51 * NS) == 9 * NS                  # resumes where it was
     s.set_speed(10.0, 51 * NS)
@@ -71,6 +80,37 @@ def test_a_late_tick_slips_one_step_instead_of_jumping():
     locked.set_paused(False, 0)
     locked.tick(1_000_000)
     assert locked.tick(51_000_000) == 204_000_000 and locked.slips == 0
+
+
+def test_header_stamp_from_serialized_messages():
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.serialization import serialize_message
+    from trajectory_msgs.msg import MultiDOFJointTrajectory
+    for cls in (PoseStamped, MultiDOFJointTrajectory):
+        m = cls()
+        m.header.stamp.sec, m.header.stamp.nanosec = 12, 345_678_901
+        m.header.frame_id = "world"
+        assert header_stamp_ns(serialize_message(m)) == 12 * NS + 345_678_901
+    assert header_stamp_ns(b"\x00\x01") is None
+
+
+def test_behind_waits_only_for_live_streams():
+    a, b, c = PaceStream("/a"), PaceStream("/b"), PaceStream("/never")
+    a.stamp_ns, a.wall_ns = 1_000_000_000, 100
+    b.stamp_ns, b.wall_ns = 930_000_000, 100
+    streams = [a, b, c]
+    assert behind(streams, 1_000_000_000, 60_000_000, 500, 200) == [b]   # 70 ms behind
+    assert behind(streams, 990_000_000, 60_000_000, 500, 200) == []      # 60 ms: fine
+    assert behind(streams, 1_000_000_000, 60_000_000, 500, 700) == []    # b went quiet
+
+
+def test_pace_topic_list_is_checked():
+    assert pace_list(["", "geometry_msgs/msg/PoseStamped:/a/desired_pose"]) == [
+        "geometry_msgs/msg/PoseStamped:/a/desired_pose"]
+    for bad in (["PoseStamped:/a"], ["geometry_msgs/msg/PoseStamped"],
+                ["geometry_msgs/msg/PoseStamped:a"]):
+        with pytest.raises(ValueError):
+            pace_list(bad)
 
 
 # ---------------------------------------------------------------- over DDS
@@ -214,3 +254,38 @@ def test_clock_refuses_use_sim_time_and_bad_speed():
         p = start_clock(*args)
         out, err = p.communicate(timeout=60)
         assert p.returncode == 2 and word in err and "Traceback" not in err, err
+
+
+def test_clock_holds_for_a_lagging_pace_stream(ros):
+    """The clock may not run more than max_lag ahead of a stream that publishes; it waits
+    for it, and stops waiting once the stream has been quiet for silent_after."""
+    from geometry_msgs.msg import PoseStamped
+    w = ClockWatch(ros, "clock_watch5")
+    pub = w.node.create_publisher(PoseStamped, "/paced/pose", 10)
+    p = start_clock("-p", "speed:=2.0", "-p", "step:=0.01", "-p", "min_subscribers:=1",
+                    "-p", "max_lag:=0.1", "-p", "silent_after:=1.5",
+                    "-p", "pace_topics:=['geometry_msgs/msg/PoseStamped:/paced/pose']")
+    try:
+        w.spin_until(lambda: pub.get_subscription_count() >= 1, 60, "the clock's pace subscription")
+        msg = PoseStamped()
+        msg.header.stamp.sec = 0
+        pub.publish(msg)                       # the stream is at t = 0
+        w.spin_until(lambda: w.samples and w.samples[-1][1] >= 100_000_000, 60, "t = 0.1 s")
+        w.spin_for(0.3)
+        held = w.samples[-1][1]
+        w.spin_for(0.5)                        # 1 s of simulated time if it did not wait
+        assert w.samples[-1][1] == held, "held"
+        # the first step more than max_lag ahead (0.11 s), or where the clock was when
+        # the stream's first stamp reached it
+        assert 110_000_000 <= held < 400_000_000
+        msg.header.stamp.nanosec = 500_000_000
+        pub.publish(msg)                       # the stream catches up to 0.5 s
+        w.spin_until(lambda: w.samples[-1][1] >= 610_000_000, 30, "release to t = 0.61 s")
+        w.spin_for(0.3)
+        assert w.samples[-1][1] == 610_000_000
+        # quiet for longer than silent_after: no longer waited for
+        w.spin_until(lambda: w.samples[-1][1] > 1_000_000_000, 30, "the quiet stream to be let go")
+    finally:
+        rc, err = stop(p)
+    assert rc == 0 and "Traceback" not in err, err
+    assert "held" in err

@@ -112,8 +112,14 @@ class ClockSchedule:
         self.wall_ref = wall_ns
 
     def set_paused(self, paused: bool, wall_ns: int) -> None:
+        """Pausing freezes simulated time at the last value :meth:`tick` returned (what
+        the nodes saw), not at where the schedule has got to meanwhile."""
         if paused != self.paused:
-            self.rebase(wall_ns)
+            if paused and self.last is not None:
+                self.sim_ref = self.last
+                self.wall_ref = wall_ns
+            else:
+                self.rebase(wall_ns)
             self.paused = paused
 
     def set_speed(self, speed: float, wall_ns: int) -> None:
