@@ -875,7 +875,7 @@ class Runner:
         self.result["cpu_s"] = cpu
         self.result.update({
             "robots": plan.robots, "trajectory": plan.trajectory, "speed": a.speed,
-            "sim_time": plan.sim_time, "duration": a.duration,
+            "sim_time": plan.sim_time, "duration": a.duration, "t_start": t0,
             "wall_run_s": wall_run, "sim_run_s": sim_run,
             "wall_total_s": self.wall(), "formed": formed, "interrupted": interrupted,
             "faults": mon.faults, "min_spacing": m.min_spacing,

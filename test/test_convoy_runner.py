@@ -1,0 +1,237 @@
+"""The convoy runner: its plan, how it finds the executables, and that it never leaves a
+process behind (Ctrl-C, SIGTERM, its own SIGKILL, a crashed child)."""
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import stat
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+os.environ.setdefault("ROS_DOMAIN_ID", str(random.SystemRandom().randrange(150, 232)))
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+import pytest  # noqa: E402
+import yaml  # noqa: E402
+
+from formation_ros.tools import convoy  # noqa: E402
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+# ---------------------------------------------------------------- no processes
+def test_ros_values_keep_their_type():
+    assert convoy.ros_value(True) == "true"
+    assert convoy.ros_value(3) == "3"
+    assert convoy.ros_value(3.0) == "3.0"
+    assert convoy.ros_value(1e-05) == "1e-05"
+    assert convoy.ros_value(["a:/b", "c"]) == "['a:/b', 'c']"
+    with pytest.raises(ValueError):
+        convoy.ros_value(float("nan"))
+
+
+def test_find_executable_prefers_console_scripts(tmp_path, monkeypatch):
+    fake = tmp_path / "bin"
+    fake.mkdir()
+    (fake / "python").write_text("")
+    script = fake / "leader"
+    script.write_text("#!/bin/sh\n")
+    script.chmod(script.stat().st_mode | stat.S_IXUSR)
+    monkeypatch.setattr(sys, "executable", str(fake / "python"))
+    assert convoy.find_executable("leader") == [str(script)]
+    # no console script: this interpreter runs the module
+    assert convoy.find_executable("follower") == [str(fake / "python"), "-m",
+                                                  "formation_ros.nodes.robot_node", "follower"]
+    assert convoy.find_executable("khepera_sim")[1:] == ["-m", "formation_ros.nodes.khepera_sim"]
+
+
+def plan_for(tmp_path, *argv):
+    return convoy.make_plan(convoy.parse_args(list(argv)), tmp_path)
+
+
+def test_plan_processes_parameters_and_seeded_postures(tmp_path):
+    plan = plan_for(tmp_path, "--robots", "4", "--speed", "3", "--seed", "7")
+    names = [c.name for c in plan.children]
+    assert names == ["sim_clock", "trajectory", "leader", "follower_1", "follower_2",
+                     "follower_3", "khepera_sim_0", "khepera_sim_1", "khepera_sim_2",
+                     "khepera_sim_3"]
+    clock = plan.children[0].params
+    assert clock["speed"] == 3.0 and clock["paused"] is True and clock["step"] == 0.02
+    assert clock["min_subscribers"] == len(plan.children)   # every node and the monitor
+    assert len(clock["pace_topics"]) == 5
+    over = yaml.safe_load(Path(plan.params_files[-1]).read_text())["/**"]["ros__parameters"]
+    assert over["robots"] == ["khepera0", "khepera1", "khepera2", "khepera3"]
+    assert over["use_sim_time"] is True
+    sims = [c.params for c in plan.children if c.exe == "khepera_sim"]
+    assert [s["index"] for s in sims] == [0, 1, 2, 3]
+    again = plan_for(tmp_path, "--robots", "4", "--seed", "7")
+    other = plan_for(tmp_path, "--robots", "4", "--seed", "8")
+    assert again.initial == plan.initial and other.initial != plan.initial
+    # off the path: the robots start behind its first point, not on the circle
+    assert all(abs((x * x + y * y) ** 0.5 - 0.3) > 0.005 for x, y, _ in plan.initial[1:])
+    argv = convoy.child_argv(plan.children[3], plan)
+    assert argv[-2:] == ["-r", "__node:=follower_1"] and "index:=1" in argv
+
+
+def test_plan_for_lemniscate_and_wall_clock(tmp_path):
+    plan = plan_for(tmp_path, "--trajectory", "lemniscate", "--wall-clock")
+    over = yaml.safe_load(Path(plan.params_files[-1]).read_text())["/**"]["ros__parameters"]
+    assert over["delay_a"] == 5.0 and over["use_sim_time"] is False
+    assert "sim_clock" not in [c.name for c in plan.children]
+    assert plan.children[0].params == {"autostart": False}
+
+
+@pytest.mark.parametrize("argv", [["--robots", "0"], ["--speed", "0"], ["--duration", "-1"],
+                                  ["--dropout", "1.0"], ["--wall-clock", "--speed", "2"],
+                                  ["--set", "k_a=3"], ["--params-file", "/nonexistent.yaml"]])
+def test_bad_arguments_exit_2(argv):
+    p = subprocess.run([sys.executable, "-m", "formation_ros.tools.convoy", *argv],
+                       env=dict(os.environ, PYTHONPATH=ROOT), capture_output=True, text=True,
+                       timeout=60)
+    assert p.returncode == 2, p.stderr
+    assert "usage:" in p.stderr
+
+
+# ---------------------------------------------------------------- with processes
+class Run:
+    """A convoy runner in its own session, its output collected line by line."""
+
+    def __init__(self, tmp_path, *argv):
+        self.json = tmp_path / "result.json"
+        self.p = subprocess.Popen(
+            [sys.executable, "-m", "formation_ros.tools.convoy", "--json", str(self.json),
+             "--log-dir", str(tmp_path / "logs"), *argv],
+            env=dict(os.environ, PYTHONPATH=ROOT), stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+        self.lines: list[str] = []
+        self.go = threading.Event()
+        self.reader = threading.Thread(target=self._read, daemon=True)
+        self.reader.start()
+
+    def _read(self):
+        for line in self.p.stdout:
+            self.lines.append(line)
+            if ": go (" in line:
+                self.go.set()
+
+    def wait_running(self, timeout=120):
+        assert self.go.wait(timeout), "".join(self.lines)
+
+    def children(self) -> dict[int, str]:
+        """pid -> node name of the runner's live children."""
+        out = {}
+        for d in Path("/proc").iterdir():
+            if not d.name.isdigit():
+                continue
+            try:
+                fields = (d / "stat").read_text().rsplit(")", 1)[1].split()
+                if int(fields[1]) != self.p.pid:
+                    continue
+                cmd = (d / "cmdline").read_bytes().split(b"\0")
+            except (OSError, IndexError, ValueError):
+                continue
+            name = next((c.decode()[len("__node:="):] for c in cmd
+                         if c.startswith(b"__node:=")), "?")
+            out[int(d.name)] = name
+        return out
+
+    def finish(self, timeout=120) -> int:
+        rc = self.p.wait(timeout)
+        self.reader.join(5)
+        return rc
+
+    def text(self) -> str:
+        return "".join(self.lines)
+
+
+def alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def wait_gone(pids, timeout=30.0):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        left = [p for p in pids if alive(p)]
+        if not left:
+            return []
+        time.sleep(0.05)
+    return [p for p in pids if alive(p)]
+
+
+EXPECTED = {"sim_clock", "trajectory", "leader", "follower_1", "follower_2", "khepera_sim_0",
+            "khepera_sim_1", "khepera_sim_2"}
+
+
+@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_signal_stops_every_child(tmp_path, sig, code):
+    run = Run(tmp_path, "--duration", "600", "--quiet")
+    try:
+        run.wait_running()
+        kids = run.children()
+        assert set(kids.values()) == EXPECTED, kids
+        run.p.send_signal(sig)
+        rc = run.finish()
+    finally:
+        if run.p.poll() is None:
+            os.killpg(run.p.pid, signal.SIGKILL)
+    assert rc == code, run.text()
+    assert wait_gone(kids, 5.0) == [], "children left behind"
+    result = json.loads(run.json.read_text())
+    # each child exited by itself, cleanly, on the runner's SIGINT (no SIGKILL needed)
+    assert result["exit_codes"] == {n: 0 for n in EXPECTED}, result["exit_codes"]
+    assert "Traceback" not in run.text()
+
+
+def test_children_die_with_a_killed_runner(tmp_path):
+    run = Run(tmp_path, "--duration", "600", "--quiet")
+    kids: dict[int, str] = {}
+    try:
+        run.wait_running()
+        kids = run.children()
+        assert set(kids.values()) == EXPECTED
+        os.kill(run.p.pid, signal.SIGKILL)       # no chance to clean up: PDEATHSIG does
+        run.finish()
+        left = wait_gone(kids, 30.0)
+    finally:
+        for pid in list(kids) + list(run.children()):   # orphans, if the test fails
+            if alive(pid):
+                os.kill(pid, signal.SIGKILL)
+    assert left == [], f"orphans: {[kids[p] for p in left]}"
+
+
+def test_a_crashed_child_fails_the_run_and_the_rest_is_stopped(tmp_path):
+    run = Run(tmp_path, "--duration", "600", "--quiet")
+    try:
+        run.wait_running()
+        kids = run.children()
+        victim = next(pid for pid, name in kids.items() if name == "follower_1")
+        os.kill(victim, signal.SIGKILL)
+        rc = run.finish()
+    finally:
+        if run.p.poll() is None:
+            os.killpg(run.p.pid, signal.SIGKILL)
+    assert rc == 1, run.text()
+    assert "follower_1 (code -9)" in run.text()
+    assert wait_gone(kids, 5.0) == []
+    result = json.loads(run.json.read_text())
+    assert result["exit_codes"]["follower_1"] == -9
+    assert all(c == 0 for n, c in result["exit_codes"].items() if n != "follower_1")
+
+
+def test_a_convoy_that_does_not_form_fails(tmp_path):
+    run = Run(tmp_path, "--duration", "3", "--speed", "2", "--quiet", "--form-threshold",
+              "1e-6")
+    rc = run.finish(timeout=300)
+    assert rc == 1, run.text()
+    assert "did not form" in run.text()
+    result = json.loads(run.json.read_text())
+    assert result["formed"] is False and result["rows"], result

@@ -1,0 +1,174 @@
+"""End to end over Fast DDS (issue 3): trajectory, leader, 2 followers and 3 khepera_sim,
+each a real process started by the ``convoy`` runner, faster than real time.
+
+The checks use this test's own subscriptions, not the runner's figures: after the
+formation forms every robot's ‖x̃‖ (desired position against the true, simulated mocap
+position) is under 1 cm and no two robots ever come closer than 0.13 m. The same run
+with the simulators publishing random orientations gives the same result, which proves
+the robot nodes never read the orientation.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import random
+import subprocess
+import sys
+import time
+
+os.environ.setdefault("ROS_DOMAIN_ID", str(random.SystemRandom().randrange(150, 232)))
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+pytestmark = pytest.mark.dds
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROBOTS = ["khepera0", "khepera1", "khepera2"]
+DURATION = 24.0      # simulated seconds
+FORMED_AFTER = 12.0  # the offline simulation of this set-up converges by 6 s
+SPEED = 3.0
+RUN_DEADLINE = 300.0
+
+
+def runner_env():
+    return dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
+
+
+class Observer:
+    """The test's own view of the run: true mocap poses, desired poses, tracking errors."""
+
+    def __init__(self):
+        import rclpy
+        from geometry_msgs.msg import PoseStamped, Vector3Stamped
+        from rclpy.node import Node
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+        self.rclpy = rclpy
+        rclpy.init()
+        self.node = Node("e2e_observer")
+        qos = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)
+        self.mocap = {r: [] for r in ROBOTS}
+        self.desired = {r: [] for r in ROBOTS}
+        self.err = {r: [] for r in ROBOTS}
+
+        def st(m):
+            return m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+
+        for r in ROBOTS:
+            self.node.create_subscription(
+                PoseStamped, f"/vrpn_mocap/{r}/pose",
+                lambda m, r=r: self.mocap[r].append(
+                    (st(m), m.pose.position.x, m.pose.position.y, m.pose.orientation.x,
+                     m.pose.orientation.y, m.pose.orientation.z, m.pose.orientation.w)), qos)
+            self.node.create_subscription(
+                PoseStamped, f"/{r}/desired_pose",
+                lambda m, r=r: self.desired[r].append((st(m), m.pose.position.x,
+                                                       m.pose.position.y)), qos)
+            self.node.create_subscription(
+                Vector3Stamped, f"/{r}/tracking_error",
+                lambda m, r=r: self.err[r].append((st(m), m.vector.z)), qos)
+
+    def spin_while(self, proc, deadline):
+        while proc.poll() is None:
+            if time.monotonic() > deadline:
+                proc.kill()
+                raise AssertionError("the convoy run did not finish in time")
+            self.rclpy.spin_once(self.node, timeout_sec=0.05)
+        for _ in range(20):       # what is still queued
+            self.rclpy.spin_once(self.node, timeout_sec=0.01)
+
+    def close(self):
+        self.node.destroy_node()
+        self.rclpy.try_shutdown()
+
+
+def run_convoy(tmp_path, *extra):
+    out = tmp_path / "result.json"
+    obs = Observer()
+    try:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "formation_ros.tools.convoy", "--duration", str(DURATION),
+             "--speed", str(SPEED), "--quiet", "--json", str(out), "--log-dir",
+             str(tmp_path / "logs"), *extra],
+            env=runner_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+            start_new_session=True)
+        t0 = time.monotonic()
+        obs.spin_while(proc, t0 + RUN_DEADLINE)
+        text = proc.stdout.read()
+        wall = time.monotonic() - t0
+    finally:
+        obs.close()
+    result = json.loads(out.read_text()) if out.exists() else {}
+    return proc.returncode, text, result, obs, wall
+
+
+def heading_mismatch(m: np.ndarray) -> float:
+    """Mean |yaw of the published orientation − direction of travel| while moving."""
+    t, x, y = m[:, 0], m[:, 1], m[:, 2]
+    qx, qy, qz, qw = m[:, 3], m[:, 4], m[:, 5], m[:, 6]
+    yaw = np.arctan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
+    k = 10                                   # 0.1 s apart at 100 Hz
+    dx, dy = x[k:] - x[:-k], y[k:] - y[:-k]
+    moving = np.hypot(dx, dy) > 0.005
+    travel = np.arctan2(dy, dx)
+    mid = yaw[k // 2: k // 2 + travel.size]
+    d = np.abs(np.arctan2(np.sin(mid - travel), np.cos(mid - travel)))
+    return float(np.mean(d[moving]))
+
+
+def check_formation(obs: Observer, result: dict):
+    """|x~| = |x_d(t - tau) - x(t)| with x(t) the true (simulated mocap) position at the
+    step's stamp t, as the paper scores it; spacing from the true positions."""
+    t_start = result["t_start"]
+    formed = t_start + FORMED_AFTER
+    end = t_start + DURATION
+    worst = {}
+    for r in ROBOTS:
+        m = np.array(obs.mocap[r])
+        d = np.array(obs.desired[r])
+        sel = (d[:, 0] >= formed) & (d[:, 0] <= end)
+        # 50 steps/s nominal; under simulated time 8-17 % of the steps come a tick late
+        # (measured: 40 ms instead of 20), so ask for 60 %: this is a check that the
+        # robot was controlled throughout, the accuracy is checked below
+        assert sel.sum() >= 0.6 * 50 * (DURATION - FORMED_AFTER), f"{r}: too few control steps"
+        td = d[sel, 0]
+        x = np.interp(td, m[:, 0], m[:, 1])
+        y = np.interp(td, m[:, 0], m[:, 2])
+        e = np.hypot(d[sel, 1] - x, d[sel, 2] - y)
+        worst[r] = float(e.max())
+        # the node's own x~ uses the newest sample it has, which under simulated time can
+        # be up to the clock's max_lag (60 ms) old: a sanity bound only
+        er = np.array(obs.err[r])
+        er = er[(er[:, 0] >= formed) & (er[:, 0] <= end), 1]
+        assert er.size and er.max() < 0.02, f"{r}: its own |x~| reached {er.max():.4f} m"
+    assert max(worst.values()) < 0.01, f"|x~| after formation: {worst}"
+    # spacing over the whole run, on robot 0's mocap time base
+    base = np.array(obs.mocap[ROBOTS[0]])
+    tt = base[(base[:, 0] >= t_start) & (base[:, 0] <= end), 0]
+    pos = []
+    for r in ROBOTS:
+        m = np.array(obs.mocap[r])
+        pos.append((np.interp(tt, m[:, 0], m[:, 1]), np.interp(tt, m[:, 0], m[:, 2])))
+    gap = min(float(np.min(np.hypot(pos[i][0] - pos[k][0], pos[i][1] - pos[k][1])))
+              for i in range(3) for k in range(i + 1, 3))
+    assert gap >= 0.13, f"two robots came {gap:.3f} m close"
+    assert result["min_spacing"] >= 0.13
+    return worst, gap
+
+
+@pytest.mark.parametrize("random_orientation", [False, True], ids=["true_orientation",
+                                                                   "random_orientation"])
+def test_convoy_forms_over_dds(tmp_path, random_orientation):
+    extra = ["--random-orientation"] if random_orientation else []
+    rc, text, result, obs, wall = run_convoy(tmp_path, *extra)
+    assert rc == 0, text
+    assert result["formed"] and all(c == 0 for c in result["exit_codes"].values()), text
+    mism = [heading_mismatch(np.array(obs.mocap[r])) for r in ROBOTS]
+    if random_orientation:
+        assert min(mism) > 0.5, f"the orientations were not random: {mism}"
+    else:
+        assert max(mism) < 0.15, f"the true orientation was not published: {mism}"
+    worst, gap = check_formation(obs, result)
+    print(f"wall {wall:.1f} s; worst |x~| after formation {worst}; closest {gap:.3f} m")
