@@ -2,13 +2,14 @@
 ``speed`` × real time (faster than real time for ``speed > 1``).
 
 Run it as its own process (``python -m formation_ros.nodes.sim_clock --ros-args -p
-speed:=4.0``; the ``convoy`` runner does). Simulated time is locked to the wall clock:
+speed:=4.0``; the ``convoy`` runner does). Simulated time follows the wall clock:
 ``t_sim = start + speed × (wall time since start, less paused time)``, published in steps
 of ``step`` seconds of simulated time (1 ms by default), but never more than
 ``max_rate`` messages per wall second — above that the step grows to
 ``speed / max_rate``, because every node pays a callback per ``/clock`` message. If the
-publisher is late (a loaded machine), it publishes the current time, not a burst of
-stale steps: simulated time never runs faster than asked and never drifts.
+publisher wakes up late (a loaded machine), simulated time slips by one step instead of
+jumping (:class:`ClockSchedule`): it never runs faster than asked and never jumps, at the
+price of a slightly longer run; ``lock_to_wall`` keeps it exactly on wall time instead.
 
 ``paused`` holds the clock (it keeps publishing the held time at ``hold_rate``, so nodes
 that start late learn it); it can be set at run time (``ros2 param set``, or the convoy
@@ -22,7 +23,9 @@ pace does not depend on callbacks. SIGINT/SIGTERM end it cleanly (exit 0).
 """
 from __future__ import annotations
 
+import importlib
 import math
+import struct
 import sys
 import threading
 import time
@@ -44,19 +47,30 @@ CLOCK_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 class ClockSchedule:
     """The pure part of the clock: simulated time as a function of wall time.
 
-    ``sim_ns(wall_ns)`` is ``start + speed × (wall − wall_ref)`` from the last rebase,
-    quantised down to whole steps; pause and speed changes rebase, so simulated time is
-    continuous across them.
+    ``sim_ns(wall_ns)`` is ``sim_ref + speed × (wall − wall_ref)``, quantised down to whole
+    steps; pause and speed changes rebase, so simulated time is continuous across them.
+
+    :meth:`tick` is what the publisher sends. When it wakes up late by more than a step (a
+    loaded machine), simulated time *slips*: it advances by one step only and the schedule
+    restarts from there, so it never jumps — a jump of, say, 200 ms would look like a
+    mocap outage to every watchdog of the convoy. The run then takes a little longer in
+    wall time; ``slips`` and ``slipped_ns`` say how much. ``lock_to_wall`` instead keeps
+    simulated time exactly at ``speed`` × wall time and jumps.
     """
 
-    def __init__(self, speed: float, step: float, max_rate: float, start: float = 0.0):
+    def __init__(self, speed: float, step: float, max_rate: float, start: float = 0.0,
+                 lock_to_wall: bool = False):
         self.speed = speed
         self.base_step = step
         self.max_rate = max_rate
+        self.lock_to_wall = lock_to_wall
         self.sim_ref = int(round(start * NS))
         self.wall_ref: int | None = None
         self.paused = True
         self.step_ns = self._step_ns()
+        self.last: int | None = None
+        self.slips = 0
+        self.slipped_ns = 0
 
     def _step_ns(self) -> int:
         return max(1, int(round(max(self.base_step, self.speed / self.max_rate) * NS)))
@@ -73,6 +87,21 @@ class ClockSchedule:
             return self.sim_ref
         return raw - (raw - self.sim_ref) % self.step_ns
 
+    def tick(self, wall_ns: int) -> int:
+        """The simulated time to publish at ``wall_ns`` (see the class docstring)."""
+        t = self.sim_ns(wall_ns)
+        last = self.last
+        if (not self.lock_to_wall and not self.paused and last is not None
+                and t > last + self.step_ns):
+            self.slips += 1
+            self.slipped_ns += t - (last + self.step_ns)
+            t = last + self.step_ns
+            self.sim_ref = t
+            self.wall_ref = wall_ns
+        if last is None or t > last:
+            self.last = t
+        return t
+
     def next_wall_ns(self, sim_ns: int) -> int:
         """Wall time at which the step after ``sim_ns`` is reached."""
         target = sim_ns + self.step_ns
@@ -83,8 +112,14 @@ class ClockSchedule:
         self.wall_ref = wall_ns
 
     def set_paused(self, paused: bool, wall_ns: int) -> None:
+        """Pausing freezes simulated time at the last value :meth:`tick` returned (what
+        the nodes saw), not at where the schedule has got to meanwhile."""
         if paused != self.paused:
-            self.rebase(wall_ns)
+            if paused and self.last is not None:
+                self.sim_ref = self.last
+                self.wall_ref = wall_ns
+            else:
+                self.rebase(wall_ns)
             self.paused = paused
 
     def set_speed(self, speed: float, wall_ns: int) -> None:
@@ -103,11 +138,72 @@ def clock_params() -> list[Param]:
         Param("start", 0.0, "simulated time at the start [s]", non_negative, lo=0.0, hi=1e9,
               read_only=True),
         Param("paused", False, "hold the clock (settable at run time)"),
+        Param("lock_to_wall", False, "keep exactly speed x wall time, jumping when late "
+              "(default: slip one step at a time, never jump)", read_only=True),
         Param("hold_rate", 20.0, "messages per wall second while paused", positive,
               lo=0.1, hi=1000.0),
         Param("min_subscribers", 0, "hold at the start until this many /clock "
               "subscriptions match", int_at_least(0), lo=0, hi=100000, read_only=True),
+        Param("pace_topics", [""], "'pkg/msg/Type:/topic' streams with a std_msgs/Header "
+              "first; the clock does not run more than max_lag ahead of any of them",
+              pace_list, read_only=True),
+        Param("max_lag", 0.06, "simulated seconds the clock may run ahead of a pace stream",
+              positive, lo=1e-3, hi=60.0),
+        Param("silent_after", 0.5, "wall seconds after which a quiet pace stream is not "
+              "waited for (until it publishes again)", positive, lo=1e-3, hi=60.0),
     ]
+
+
+def pace_list(v) -> list[str]:
+    """``pace_topics``: ``pkg/msg/Type:/topic`` items (an empty string means none)."""
+    out = []
+    for item in v:
+        if not item:
+            continue
+        typ, sep, topic = item.partition(":")
+        if not sep or typ.count("/") != 2 or not topic.startswith("/"):
+            raise ValueError(f"want 'pkg/msg/Type:/topic' items, got {item!r}")
+        out.append(item)
+    return out
+
+
+def header_stamp_ns(raw: bytes) -> int | None:
+    """The ``header.stamp`` of a serialized message whose first field is a std_msgs/Header
+    (CDR: 4 bytes of encapsulation, then int32 sec and uint32 nanosec) without
+    deserializing it."""
+    if len(raw) < 12:
+        return None
+    endian = "<" if raw[1] & 1 else ">"
+    sec, nsec = struct.unpack_from(endian + "iI", raw, 4)
+    return sec * NS + nsec
+
+
+class PaceStream:
+    """The newest stamp of one paced topic, and when (wall) it last published."""
+
+    __slots__ = ("topic", "stamp_ns", "wall_ns", "wake")
+
+    def __init__(self, topic: str, wake: threading.Event | None = None):
+        self.topic = topic
+        self.stamp_ns: int | None = None
+        self.wall_ns = 0
+        self.wake = wake
+
+    def on_raw(self, raw: bytes) -> None:
+        st = header_stamp_ns(raw)
+        if st is not None and (self.stamp_ns is None or st > self.stamp_ns):
+            self.stamp_ns = st
+        self.wall_ns = time.monotonic_ns()
+        if self.wake is not None:
+            self.wake.set()
+
+
+def behind(streams, sim_ns: int, max_lag_ns: int, silent_ns: int, wall_ns: int):
+    """The streams more than ``max_lag`` behind ``sim_ns``; a stream that never published,
+    or has been quiet for ``silent`` wall time, is not waited for."""
+    return [s for s in streams
+            if s.stamp_ns is not None and wall_ns - s.wall_ns < silent_ns
+            and sim_ns - s.stamp_ns > max_lag_ns]
 
 
 class SimClock(Node):
@@ -119,7 +215,8 @@ class SimClock(Node):
         if self.get_parameter("use_sim_time").value:
             raise ParameterError("parameter 'use_sim_time': must be false for the clock source")
         self.params = v = ParameterSet(self, clock_params())
-        self.sched = ClockSchedule(v["speed"], v["step"], v["max_rate"], v["start"])
+        self.sched = ClockSchedule(v["speed"], v["step"], v["max_rate"], v["start"],
+                                   v["lock_to_wall"])
         self.want_paused = bool(v["paused"])
         self.hold_rate = v["hold_rate"]
         self.min_subscribers = v["min_subscribers"]
@@ -128,10 +225,32 @@ class SimClock(Node):
         self.wake = threading.Event()
         self.stop = threading.Event()
         self.pub = self.create_publisher(Clock, "/clock", CLOCK_QOS)
-        v.on_change(("paused", "speed", "step", "max_rate", "hold_rate"), self._apply)
+        v.on_change(("paused", "speed", "step", "max_rate", "hold_rate", "max_lag",
+                     "silent_after"), self._apply)
+        self.max_lag_ns = int(v["max_lag"] * NS)
+        self.silent_ns = int(v["silent_after"] * NS)
+        self.streams: list[PaceStream] = []
+        for item in v["pace_topics"]:
+            typ, _, topic = item.partition(":")
+            pkg, _, name = typ.split("/")
+            try:
+                cls = getattr(importlib.import_module(f"{pkg}.msg"), name)
+            except (ImportError, AttributeError):
+                raise ParameterError(f"parameter 'pace_topics': no message type {typ!r}") from None
+            if "header" not in cls.get_fields_and_field_types() or \
+                    next(iter(cls.get_fields_and_field_types())) != "header":
+                raise ParameterError(f"parameter 'pace_topics': {typ} does not start with a "
+                                     "std_msgs/Header")
+            st = PaceStream(topic, self.wake)
+            self.streams.append(st)
+            # reliable (the publishers are), raw: only the stamp is read
+            self.create_subscription(cls, topic, st.on_raw, QoSProfile(
+                depth=10, reliability=ReliabilityPolicy.RELIABLE), raw=True)
+        self.held_wall_ns = 0  # wall time the pace streams held the clock
+        self.holds = 0
         self.published = 0
         self.late_max_ns = 0
-        self.skipped = 0       # wake-ups so late that whole steps were skipped
+        self.run_wall_ns = 0   # wall time spent running (not paused)
         self.thread = None
         if start_thread:
             self.thread = threading.Thread(target=self.publish_loop, args=(lambda: not self.stop.is_set(),),
@@ -143,6 +262,8 @@ class SimClock(Node):
             now = time.monotonic_ns()
             self.want_paused = bool(v["paused"])
             self.hold_rate = v["hold_rate"]
+            self.max_lag_ns = int(v["max_lag"] * NS)
+            self.silent_ns = int(v["silent_after"] * NS)
             self.sched.base_step = v["step"]
             self.sched.max_rate = v["max_rate"]
             self.sched.set_speed(v["speed"], now)
@@ -153,10 +274,17 @@ class SimClock(Node):
         self.wake.set()
         if self.thread is not None:
             self.thread.join(timeout=2.0)
+        sc = self.sched
+        sim = (sc.last or 0) - int(round(self.params["start"] * NS))
+        wall = self.run_wall_ns + self.held_wall_ns
+        real = sim / wall if wall else math.nan
         self.get_logger().info(
-            f"stopped at {self.sched.sim_ns(time.monotonic_ns()) / NS:.3f} s simulated, "
-            f"{self.published} messages, {self.skipped} late by more than a step, "
-            f"latest {self.late_max_ns / 1e6:.2f} ms (wall)")
+            f"stopped at {(sc.last or 0) / NS:.3f} s simulated: {self.published} messages, "
+            f"{real:.3f}x real time achieved ({sc.speed:g}x asked), {sc.slips} slip(s) "
+            f"losing {sc.slipped_ns / NS:.3f} s simulated, latest wake-up "
+            f"{self.late_max_ns / 1e6:.2f} ms late"
+            + (f"; held {self.holds} time(s), {self.held_wall_ns / NS:.3f} s wall in all, "
+               f"waiting for {len(self.streams)} pace stream(s)" if self.streams else ""))
 
     def _publish(self, sim_ns: int) -> None:
         msg = Clock()
@@ -168,6 +296,8 @@ class SimClock(Node):
         """Publish until ``ok()`` is false."""
         sched = self.sched
         last = None
+        prev_wall = None
+        was_held = False
         while ok():
             hold = int(NS / self.hold_rate)
             now = time.monotonic_ns()
@@ -181,23 +311,41 @@ class SimClock(Node):
                         f"running at {sched.speed:g}x real time, steps of "
                         f"{sched.step_ns / 1e6:g} ms, {self.pub.get_subscription_count()} "
                         f"subscriber(s)")
-                sched.set_paused(not running, now)
-                t = sched.sim_ns(now)
-                nxt = now + hold if sched.paused else sched.next_wall_ns(t)
-            if t != last or sched.paused:
+                held = False
+                if running and self.streams and sched.last is not None:
+                    held = bool(behind(self.streams, sched.last, self.max_lag_ns,
+                                       self.silent_ns, now))
+                if running and prev_wall is not None:
+                    if sched.paused and was_held:
+                        self.held_wall_ns += now - prev_wall
+                    elif not sched.paused:
+                        self.run_wall_ns += now - prev_wall
+                prev_wall = now
+                if held and not was_held:
+                    self.holds += 1
+                was_held = held
+                sched.set_paused(not running or held, now)
+                t = sched.tick(now)
+                if held:
+                    nxt = now + 5_000_000        # look again on the next pace message
+                elif sched.paused:
+                    nxt = now + hold
+                else:
+                    nxt = sched.next_wall_ns(t)
+            if t != last or (sched.paused and not held):
                 self._publish(t)
                 last = t
             now2 = time.monotonic_ns()
             if not sched.paused and now2 > nxt:
-                late = now2 - nxt
-                self.late_max_ns = max(self.late_max_ns, late)
-                if late * sched.speed > sched.step_ns:
-                    self.skipped += 1
+                self.late_max_ns = max(self.late_max_ns, now2 - nxt)
             wait = (nxt - now2) / NS
             if wait > 0:
                 if sched.paused:
-                    self.wake.wait(wait)
                     self.wake.clear()
+                    if held and not behind(self.streams, sched.last, self.max_lag_ns,
+                                           self.silent_ns, time.monotonic_ns()):
+                        continue      # caught up between the check and here
+                    self.wake.wait(wait)
                 else:
                     time.sleep(wait)
 
