@@ -297,13 +297,15 @@ def test_leader_killed_followers_stop_within_their_timeout_and_keep_apart(convoy
     c.procs["leader"].proc.kill()
     c.procs["leader"].wait(5)
     time.sleep(1.5)
-    # the leader's last delay message (the chain's heartbeat) reached us at t_last
-    t_last = o.delay_rx[ROBOTS[0]][-1]
-    assert t_last <= t_k + 0.01
-    for r in ROBOTS[1:]:
+    assert o.delay_rx[ROBOTS[0]][-1] <= t_k + 0.01
+    for j, r in enumerate(ROBOTS[1:], start=1):
+        # each follower's input: robot j−1's delay (the chain's heartbeat), whose last
+        # message reached us at t_last (robot j−1 stops sending when it stops)
+        t_last = o.delay_rx[ROBOTS[j - 1]][-1]
         z = o.first_zero(r, t_k)
         assert z is not None, c.dump()
         assert z - t_last <= DELAY_TIMEOUT + PERIOD + 0.05, (r, z - t_last, z - t_k)
+        assert z - t_k <= DELAY_TIMEOUT + PERIOD + 0.15, (r, z - t_k)   # whole convoy
         assert not o.moving(r, z + 1e-6), r
     # the leader's robot goes on with its last command until its driver's 0.5 s timeout,
     # the followers stop: nobody comes closer than the safety distance

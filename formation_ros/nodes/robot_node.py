@@ -534,8 +534,11 @@ class RobotNode(Node):
         if h.state != RUNNING:
             if was == RUNNING:
                 self.publish_zero()
+                self._publish_status()     # before anything slower: the robot behind stops
                 self.agent.pause()
                 self._fault_since = now
+            else:
+                self._publish_status()
             if h.state == FAULT and ch.previous.state != FAULT:
                 log.warning(f"fault: {', '.join(ch.new_reasons)}; robot stopped"
                             + self._stale_detail(now))
@@ -544,10 +547,10 @@ class RobotNode(Node):
             elif h.state == WAITING:
                 log.info(h.message)
         else:
+            self._publish_status()
             since = self._fault_since
             log.info("running" + (f" again after {now - since:.2f} s" if since is not None
                                   and was == FAULT else ""))
-        self._publish_status()
 
     def _stale_detail(self, now: float) -> str:
         ages = [f"{w.name} {w.age(now):.2f} s old" for w in self.sup.watchdogs
