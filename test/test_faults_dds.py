@@ -322,10 +322,13 @@ def test_a_restarted_follower_rejoins(convoy):
     o = c.obs
     c.wait_formed()
     p = c.procs["follower2"]
+    t_sig = time.monotonic()
     p.signal(signal.SIGTERM)
     assert p.wait(10) == 0
     t = time.monotonic()
-    assert o.first_zero(ROBOTS[2], t - 1.0) is not None
+    # its last word was a zero command (delivered; our callback may run a little later)
+    assert wait_for(lambda: o.first_zero(ROBOTS[2], t_sig) is not None, 2)
+    assert not o.moving(ROBOTS[2], o.first_zero(ROBOTS[2], t_sig) + 1e-6, t + 0.5)
     time.sleep(1.0)
     c.start("follower2b", node_cmd("follower", index=2))
     assert wait_for(lambda: o.moving(ROBOTS[2], t + 1.0), 30), c.dump()
