@@ -142,3 +142,30 @@ def test_pause_restarts_without_windup():
     out = ag.step(30.0, hist, (0.3, 0.0), lead)
     assert out.delay.s == pytest.approx(s_before)
     assert math.isfinite(out.nu) and out.nu < 0.5
+
+
+def test_set_gains_keeps_the_state_and_uses_the_new_gains():
+    hist = ReferenceHistory()
+    ref = Circle()
+    for k in range(500):
+        hist.add(k * 0.02, *ref.sample(k * 0.02))
+    a, b = RobotAgent(1), RobotAgent(1)
+    lead = RobotAgent(0).delay
+    for k in range(100):
+        t = k * 0.02
+        x, y = 0.3 + 0.001 * k, -0.2 + 0.002 * k
+        for ag in (a, b):
+            ag.on_position(t, x, y)
+            out = ag.step(t, hist, (0.3, 0.0), lead)
+    state = (a.attitude.c, a.controller.bx, a.delay_dyn.s, a.velocity.ex)
+    new = Gains(k_o=5.0, k_beta=2.0, delay_a=4.0, kappa=15.0)
+    a.set_gains(new)
+    assert (a.attitude.c, a.controller.bx, a.delay_dyn.s, a.velocity.ex) == state
+    fresh = RobotAgent(1, new)
+    for ag in (a, b):
+        ag.on_position(2.0, 0.4, 0.0)
+        out_a = ag.step(2.0, hist, (0.3, 0.0), lead)
+    assert a.gains is new and a.controller.k_o == 5.0 and a.delay_dyn.a == 4.0
+    assert a.velocity.kappa == 15.0 and math.isfinite(out_a.nu)
+    assert a.controller.bx != b.controller.bx      # the new K_beta, K_eta are in use
+    assert fresh.steps == 0

@@ -271,6 +271,19 @@ def test_a_negative_gain_update_is_refused_and_values_stay(rig):
     assert "parameters updated: k_a=2.5" in p.output()
 
 
+def test_shutdown_parameter_stops_the_robot_and_ends_the_node(rig):
+    w, p = rig("follower", 1, "safety_distance:=0.0")
+    client = AsyncParameterClient(w.node, "follower_1")
+    assert client.wait_for_services(timeout_sec=10.0)
+    assert wait_for(lambda: w.moving_since(time.monotonic() - 0.1), 3)
+    (res,) = _set(client, [Parameter("shutdown", value=True)])
+    assert res.successful, res.reason
+    assert p.wait(timeout=10) == 0
+    assert wait_for(lambda: w.cmds[-1][1:] == (0.0, 0.0), 2)
+    assert "shutdown requested by parameter" in p.output()
+    assert_clean_log(p)
+
+
 def test_stamped_commands_carry_the_node_clock_and_end_with_zero(rig):
     w, p = rig("leader", 0, "cmd_vel_stamped:=true", stamped=True)
     time.sleep(0.3)

@@ -191,6 +191,20 @@ class RobotAgent:
         return ControlOutput(t, nu, omega, rx, ry, xp.atan2(tdy, tdx), xp.atan2(sh, ch),
                              ex, ey, d, vx, vy, held)
 
+    def set_gains(self, gains: Gains) -> None:
+        """New gains at run time, keeping every state (x̂, μ, θ̂, β, the dirty derivative, s):
+        no restart and no jump. ``delay_s0`` only matters at start and is ignored here."""
+        g = gains
+        v = self.velocity
+        v.kappa, v.zeta, v.max_gap, v._dt = g.kappa, g.zeta, g.max_gap, -1.0
+        self.attitude.k_a, self.attitude.min_speed = g.k_a, g.min_speed
+        c = self.controller
+        c.k_eta, c.k_beta, c.k_o, c.lam, c._dt = g.k_eta, g.k_beta, g.k_o, g.lambda_c, -1.0
+        if self.delay_dyn is not None:
+            d = self.delay_dyn
+            d.a, d.b, d.gamma = g.delay_a, g.delay_b, g.delay_gamma
+        self.gains = g
+
     def pause(self) -> None:
         """The robot is being held at zero: restart cleanly at the next sample and step.
 

@@ -324,7 +324,8 @@ SPIN_SLICE = 0.1
 
 def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None,
         prog: str | None = None) -> int:
-    """Run one node until SIGINT, SIGTERM or an external shutdown; returns the exit code.
+    """Run one node until SIGINT, SIGTERM, an external shutdown or the node's own
+    ``shutdown_requested`` (the ``shutdown`` parameter); returns the exit code.
 
     1. ``rclpy.init(args)`` without rclpy's signal handlers (see the module docstring);
     2. ``node_factory()``: a :class:`FormationError` or rclpy parameter error here is a
@@ -352,7 +353,7 @@ def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None,
             return EXIT_REFUSED
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        while not stop and rclpy.ok():
+        while not stop and rclpy.ok() and not getattr(node, "shutdown_requested", False):
             executor.spin_once(timeout_sec=SPIN_SLICE)
     except KeyboardInterrupt:
         pass

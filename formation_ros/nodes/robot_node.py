@@ -131,6 +131,8 @@ def control_params(body_diameter: float) -> list[Param]:
         Param("guard_clearance", 0.02,
               "proximity guard hysteresis: released beyond safety_distance + this [m]",
               non_negative, lo=0.0, hi=100.0),
+        Param("shutdown", False, "set true at run time to stop the robot (zero command) and "
+              "end the node, as SIGTERM does"),
         Param("guard_ahead", 3, "robots ahead the proximity guard watches (1 = predecessor)",
               int_at_least(1), lo=1, hi=1000, read_only=True),
         # topics
@@ -274,6 +276,8 @@ class RobotNode(Node):
         cp.on_change(("pose_timeout", "predecessor_timeout", "reference_timeout",
                       "delay_timeout"), self._apply_timeouts)
         cp.on_change(("max_speed", "jump_margin"), self._apply_gate)
+        cp.on_change(("shutdown",), self._on_shutdown_param)
+        self.shutdown_requested = False
 
         self._clock = self.get_clock()
         self.create_timer(self.control_period, self._tick)
@@ -303,17 +307,23 @@ class RobotNode(Node):
         self._gains(values, 0.0)     # raises ParameterError naming the gain
 
     def _rebuild_agent(self, values: dict) -> None:
-        """A valid gain update: a new agent replaces the old one in one assignment.
-
-        It keeps θ̂ and s (as :meth:`RobotAgent.pause` does) and restarts the observers and
-        β at the next sample, so the command does not jump.
-        """
-        old = self.agent
-        s = old.delay_dyn.s if old.delay_dyn is not None else 0.0
-        self.agent = self._make_agent(values, init_heading=old.attitude.heading, s0=s)
+        """A valid gain update: the running agent takes the new gains in place, keeping
+        every observer, β and delay state, so the command neither jumps nor restarts."""
+        agent = self.agent
+        agent.set_gains(self._gains(values, agent.gains.delay_s0))
+        agent.safety_distance = values["safety_distance"]
+        agent.clearance = values["guard_clearance"]
         self.counts["gain_updates"] += 1
         self.get_logger().info("parameters updated: " + ", ".join(
             f"{n}={values[n]}" for n in GAIN_NAMES + ("safety_distance", "guard_clearance")))
+
+    def _on_shutdown_param(self, values: dict) -> None:
+        """``shutdown:=true`` at run time: stop the robot and end the node, as SIGTERM does
+        (:func:`common.run` sees the request and runs :meth:`on_shutdown`)."""
+        if values["shutdown"] and not self.shutdown_requested:
+            self.shutdown_requested = True
+            self.publish_zero()
+            self.get_logger().warning("shutdown requested by parameter: zero command sent, exiting")
 
     def _apply_timeouts(self, values: dict) -> None:
         self.own.watchdog.timeout = values["pose_timeout"]
