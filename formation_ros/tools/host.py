@@ -32,6 +32,7 @@ import argparse
 import math
 import os
 import random
+import shutil
 import signal
 import sys
 import tempfile
@@ -70,6 +71,8 @@ def parse_indices(spec: str | None, n: int) -> list[int]:
     """``"0,3-5"`` -> ``[0, 3, 4, 5]``; None = all of ``range(n)``."""
     if spec is None or spec == "all":
         return list(range(n))
+    if spec == "none":
+        return []
     out: list[int] = []
     for part in spec.split(","):
         part = part.strip()
@@ -443,7 +446,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
                                  "executor.")
     ap.add_argument("--robots", type=int, required=True, help="robots in the convoy")
     ap.add_argument("--only", default=None, help="indices hosted here, e.g. 0,3-5 "
-                    "(default all)")
+                    "(default all; none = only the trajectory)")
     ap.add_argument("--with-sim", action="store_true", help="also a khepera_sim per hosted robot")
     ap.add_argument("--sims-only", action="store_true", help="only the simulators, no robot nodes")
     ap.add_argument("--with-trajectory", action=argparse.BooleanOptionalAction, default=True,
@@ -490,7 +493,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"host: {e}", file=sys.stderr)
         return 2
     start_after = a.wait_start if (a.wait_start is not None and a.wait_start >= 0) else None
-    return run_host(cfg, duration=a.duration, meter_path=a.meter, start_after=start_after)
+    try:
+        return run_host(cfg, duration=a.duration, meter_path=a.meter, start_after=start_after)
+    finally:
+        shutil.rmtree(workdir, ignore_errors=True)
 
 
 if __name__ == "__main__":

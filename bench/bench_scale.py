@@ -1,0 +1,449 @@
+"""Convoy size on one machine (issue 6, item 3).
+
+    .venv/bin/python bench/bench_scale.py [--quick]
+
+Two modes, over real Fast DDS on loopback, wall clock (no /clock), 20 ms control period:
+
+* **multi-process**: one process per robot node, one per simulator, one for the
+  trajectory. Each is ``python -m formation_ros.tools.host`` hosting exactly one node
+  (``--only j``): the same RobotNode / KheperaSim classes as the ``follower`` and
+  ``khepera_sim`` executables, plus the tick meter, and with the simulator's timer in
+  phase with its sample instants (the stock executable emits a sample up to one mocap
+  period after its stamp, which would be counted as lateness of the robot);
+* **single-process**: every robot node, every simulator and the trajectory in one
+  ``host`` process with one executor.
+
+Tick lateness, per command a robot publishes in response to its own mocap sample:
+``L = t_after − t_stamp``, ``t_stamp`` the header stamp of that mocap sample (its capture
+instant on the simulator's clock), ``t_after`` the system clock read right after the robot
+node's own-pose callback returned (the command, the delay for the robot behind and the
+telemetry published). Both are the same system clock. A tick is late if ``L > 5 ms``; a
+tick that never happened (expected ``window / 20 ms`` per robot) counts as late too:
+``late % = (late commands + missed ticks) / expected ticks``. A size passes if late % < 1
+and — for the confirmation run, long enough to form — every robot's RMS ‖x̃‖ over the last
+10 % of the window is below 1 cm.
+
+The path: a circle of radius ``max(1.2, 0.04 N)`` m (a waypoint file; the trajectory node
+has no radius parameter; the paper's 0.3 m circle holds about 10 robots at 0.19 m spacing).
+So that N robots form in about N seconds rather than 3N, the path runs at 0.188 m/s with
+``delay_a = 1`` (the paper: 0.0628 m/s, a = 3): the same equilibrium spacing (≈ 0.187 m),
+three times faster. The search (doubling, then bisection) uses short runs measuring
+lateness only, since the message load per tick is the same before and after forming; the
+largest passing size is then confirmed by a run long enough to form.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+sys.path.insert(0, str(HERE))
+sys.path.insert(0, str(ROOT))
+
+from common import save  # noqa: E402
+
+PERIOD = 0.02
+LATE_MS = 5.0
+LATE_FRACTION = 0.01
+FORM_M = 0.01
+PATH_SPEED = 0.188
+DELAY_A = 1.0
+CLK = os.sysconf("SC_CLK_TCK")
+PAGE = os.sysconf("SC_PAGE_SIZE")
+LEAN_ARGS = ["--lean"]
+
+
+def radius_for(n: int) -> float:
+    return max(1.2, 0.04 * n)
+
+
+# ------------------------------------------------------------------ processes
+def _env(domain: int) -> dict:
+    e = dict(os.environ)
+    e["ROS_DOMAIN_ID"] = str(domain)
+    e["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    e["PYTHONPATH"] = str(ROOT) + os.pathsep + e.get("PYTHONPATH", "")
+    e["PYTHONUNBUFFERED"] = "1"
+    e["RCUTILS_COLORIZED_OUTPUT"] = "0"
+    return e
+
+
+def _pdeathsig():
+    import ctypes
+    try:
+        ctypes.CDLL("libc.so.6").prctl(1, signal.SIGTERM, 0, 0, 0)
+    except OSError:
+        pass
+
+
+class Group:
+    """Children, each the leader of its own process group, all killed on exit."""
+
+    def __init__(self, logdir: Path, env: dict):
+        self.logdir, self.env = logdir, env
+        self.procs: dict[str, subprocess.Popen] = {}
+
+    def start(self, name: str, argv: list[str]) -> subprocess.Popen:
+        log = open(self.logdir / f"{name}.log", "wb")
+        p = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                             env=self.env, start_new_session=True, preexec_fn=_pdeathsig)
+        log.close()
+        self.procs[name] = p
+        return p
+
+    def log(self, name: str) -> str:
+        try:
+            return (self.logdir / f"{name}.log").read_text(errors="replace")
+        except OSError:
+            return ""
+
+    def wait_ready(self, names, deadline: float) -> list[str]:
+        """Names whose log has the host's ready line, waiting until ``deadline``."""
+        left = set(names)
+        while left and time.monotonic() < deadline:
+            for n in list(left):
+                if "host: " in self.log(n) and " in pid " in self.log(n):
+                    left.discard(n)
+                elif self.procs[n].poll() is not None:
+                    raise RuntimeError(f"{n} exited early:\n{self.log(n)[-2000:]}")
+            if left:
+                time.sleep(0.05)
+        return sorted(left)
+
+    def stop(self, names, timeout: float = 30.0) -> dict[str, int]:
+        for n in names:
+            p = self.procs[n]
+            if p.poll() is None:
+                try:
+                    os.killpg(p.pid, signal.SIGINT)
+                except ProcessLookupError:
+                    pass
+        end = time.monotonic() + timeout
+        codes = {}
+        for n in names:
+            p = self.procs[n]
+            try:
+                codes[n] = p.wait(timeout=max(0.1, end - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                codes[n] = p.wait()
+        return codes
+
+    def kill_all(self) -> None:
+        for p in self.procs.values():
+            if p.poll() is None:
+                try:
+                    os.killpg(p.pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+                p.wait()
+
+
+def cpu_s(pid: int) -> float:
+    """utime + stime of ``pid`` from /proc/<pid>/stat [s]."""
+    with open(f"/proc/{pid}/stat") as f:
+        rest = f.read().rsplit(")", 1)[1].split()
+    return (int(rest[11]) + int(rest[12])) / CLK
+
+
+def rss_kib(pid: int) -> float:
+    with open(f"/proc/{pid}/statm") as f:
+        return int(f.read().split()[1]) * PAGE / 1024
+
+
+def host_cmd(n: int, *extra: str) -> list[str]:
+    return [sys.executable, "-m", "formation_ros.tools.host", "--robots", str(n),
+            "--circle-radius", str(radius_for(n)), "--path-speed", str(PATH_SPEED),
+            "--set", f"delay_a:={DELAY_A}", *extra]
+
+
+def machine_busy() -> float:
+    """Load average (1 min) of the machine, others included."""
+    return float(Path("/proc/loadavg").read_text().split()[0])
+
+
+# ------------------------------------------------------------------ analysis
+def analyse(meters: list[Path], t_from: float, t_to: float) -> dict:
+    """Lateness and convergence over the wall window [t_from, t_to] (epoch seconds)."""
+    lo, hi = int(t_from * 1e9), int(t_to * 1e9)
+    expected = int((t_to - t_from) / PERIOD)
+    lat_all, per_robot = [], {}
+    late = missed = 0
+    for mp in meters:
+        d = np.load(mp)
+        for name in d["names"]:
+            st, la, er = d[f"stamp_{name}"], d[f"late_{name}"], d[f"err_{name}"]
+            k = (st >= lo) & (st < hi)
+            lms = la[k] / 1e6
+            lat_all.append(lms)
+            nl = int((lms > LATE_MS).sum())
+            miss = max(0, expected - int(k.sum()))
+            late += nl
+            missed += miss
+            e = er[k]
+            tail = e[int(0.9 * e.size):] if e.size else e
+            per_robot[str(name)] = {
+                "commands": int(k.sum()), "late": nl, "missed": miss,
+                "median_ms": float(np.median(lms)) if lms.size else math.nan,
+                "final_rms_err": float(np.sqrt(np.mean(tail ** 2))) if tail.size else math.nan}
+    lat = np.concatenate(lat_all) if lat_all else np.zeros(0)
+    n = len(per_robot)
+    exp_all = expected * n
+    errs = [r["final_rms_err"] for r in per_robot.values()]
+    return {"robots_metered": n, "expected_ticks": exp_all, "commands": int(lat.size),
+            "late": late, "missed": missed,
+            "late_pct": 100.0 * (late + missed) / exp_all if exp_all else math.nan,
+            "median_ms": float(np.median(lat)) if lat.size else math.nan,
+            "p99_ms": float(np.percentile(lat, 99)) if lat.size else math.nan,
+            "max_ms": float(lat.max()) if lat.size else math.nan,
+            "max_final_rms_err": float(max(errs)) if errs else math.nan,
+            "formed": bool(errs) and all(e < FORM_M for e in errs),
+            "per_robot": per_robot}
+
+
+# ------------------------------------------------------------------ one run
+def run_once(mode: str, n: int, motion: float, work: Path, domain: int,
+             executor: str = "events", lean: bool = True) -> dict:
+    """One convoy of ``n`` robots in ``mode`` (multi | single), ``motion`` wall seconds
+    of trajectory; returns the figures."""
+    tag = f"{mode}_{n}_{executor}_{'lean' if lean else 'default'}_{int(time.time())}"
+    logdir = work / tag
+    logdir.mkdir(parents=True)
+    g = Group(logdir, _env(domain))
+    opts = (LEAN_ARGS if lean else []) + ["--executor", executor]
+    settle = 2.0
+    load0 = machine_busy()
+    t_wall0 = time.monotonic()
+    try:
+        if mode == "single":
+            wait = 3.0
+            meter = logdir / "meter.npz"
+            g.start("host", host_cmd(n, "--with-sim", "--wait-start", str(wait),
+                                     "--duration", str(wait + motion + 1.0),
+                                     "--meter", str(meter), *opts))
+            missing = g.wait_ready(["host"], time.monotonic() + 120 + 1.0 * n)
+            if missing:
+                raise RuntimeError(f"host not up: {g.log('host')[-2000:]}")
+            t_ready = time.time()
+            pids = {"host": g.procs["host"].pid}
+            robots_pids, sims_pids = ["host"], []
+            meters = [meter]
+            start_at = t_ready + wait
+        else:
+            names = []
+            for j in range(n):
+                g.start(f"sim{j}", host_cmd(n, "--sims-only", "--only", str(j),
+                                            "--no-with-trajectory", *opts))
+                names.append(f"sim{j}")
+            meters = []
+            for j in range(n):
+                m = logdir / f"meter{j}.npz"
+                meters.append(m)
+                g.start(f"robot{j}", host_cmd(n, "--only", str(j), "--no-with-trajectory",
+                                              "--meter", str(m), *opts))
+                names.append(f"robot{j}")
+            missing = g.wait_ready(names, time.monotonic() + 120 + 3.0 * n)
+            if missing:
+                raise RuntimeError(f"not up after the deadline: {missing[:5]}")
+            # discovery between 2n+1 participants: give it time before motion (the robots
+            # run their watchdogs and wait; they start when every input is fresh)
+            wait = 5.0 + 0.15 * n
+            g.start("trajectory", host_cmd(n, "--only", "none", "--wait-start", str(wait),
+                                           *opts))
+            if g.wait_ready(["trajectory"], time.monotonic() + 60):
+                raise RuntimeError("trajectory not up")
+            start_at = time.time() + wait
+            pids = {k: p.pid for k, p in g.procs.items()}
+            robots_pids = [f"robot{j}" for j in range(n)]
+            sims_pids = [f"sim{j}" for j in range(n)]
+        t_from = start_at + settle
+        t_to = start_at + motion
+        while time.time() < t_from:
+            time.sleep(0.05)
+        c0 = {k: cpu_s(pids[k]) for k in robots_pids + sims_pids}
+        w0 = time.time()
+        rss = {k: [] for k in robots_pids + sims_pids}
+        next_rss = w0
+        while time.time() < t_to:
+            if time.time() >= next_rss:
+                for k in rss:
+                    rss[k].append(rss_kib(pids[k]))
+                next_rss += 2.0
+            time.sleep(0.05)
+        c1 = {k: cpu_s(pids[k]) for k in robots_pids + sims_pids}
+        w1 = time.time()
+        for k in rss:
+            rss[k].append(rss_kib(pids[k]))
+        if mode == "single":
+            codes = {"host": g.procs["host"].wait(timeout=60 + 0.5 * n)}
+        else:
+            codes = g.stop(robots_pids, timeout=30 + n)
+            codes.update(g.stop(sims_pids + ["trajectory"], timeout=30))
+        bad = {k: c for k, c in codes.items() if c != 0}
+        res = analyse(meters, t_from, min(t_to, w1))
+    finally:
+        g.kill_all()
+    win = w1 - w0
+    robot_cpu = sum(c1[k] - c0[k] for k in robots_pids) / win * 100.0
+    sim_cpu = sum(c1[k] - c0[k] for k in sims_pids) / win * 100.0
+    robot_rss = sum(max(rss[k]) for k in robots_pids)
+    sim_rss = sum(max(rss[k]) for k in sims_pids)
+    out = {"mode": mode, "n": n, "executor": executor, "lean": lean, "motion_s": motion,
+           "window_s": round(win, 2), "loadavg_before": load0,
+           "wall_s": round(time.monotonic() - t_wall0, 1), "exit_codes_nonzero": bad,
+           **{k: v for k, v in res.items() if k != "per_robot"},
+           "pass_lateness": res["late_pct"] < 100 * LATE_FRACTION and not bad,
+           "cpu_pct_per_robot": (robot_cpu + sim_cpu) / n,
+           "cpu_pct_total": robot_cpu + sim_cpu,
+           "rss_mib_per_robot": (robot_rss + sim_rss) / 1024 / n,
+           "rss_mib_total": (robot_rss + sim_rss) / 1024}
+    if mode == "multi":
+        out.update({"cpu_pct_robot_process": robot_cpu / n, "cpu_pct_sim_process": sim_cpu / n,
+                    "rss_mib_robot_process": robot_rss / 1024 / n,
+                    "rss_mib_sim_process": sim_rss / 1024 / n})
+    out["worst_robots"] = sorted(res["per_robot"].items(),
+                                 key=lambda kv: -(kv[1]["late"] + kv[1]["missed"]))[:3]
+    print(f"  {mode:6s} N={n:3d} {executor:6s} {'lean' if lean else 'default'}: late "
+          f"{out['late_pct']:6.2f} % (late {out['late']}, missed {out['missed']} of "
+          f"{out['expected_ticks']}), median {out['median_ms']:.2f} ms, p99 "
+          f"{out['p99_ms']:.2f} ms; max final RMS |x~| {out['max_final_rms_err'] * 100:.2f} cm; "
+          f"CPU {out['cpu_pct_per_robot']:.1f} %/robot, RSS {out['rss_mib_per_robot']:.1f} "
+          f"MiB/robot; load before {load0:.2f}; {out['wall_s']:.0f} s wall"
+          + (f"; nonzero exits {bad}" if bad else ""), flush=True)
+    return out
+
+
+def search(mode: str, start: int, cap: int, motion: float, work: Path, domain: int,
+           budget_s: float) -> tuple[int, list[dict]]:
+    """Largest N passing the lateness criterion: doubling from ``start``, then bisection
+    to within 10 %; stops early when ``budget_s`` wall seconds are spent."""
+    runs = []
+    t0 = time.monotonic()
+    lo, hi = 0, None
+    n = start
+    while True:
+        r = run_once(mode, n, motion, work, domain)
+        runs.append(r)
+        if r["pass_lateness"]:
+            lo = n
+        else:
+            hi = n
+        if hi is None:
+            if n >= cap:
+                break
+            n = min(cap, n * 2)
+        else:
+            if hi - lo <= max(1, int(0.1 * max(lo, 1))):
+                break
+            n = (lo + hi) // 2 if lo else max(1, hi // 2)
+            if n in (lo, hi):
+                break
+        if time.monotonic() - t0 > budget_s:
+            print(f"  ({mode}: search budget of {budget_s:.0f} s spent)")
+            break
+    return lo, runs
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true", help="short runs (development)")
+    ap.add_argument("--domain", type=int, default=150 + os.getpid() % 60)
+    a = ap.parse_args(argv)
+    motion = 15.0 if a.quick else 30.0
+    work = Path(tempfile.mkdtemp(prefix="bench-scale-"))
+    t0 = time.monotonic()
+    print(f"scale: logs in {work}; ROS_DOMAIN_ID={a.domain}", flush=True)
+    baseline = []
+    # baseline in the same run: the stock SingleThreadedExecutor and the default load
+    # against the executor and settings used for the search, at a small size
+    for ex, lean in (("single", False), ("single", True), ("events", False), ("events", True)):
+        baseline.append(run_once("single", 10, motion, work, a.domain, executor=ex, lean=lean))
+    results = {}
+    for mode, start, cap, target, budget in (("single", 16, 128, 100, 200),
+                                             ("multi", 8, 64, 30, 240)):
+        best, runs = search(mode, start, cap, motion, work, a.domain, budget)
+        confirm = None
+        n = best
+        while n >= 1:
+            form_motion = max(motion, 1.3 * n + 20.0)
+            confirm = run_once(mode, n, form_motion, work, a.domain)
+            runs.append(confirm)
+            if confirm["pass_lateness"] and confirm["formed"]:
+                break
+            n = int(n * 0.8)
+            if time.monotonic() - t0 > 13 * 60:
+                break
+        ok = confirm is not None and confirm["pass_lateness"] and confirm["formed"]
+        results[mode] = {"largest": n if ok else 0, "target": target, "met": ok and n >= target,
+                         "confirm": confirm, "runs": runs}
+    wall = time.monotonic() - t0
+    md = markdown(results, baseline, wall)
+    print("\n".join(md))
+    save("scale", {"command": "python bench/bench_scale.py" + (" --quick" if a.quick else ""),
+                   "definition": __doc__, "late_ms": LATE_MS, "period_s": PERIOD,
+                   "baseline": baseline, "results": results, "wall_s": wall, "markdown": md})
+    return 0
+
+
+def markdown(results: dict, baseline: list[dict], wall: float) -> list[str]:
+    L = ["Tick lateness, per command: the system clock right after the robot node's own-pose "
+         "callback returned (command, delay and telemetry published) minus the header stamp of "
+         "the mocap sample that triggered it. Late: > 5 ms; a tick that did not happen (expected "
+         "one per 20 ms per robot over the window) counts as late. Pass: < 1 % late, and, in "
+         "the confirmation run long enough to form, every robot's RMS ‖x̃‖ over the last 10 % "
+         "< 1 cm. Real Fast DDS on loopback, wall clock. Path: circle of radius max(1.2, 0.04 N) m "
+         f"at {PATH_SPEED} m/s with delay_a = {DELAY_A} (spacing ≈ 0.187 m as in the paper, "
+         "forming in ≈ N s instead of 3N s). Search: doubling then bisection with "
+         "30 s runs (lateness only), then the confirmation run. The machine is shared: the "
+         "1-minute load average before each run is given.", "",
+         "Settings (existing parameters only, `host --lean`): simulators at mocap_rate 50 Hz "
+         "(one sample per control period), guard_ahead 1 (proximity guard on the predecessor "
+         "only: two pose subscriptions fewer per follower), reference publish_rate 10 Hz "
+         "(Hermite-interpolated by each robot), no parameter/type-description services on the "
+         "nodes; executor: rclpy's EventsExecutor. Baseline in the same run, 10 robots in one "
+         "process:", "",
+         "| executor | settings | late % | median ms | p99 ms | CPU %/robot | RSS MiB/robot | load |",
+         "|---|---|---|---|---|---|---|---|"]
+    for r in baseline:
+        L.append(f"| {r['executor']} | {'lean' if r['lean'] else 'default'} | {r['late_pct']:.2f} | "
+                 f"{r['median_ms']:.2f} | {r['p99_ms']:.2f} | {r['cpu_pct_per_robot']:.1f} | "
+                 f"{r['rss_mib_per_robot']:.1f} | {r['loadavg_before']:.2f} |")
+    L += ["", "| mode | largest N passing | target | | late % | median ms | p99 ms | max final RMS ‖x̃‖ cm | "
+          "CPU % of a core per robot | RSS MiB per robot |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for mode, r in results.items():
+        c = r["confirm"] or {}
+        L.append(f"| {'one process per node' if mode == 'multi' else 'all in one process'} | "
+                 f"{r['largest']} | ≥ {r['target']} | {'met' if r['met'] else '**missed**'} | "
+                 f"{c.get('late_pct', math.nan):.2f} | {c.get('median_ms', math.nan):.2f} | "
+                 f"{c.get('p99_ms', math.nan):.2f} | {c.get('max_final_rms_err', math.nan) * 100:.2f} | "
+                 f"{c.get('cpu_pct_per_robot', math.nan):.1f} | {c.get('rss_mib_per_robot', math.nan):.1f} |")
+    m = results.get("multi", {}).get("confirm") or {}
+    if m:
+        L += ["", f"One process per node, at N = {m['n']}: robot process {m['cpu_pct_robot_process']:.1f} % "
+              f"CPU and {m['rss_mib_robot_process']:.1f} MiB RSS, simulator process "
+              f"{m['cpu_pct_sim_process']:.1f} % and {m['rss_mib_sim_process']:.1f} MiB."]
+    L += ["", "Every run:", "", "| mode | N | window s | late % | late | missed | median ms | p99 ms | "
+          "max final RMS ‖x̃‖ cm | CPU %/robot | RSS MiB/robot | load |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for mode, r in results.items():
+        for x in r["runs"]:
+            L.append(f"| {mode} | {x['n']} | {x['window_s']:.0f} | {x['late_pct']:.2f} | {x['late']} | "
+                     f"{x['missed']} | {x['median_ms']:.2f} | {x['p99_ms']:.2f} | "
+                     f"{x['max_final_rms_err'] * 100:.2f} | {x['cpu_pct_per_robot']:.1f} | "
+                     f"{x['rss_mib_per_robot']:.1f} | {x['loadavg_before']:.2f} |")
+    L += ["", f"Whole benchmark: {wall / 60:.1f} min wall."]
+    return L
+
+
+if __name__ == "__main__":
+    sys.exit(main())
