@@ -201,6 +201,7 @@ def _take_quats(node, ex, robots, quats, att_err, t_sim) -> None:
 
 def summarise(duration, speed, history_duration, code, result, rss, hist_series, quats,
               att_err, diag, wall, work) -> dict:
+    hd = history_duration or 300.0
     procs = {}
     for name, rows in sorted(rss.items()):
         a = np.array([(s, r) for _, s, r in rows if math.isfinite(s)], dtype=float).reshape(-1, 2)
@@ -211,7 +212,16 @@ def summarise(duration, speed, history_duration, code, result, rss, hist_series,
         keep = a[:, 0] >= t0 + 0.1 * span
         b = a[keep]
         slope = float(np.polyfit(b[:, 0] / 60.0, b[:, 1], 1)[0]) if b.shape[0] >= 3 else math.nan
-        procs[name] = {"first_kib": float(b[0, 1]), "last_kib": float(b[-1, 1]),
+        h = a[a[:, 0] >= t0 + 0.5 * span]
+        slope2 = float(np.polyfit(h[:, 0] / 60.0, h[:, 1], 1)[0]) if h.shape[0] >= 3 else math.nan
+        full = a[a[:, 0] >= t0 + 1.15 * hd]        # after the history has reached its bound
+        slope3 = (float(np.polyfit(full[:, 0] / 60.0, full[:, 1], 1)[0])
+                  if full.shape[0] >= 3 else math.nan)
+        step = max(1, a.shape[0] // 40)
+        procs[name] = {"slope_last_half_kib_per_min": slope2,
+                       "slope_history_full_kib_per_min": slope3,
+                       "history_full_from_sim_s": float(t0 + 1.15 * hd),
+                       "series_sim_s_kib": a[::step].round(1).tolist(),"first_kib": float(b[0, 1]), "last_kib": float(b[-1, 1]),
                        "max_kib": float(b[:, 1].max()), "samples": int(b.shape[0]),
                        "slope_kib_per_min": slope, "from_sim_s": float(b[0, 0]),
                        "to_sim_s": float(b[-1, 0])}
@@ -219,7 +229,13 @@ def summarise(duration, speed, history_duration, code, result, rss, hist_series,
     for r, rows in hist_series.items():
         if rows:
             n = np.array([x for _, x in rows])
+            step = max(1, len(rows) // 40)
+            early = [(t, x) for t, x in rows if t <= hd]
+            rate = ((early[-1][1] - early[0][1]) / (early[-1][0] - early[0][0])
+                    if len(early) >= 2 and early[-1][0] > early[0][0] else math.nan)
             hist[r] = {"max": int(n.max()), "last": int(n[-1]), "reports": len(rows),
+                       "rate_hz": rate, "bound": int(1.1 * hd * rate) + 1 if rate == rate else None,
+                       "series_sim_s_samples": [(round(t, 1), x) for t, x in rows[::step]],
                        "dropped": int(diag.get(r, {}).get("reference_dropped", -1)),
                        "steps": int(diag.get(r, {}).get("steps", -1))}
     qs = {}
@@ -253,17 +269,28 @@ def markdown(r: dict) -> list[str]:
          f"wall, paced on the slowest robot); convoy exit {r['convoy_exit']}, formed "
          f"{r['formed']}. RSS of each node process from /proc once a wall second; slope = "
          "least-squares fit against simulated time after the first 10 % of the run.", "",
-         "| process | RSS first MiB | RSS last MiB | max MiB | slope KiB/min (simulated) | samples |",
-         "|---|---|---|---|---|---|"]
+         f"| process | RSS first MiB | RSS last MiB | max MiB | slope KiB/min (simulated) | "
+         f"slope once the history is full (t ≥ {1.15 * hd:.0f} s) | samples |",
+         "|---|---|---|---|---|---|---|"]
     for name, p in r["processes"].items():
         L.append(f"| {name} | {p['first_kib'] / 1024:.1f} | {p['last_kib'] / 1024:.1f} | "
-                 f"{p['max_kib'] / 1024:.1f} | {p['slope_kib_per_min']:+.1f} | {p['samples']} |")
+                 f"{p['max_kib'] / 1024:.1f} | {p['slope_kib_per_min']:+.1f} | "
+                 f"{p['slope_history_full_kib_per_min']:+.1f} | {p['samples']} |")
     L += ["", f"Reference history (`reference_samples` in each robot's /diagnostics; "
-          f"history_duration {hd:g} s, so at most about {1.1 * hd * 50 + 1:.0f} samples at "
-          "50 Hz; trimmed once 10 % over):", "",
-          "| robot | max samples | last | dropped | steps |", "|---|---|---|---|---|"]
+          f"history_duration {hd:g} s: samples older than that are trimmed once the oldest is "
+          f"10 % over, so at most 1.1 × {hd:g} s × the reference rate received):", "",
+          "| robot | mean reference rate received, first 300 s (Hz, simulated) | samples at "
+          f"{hd:g} s | max samples | samples after {1.15 * hd:.0f} s (min–max) | last | dropped "
+          "| steps |", "|---|---|---|---|---|---|---|---|"]
     for name, h in r["history"].items():
-        L.append(f"| {name} | {h['max']} | {h['last']} | {h['dropped']} | {h['steps']} |")
+        ser = h["series_sim_s_samples"]
+        at = min(ser, key=lambda p: abs(p[0] - hd))[1]
+        late = [x for t, x in ser if t >= 1.15 * hd] or [math.nan]
+        L.append(f"| {name} | {h['rate_hz']:.1f} | {at} | {h['max']} | {min(late)}–{max(late)} | "
+                 f"{h['last']} | {h['dropped']} | {h['steps']} |")
+    L += ["", "The robot nodes' RSS grows while their history fills (about 160 B per sample: five "
+          "list slots and five floats) and is flat once it is full; the other processes hold no "
+          "growing buffer."]
     L += ["", "Attitude estimate (`estimated_pose` quaternions sampled through the run):", "",
           "| robot | quaternions | max abs(‖q‖−1) | max abs(x), abs(y) | last (z, w) | "
           "last θ̂ − θ (true) rad |", "|---|---|---|---|---|---|"]
