@@ -317,6 +317,20 @@ class _StopRequest:
         self._old.clear()
 
 
+def make_executor():
+    """The executor every node spins in: rclpy's EventsExecutor by default (a C++ event
+    queue: no wait set rebuilt per wake-up; mocap-to-command latency 1.1-1.3x a bare relay
+    against 1.6-2.5x with the SingleThreadedExecutor, see BENCHMARKS.md), or
+    ``FORMATION_EXECUTOR=single`` for the SingleThreadedExecutor."""
+    import os
+
+    if os.environ.get("FORMATION_EXECUTOR", "events") == "events":
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor()
+    return SingleThreadedExecutor()
+
+
 #: How often the spin loop returns to Python at the latest, so that a signal is acted
 #: on even when no timer or message wakes the executor.
 SPIN_SLICE = 0.1
@@ -351,7 +365,7 @@ def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None,
         except (FormationError, ParameterException) as e:
             print(f"{prog}: refused: {e}", file=sys.stderr)
             return EXIT_REFUSED
-        executor = SingleThreadedExecutor()
+        executor = make_executor()
         executor.add_node(node)
         while not stop and rclpy.ok() and not getattr(node, "shutdown_requested", False):
             executor.spin_once(timeout_sec=SPIN_SLICE)
