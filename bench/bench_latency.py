@@ -2,8 +2,10 @@
 Fast DDS on loopback, for the leader and a follower, against a bare rclpy relay measured in
 the same run.
 
-The harness (this process) plays mocap at 100 Hz on a circle, the reference at 50 Hz and,
-for the follower, the predecessor's pose and delay. A Twist is matched to the last pose
+The harness (this process) plays mocap at 100 Hz on a circle (for the follower, its own and
+its predecessor's rigid bodies in one burst, alternating which comes first), the
+predecessor's delay 1 ms after the burst, and the reference at 50 Hz out of phase with the
+mocap (the trajectory node runs on its own timer). A Twist is matched to the last pose
 published before it arrived (poses are 10 ms apart, latencies well under that). The robot
 nodes are event-driven: a pose that finds a control step due is answered at once, so about
 every other pose (20 ms control period) gets a command.
@@ -103,30 +105,49 @@ class Harness(Node):
 
 
 def _play(h: Harness, follower: bool, n: int, record: bool, stop: threading.Event) -> None:
-    """100 Hz mocap; reference (and predecessor delay) at 50 Hz; deadline sleeps."""
-    t0 = time.perf_counter()
+    """Mocap at 100 Hz as a burst of rigid bodies (own and, for a follower, predecessor,
+    alternating which comes first); the predecessor's delay 1 ms after its pose (it
+    publishes it after its own command); the reference at 50 Hz from its own timer, 5 ms
+    out of phase with the mocap (the trajectory node is not synchronised with the cameras).
+    Deadline sleeps on perf_counter."""
+    events = []                                   # (time, order within the instant, kind, k)
     for k in range(n):
+        t = k * 0.01
+        if follower:
+            first, second = ("own", "pred") if k % 2 == 0 else ("pred", "own")
+            events += [(t, 0, first, k), (t, 1, second, k)]
+        else:
+            events.append((t, 0, "own", k))
+        if k % 2 == 0:
+            events.append((t + 0.005, 0, "ref", k))
+            if follower:
+                events.append((t + 0.001, 0, "delay", k))
+    events.sort()
+    t0 = time.perf_counter()
+    for te, _, kind, k in events:
         if stop.is_set():
             return
-        target = t0 + k * 0.01
+        target = t0 + te
         while True:
             d = target - time.perf_counter()
             if d <= 0:
                 break
             time.sleep(min(d, 0.002))
         t = k * 0.01
-        if k % 2 == 0:
+        if kind == "ref":
             h.reference(t)
-            if follower:
-                h.delay()
-                px, py, _, _ = _circle(t)
-                h.pose(h.pred_pub, t, px, py)
-        x, y, _, _ = _circle(t - (3.0 if follower else 0.0))
-        stamp = time.perf_counter_ns()
-        h.pose(h.pose_pub, t, x + 0.002, y)
-        if record:
-            with h.lock:
-                h.sent.append(stamp)
+        elif kind == "delay":
+            h.delay()
+        elif kind == "pred":
+            px, py, _, _ = _circle(t)
+            h.pose(h.pred_pub, t, px, py)
+        else:
+            x, y, _, _ = _circle(t - (3.0 if follower else 0.0))
+            stamp = time.perf_counter_ns()
+            h.pose(h.pose_pub, t, x + 0.002, y)
+            if record:
+                with h.lock:
+                    h.sent.append(stamp)
 
 
 def _match(sent: list[int], got: list[int]) -> list[float]:
@@ -193,31 +214,49 @@ def measure(kind: str) -> dict:
             "poses": N_SAMPLES}
 
 
+ROUNDS = int(os.environ.get("LATENCY_ROUNDS", "3"))
+
+
 def main() -> dict:
+    """``ROUNDS`` rounds of relay, leader, follower, relay; each node is compared with the
+    mean of the two relay runs around it in its own round (the machine's load drifts), and
+    the figures are the medians over the rounds."""
     rclpy.init()
+    rounds = []
     try:
-        res = {"relay_before": measure("relay"), "leader": measure("leader"),
-               "follower": measure("follower"), "relay_after": measure("relay")}
+        for _ in range(ROUNDS):
+            r = {"relay_before": measure("relay"), "leader": measure("leader"),
+                 "follower": measure("follower"), "relay_after": measure("relay")}
+            base_m = (r["relay_before"]["median_us"] + r["relay_after"]["median_us"]) / 2
+            base_p = (r["relay_before"]["p99_us"] + r["relay_after"]["p99_us"]) / 2
+            for k in ("leader", "follower"):
+                r[k]["median_ratio"] = r[k]["median_us"] / base_m
+                r[k]["p99_ratio"] = r[k]["p99_us"] / base_p
+            rounds.append(r)
     finally:
         rclpy.try_shutdown()
-    # the baseline is measured before and after the nodes, to see drift in the machine's load
-    a, b = res["relay_before"], res["relay_after"]
-    res["relay"] = base = {"median_us": (a["median_us"] + b["median_us"]) / 2,
-                           "p99_us": (a["p99_us"] + b["p99_us"]) / 2, "n": a["n"] + b["n"]}
+    med = statistics.median
+    res = {"rounds": rounds}
+    for k in ("relay_before", "relay_after", "leader", "follower"):
+        res[k] = {"median_us": med(r[k]["median_us"] for r in rounds),
+                  "p99_us": med(r[k]["p99_us"] for r in rounds),
+                  "n": sum(r[k]["n"] for r in rounds)}
     for k in ("leader", "follower"):
-        r = res[k]
-        r["median_ratio"] = r["median_us"] / base["median_us"]
-        r["p99_ratio"] = r["p99_us"] / base["p99_us"]
-        r["meets_target"] = r["median_ratio"] <= 1.3 and r["p99_ratio"] <= 2.0
+        x = res[k]
+        x["median_ratio"] = med(r[k]["median_ratio"] for r in rounds)
+        x["p99_ratio"] = med(r[k]["p99_ratio"] for r in rounds)
+        x["meets_target"] = x["median_ratio"] <= 1.3 and x["p99_ratio"] <= 2.0
+        x["ratios_per_round"] = [(round(r[k]["median_ratio"], 2), round(r[k]["p99_ratio"], 2)) for r in rounds]
     res["command"] = "python bench/bench_latency.py"
-    res["method"] = __doc__.strip().splitlines()[0]
-    print("mocap sample -> command latency over Fast DDS (loopback):")
-    for k in ("relay_before", "relay_after", "relay", "leader", "follower"):
+    res["note"] = (f"{ROUNDS} rounds of {N_SAMPLES} poses per process; median / p99 ratio per round, "
+                   f"leader {res['leader']['ratios_per_round']}, follower {res['follower']['ratios_per_round']}.")
+    print("mocap sample -> command latency over Fast DDS (loopback), medians over rounds:")
+    for k in ("relay_before", "relay_after", "leader", "follower"):
         r = res[k]
-        extra = "" if k.startswith("relay") else (f"   median {r['median_ratio']:.2f}x relay (target <= 1.3x), "
-                                         f"p99 {r['p99_ratio']:.2f}x (target <= 2x): "
-                                         f"{'met' if r['meets_target'] else 'MISSED'}")
-        print(f"  {k:9s} median {r['median_us']:7.0f} us  p99 {r['p99_us']:7.0f} us  (n={r['n']}){extra}")
+        extra = "" if k.startswith("relay") else (
+            f"   median {r['median_ratio']:.2f}x relay (target <= 1.3x), p99 {r['p99_ratio']:.2f}x "
+            f"(target <= 2x): {'met' if r['meets_target'] else 'MISSED'}; per round {r['ratios_per_round']}")
+        print(f"  {k:12s} median {r['median_us']:7.0f} us  p99 {r['p99_us']:7.0f} us  (n={r['n']}){extra}")
     save("latency", res)
     return res
 

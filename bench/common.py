@@ -22,7 +22,9 @@ def machine() -> dict:
                 break
     except OSError:
         pass
+    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
     return {"cores": os.cpu_count(), "cpu": model, "python": platform.python_version(),
+            "load average (1, 5, 15 min)": load,
             "date": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
             "commit": _git_rev()}
 

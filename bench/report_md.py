@@ -15,8 +15,10 @@ def _load(name: str) -> dict | None:
 
 def _machine(r: dict) -> str:
     m = r["machine"]
+    load = m.get("load average (1, 5, 15 min)")
+    load = f", load average {load} at the end" if load else ""
     return (f"*{m['cores']} cores, {m['cpu']}, Python {m['python']}, {m['date']}, commit "
-            f"{m['commit']}; command `{r.get('command', '?')}`*")
+            f"{m['commit']}{load}; command `{r.get('command', '?')}`*")
 
 
 def _ok(flag: bool) -> str:
@@ -63,11 +65,15 @@ def offline(r: dict) -> list[str]:
 
 def latency(r: dict) -> list[str]:
     lines = ["## Latency: mocap sample to command over DDS", _machine(r), "",
-             "The harness publishes `PoseStamped` at 100 Hz (and the reference at 50 Hz; for the "
-             "follower, the predecessor's pose and delay) and timestamps each publish and each "
+             "The harness publishes `PoseStamped` at 100 Hz (for the follower, its own and its "
+             "predecessor's rigid bodies in one burst, alternating which comes first, and the "
+             "predecessor's delay 1 ms later), the reference at 50 Hz 5 ms out of phase with the "
+             "mocap, and timestamps each publish and each "
              "`Twist` received with `perf_counter_ns`; a command is matched to the last pose "
              "published before it. Baseline: a bare rclpy relay (pose in, Twist out, no computation, "
-             "same QoS), measured before and after the nodes.", "",
+             "same QoS, same executor), measured before and after the nodes. Nodes and relay spin in "
+             "rclpy's EventsExecutor (the default; with the SingleThreadedExecutor the same harness "
+             "measured the leader at 1.6x and the follower at 2.5x the relay).", "",
              "| process | median µs | p99 µs | commands | median vs relay | p99 vs relay | |",
              "|---|---|---|---|---|---|---|"]
     for k in ("relay_before", "relay_after", "leader", "follower"):
