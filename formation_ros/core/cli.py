@@ -30,12 +30,17 @@ PAPER_RUNS = (("circle", 3.0), ("lemniscate", 5.0))
 WHY_DIFFERENT = """\
 Why the figures differ from the paper's:
 - the paper's robots have motor dynamics, wheel slip, WiFi jitter and packet loss that the
-  unicycle model does not; its RMS (about 3-4 cm) is dominated by them, ours by the
-  start-up transient from the initial postures;
+  unicycle model does not: its leader's RMS (3.3 cm) is about ten times ours, which is
+  mostly the leader's first second off the path;
 - the RMS is over the whole run, so it depends on the initial postures, which the paper
-  does not give; ours are a seeded line behind the start point (see --seed);
+  does not give; ours are a seeded line behind the start point (see --seed). Until the
+  reference history reaches back to t - tau every follower is sent to the path's first
+  point, so followers queue there, held by the proximity guard (not in the paper), and
+  their distance and orientation RMS carry that start (orientation error is large while
+  a held robot stands still);
 - k_o is not in the paper's Table 1 (we use 3.0), and the paper's mocap noise and latency
-  are not stated (ours are stated above)."""
+  are not stated (ours are stated above).
+"""
 
 
 def _args(argv: list[str] | None) -> argparse.Namespace:
