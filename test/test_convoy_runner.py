@@ -99,14 +99,19 @@ def test_bad_arguments_exit_2(argv):
 
 # ---------------------------------------------------------------- with processes
 class Run:
-    """A convoy runner in its own session, its output collected line by line."""
+    """A convoy runner in its own session and its own DDS domain (a SIGKILLed process of
+    an earlier test leaves its participant behind until the lease expires), its output
+    collected line by line."""
 
     def __init__(self, tmp_path, *argv):
         self.json = tmp_path / "result.json"
+        used = int(os.environ["ROS_DOMAIN_ID"])
+        domain = random.SystemRandom().choice([d for d in range(150, 232) if d != used])
         self.p = subprocess.Popen(
             [sys.executable, "-m", "formation_ros.tools.convoy", "--json", str(self.json),
              "--log-dir", str(tmp_path / "logs"), *argv],
-            env=dict(os.environ, PYTHONPATH=ROOT), stdout=subprocess.PIPE,
+            env=dict(os.environ, PYTHONPATH=ROOT, ROS_DOMAIN_ID=str(domain)),
+            stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT, text=True, start_new_session=True)
         self.lines: list[str] = []
         self.go = threading.Event()

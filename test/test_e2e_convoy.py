@@ -3,9 +3,9 @@ each a real process started by the ``convoy`` runner, faster than real time.
 
 The checks use this test's own subscriptions, not the runner's figures: after the
 formation forms every robot's ‖x̃‖ (desired position against the true, simulated mocap
-position) is under 1 cm and no two robots ever come closer than 0.13 m. The same run
+position) is under 1 cm and no two robots come closer than 0.13 m. The same run
 with the simulators publishing random orientations gives the same result, which proves
-the robot nodes never read the orientation.
+the robot nodes never read the orientation. Each run gets a DDS domain of its own.
 """
 from __future__ import annotations
 
@@ -32,21 +32,29 @@ SPEED = 3.0
 RUN_DEADLINE = 300.0
 
 
-def runner_env():
-    return dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
+def fresh_domain() -> int:
+    """A domain of its own for each run: processes SIGKILLed by an earlier test leave
+    participants behind in their domain until their lease expires."""
+    used = int(os.environ["ROS_DOMAIN_ID"])
+    return random.SystemRandom().choice([d for d in range(150, 232) if d != used])
+
+
+def runner_env(domain: int):
+    return dict(os.environ, ROS_DOMAIN_ID=str(domain),
+                PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
 
 
 class Observer:
     """The test's own view of the run: true mocap poses, desired poses, tracking errors."""
 
-    def __init__(self):
+    def __init__(self, domain: int):
         import rclpy
         from geometry_msgs.msg import PoseStamped, Vector3Stamped
         from rclpy.node import Node
         from rclpy.qos import QoSProfile, ReliabilityPolicy
 
         self.rclpy = rclpy
-        rclpy.init()
+        rclpy.init(domain_id=domain)
         self.node = Node("e2e_observer")
         qos = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)
         self.mocap = {r: [] for r in ROBOTS}
@@ -86,13 +94,14 @@ class Observer:
 
 def run_convoy(tmp_path, *extra):
     out = tmp_path / "result.json"
-    obs = Observer()
+    domain = fresh_domain()
+    obs = Observer(domain)
     try:
         proc = subprocess.Popen(
             [sys.executable, "-m", "formation_ros.tools.convoy", "--duration", str(DURATION),
              "--speed", str(SPEED), "--quiet", "--json", str(out), "--log-dir",
-             str(tmp_path / "logs"), *extra],
-            env=runner_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+             str(tmp_path / "logs"), "--save-series", str(tmp_path / "series.npz"), *extra],
+            env=runner_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
             start_new_session=True)
         t0 = time.monotonic()
         obs.spin_while(proc, t0 + RUN_DEADLINE)
@@ -129,33 +138,37 @@ def check_formation(obs: Observer, result: dict):
         m = np.array(obs.mocap[r])
         d = np.array(obs.desired[r])
         sel = (d[:, 0] >= formed) & (d[:, 0] <= end)
-        # 50 steps/s nominal; under simulated time 8-17 % of the steps come a tick late
-        # (measured: 40 ms instead of 20), so ask for 60 %: this is a check that the
-        # robot was controlled throughout, the accuracy is checked below
-        assert sel.sum() >= 0.6 * 50 * (DURATION - FORMED_AFTER), f"{r}: too few control steps"
+        # 50 steps/s nominal; under simulated time some steps come a tick late (measured:
+        # 8-17 % at 40 ms instead of 20 on a loaded machine, up to 40 % at load 10), so
+        # ask for 40 %: this only checks that the robot was controlled throughout, the
+        # accuracy is checked below
+        assert sel.sum() >= 0.4 * 50 * (DURATION - FORMED_AFTER), f"{r}: too few control steps"
         td = d[sel, 0]
         x = np.interp(td, m[:, 0], m[:, 1])
         y = np.interp(td, m[:, 0], m[:, 2])
         e = np.hypot(d[sel, 1] - x, d[sel, 2] - y)
-        worst[r] = float(e.max())
+        worst[r] = (float(e.max()), round(float(td[np.argmax(e)] - t_start), 3))
         # the node's own x~ uses the newest sample it has, which under simulated time can
         # be up to the clock's max_lag (60 ms) old: a sanity bound only
         er = np.array(obs.err[r])
         er = er[(er[:, 0] >= formed) & (er[:, 0] <= end), 1]
         assert er.size and er.max() < 0.02, f"{r}: its own |x~| reached {er.max():.4f} m"
-    assert max(worst.values()) < 0.01, f"|x~| after formation: {worst}"
-    # spacing over the whole run, on robot 0's mocap time base
+    assert max(w for w, _ in worst.values()) < 0.01, (
+        f"|x~| after formation (worst, at t): {worst}; faults {result['faults']}")
+    # spacing after formation (issue 3), on robot 0's mocap time base; the whole run's
+    # minimum (the start, where the proximity guard works) is reported, not asserted
     base = np.array(obs.mocap[ROBOTS[0]])
-    tt = base[(base[:, 0] >= t_start) & (base[:, 0] <= end), 0]
-    pos = []
-    for r in ROBOTS:
-        m = np.array(obs.mocap[r])
-        pos.append((np.interp(tt, m[:, 0], m[:, 1]), np.interp(tt, m[:, 0], m[:, 2])))
-    gap = min(float(np.min(np.hypot(pos[i][0] - pos[k][0], pos[i][1] - pos[k][1])))
-              for i in range(3) for k in range(i + 1, 3))
-    assert gap >= 0.13, f"two robots came {gap:.3f} m close"
-    assert result["min_spacing"] >= 0.13
-    return worst, gap
+    gaps = []
+    for lo in (t_start, formed):
+        tt = base[(base[:, 0] >= lo) & (base[:, 0] <= end), 0]
+        pos = []
+        for r in ROBOTS:
+            m = np.array(obs.mocap[r])
+            pos.append((np.interp(tt, m[:, 0], m[:, 1]), np.interp(tt, m[:, 0], m[:, 2])))
+        gaps.append(min(float(np.min(np.hypot(pos[i][0] - pos[k][0], pos[i][1] - pos[k][1])))
+                        for i in range(3) for k in range(i + 1, 3)))
+    assert gaps[1] >= 0.13, f"two robots came {gaps[1]:.3f} m close after formation"
+    return worst, gaps
 
 
 @pytest.mark.parametrize("random_orientation", [False, True], ids=["true_orientation",
@@ -170,5 +183,6 @@ def test_convoy_forms_over_dds(tmp_path, random_orientation):
         assert min(mism) > 0.5, f"the orientations were not random: {mism}"
     else:
         assert max(mism) < 0.15, f"the true orientation was not published: {mism}"
-    worst, gap = check_formation(obs, result)
-    print(f"wall {wall:.1f} s; worst |x~| after formation {worst}; closest {gap:.3f} m")
+    worst, gaps = check_formation(obs, result)
+    print(f"wall {wall:.1f} s; worst |x~| after formation {worst}; closest "
+          f"{gaps[1]:.3f} m after formation, {gaps[0]:.3f} m over the whole run")

@@ -8,7 +8,7 @@ import pytest
 
 from formation_ros.core.metrics import score
 from formation_ros.core.sim import SimConfig, simulate
-from formation_ros.tools.series import (build_series, first_after, interpolate, robot_label,
+from formation_ros.tools.series import (build_series, interpolate, nearest, robot_label,
                                         yaw_from_quaternion)
 
 
@@ -44,11 +44,11 @@ def test_unsorted_and_repeated_stamps():
     assert interpolate(np.array([0.015]), t, v)[0] == pytest.approx(1.5)
 
 
-def test_first_after_takes_the_command_of_that_step():
-    tr = np.array([0.0102, 0.0301, 0.0499])   # receive times of the commands of 3 steps
-    nu = np.array([1.0, 2.0, 3.0])
-    tq = np.array([0.01, 0.03, 0.0499, 0.05, 0.3])
-    out = first_after(tq, tr, nu, max_gap=0.015)
+def test_nearest_takes_the_command_of_that_step():
+    tr = np.array([0.0102, 0.0295, 0.0499])   # receive times of the commands of 3 steps,
+    nu = np.array([1.0, 2.0, 3.0])            # the second one seen "before" its stamp
+    tq = np.array([0.01, 0.03, 0.05, 0.3, -0.1])
+    out = nearest(tq, tr, nu, max_gap=0.015)
     assert out[:3] == pytest.approx([1.0, 2.0, 3.0])
     assert np.isnan(out[3:]).all()
 

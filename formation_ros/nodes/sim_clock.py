@@ -149,7 +149,7 @@ def clock_params() -> list[Param]:
               pace_list, read_only=True),
         Param("max_lag", 0.06, "simulated seconds the clock may run ahead of a pace stream",
               positive, lo=1e-3, hi=60.0),
-        Param("silent_after", 0.5, "wall seconds after which a quiet pace stream is not "
+        Param("silent_after", 3.0, "wall seconds after which a quiet pace stream is not "
               "waited for (until it publishes again)", positive, lo=1e-3, hi=60.0),
     ]
 

@@ -862,6 +862,10 @@ class Runner:
                                       for r in off.robots]
         except Exception as e:  # noqa: BLE001 - a comparison only; never fail the run on it
             self.say(f"(no offline comparison: {e})")
+        period = float(plan.merged.get("control_period", 0.02))
+        rates = [s.t.size / a.duration for s in robots]
+        self.say("control steps per second: " + " ".join(f"{x:.1f}" for x in rates)
+                 + f" (nominal {1.0 / period:g})")
         formed = all(r.final_distance < a.form_threshold for r in m.robots)
         self.say("faults seen (status ERROR): " + ", ".join(
             f"{plan.robots[j]} {k}" for j, k in enumerate(mon.faults)))
@@ -884,8 +888,8 @@ class Runner:
             "rows": [{"name": r.name, "rms_distance": r.rms_distance,
                       "rms_orientation": r.rms_orientation, "rms_observation": r.rms_observation,
                       "converge_time": r.converge_time, "final_distance": r.final_distance,
-                      "samples": int(s.t.size)}
-                     for r, s in zip(m.robots, robots)],
+                      "samples": int(s.t.size), "steps_per_s": rate}
+                     for r, s, rate in zip(m.robots, robots, rates)],
         })
         if interrupted:
             return EXIT_FAIL

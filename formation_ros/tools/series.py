@@ -17,9 +17,11 @@ Alignment rules (documented, because they decide the scores):
   is not papered over);
 * ``θ̂`` and ``τ`` are published with the desired pose at each step: interpolated the same
   way (exact when the stamps coincide);
-* ``ν, ω``: a plain ``Twist`` has no stamp; pass its receive times. Each desired-pose
-  stamp takes the first command received at or after it, within ``max_gap`` — the
-  command that step produced — else NaN.
+* ``ν, ω``: a plain ``Twist`` has no stamp; pass its receive times (on the same clock
+  as the stamps). Each desired-pose stamp takes the command nearest in time, within
+  ``max_gap``, else NaN. (Not "the first after": under simulated time a busy receiver's
+  clock can lag the stamps by a step or two, so the command of a step can look received
+  before it.)
 
 ``scoring_window`` picks the rows to score: the run's ``[t_start, t_start + duration]``.
 """
@@ -90,19 +92,18 @@ def interpolate(tq: np.ndarray, t: Array, v: Array, max_gap: float = np.inf,
     return out
 
 
-def first_after(tq: np.ndarray, t: Array, v: Array, max_gap: float) -> np.ndarray:
-    """For each time in ``tq``, the first ``v`` received at or after it, within
-    ``max_gap``; NaN if none."""
+def nearest(tq: np.ndarray, t: Array, v: Array, max_gap: float) -> np.ndarray:
+    """For each time in ``tq``, the ``v`` whose time is nearest (the later one on a tie),
+    if within ``max_gap``; NaN if none."""
     t, v = _sorted(t, v)
     out = np.full(tq.shape, np.nan)
     if t.size == 0:
         return out
-    i = np.searchsorted(t, tq, side="left")
-    ok = i < t.size
-    j = i[ok]
-    close = (t[j] - tq[ok]) <= max_gap
-    vals = np.where(close, v[j], np.nan)
-    out[ok] = vals
+    hi = np.clip(np.searchsorted(t, tq, side="left"), 0, t.size - 1)
+    lo = np.clip(hi - 1, 0, t.size - 1)
+    pick = np.where(np.abs(t[lo] - tq) < np.abs(t[hi] - tq), lo, hi)
+    close = np.abs(t[pick] - tq) <= max_gap
+    out[close] = v[pick][close]
     return out
 
 
@@ -133,8 +134,8 @@ def build_series(name: str,
     nan = np.full(td.shape, np.nan)
     th_hat = interpolate(td, *estimated, max_gap, angle=True) if estimated is not None else nan
     if cmd is not None:
-        nu = first_after(td, cmd[0], cmd[1], max_gap)
-        om = first_after(td, cmd[0], cmd[2], max_gap)
+        nu = nearest(td, cmd[0], cmd[1], max_gap)
+        om = nearest(td, cmd[0], cmd[2], max_gap)
     else:
         nu = om = nan
     tau = interpolate(td, *delay, max_gap) if delay is not None else nan
