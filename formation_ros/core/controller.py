@@ -18,18 +18,22 @@ class TrackingController:
       follower, ``ẋ_r`` the reference velocity at ``t − τ_j``;
     - (17): ``Θ_d = u/‖u‖``, ``ν = ‖u‖`` (``Θ_d`` is held when ``‖u‖`` vanishes);
     - ``Θ̇_d`` by the dirty derivative ``λ s/(s + λ)`` (the paper's low-pass filter), exactly
-      discretised with zero-order hold of ``Θ_d``;
+      discretised with ``Θ_d`` linear over the step (a zero-order hold would overstate
+      ``ω_d`` by ``λΔt/2``, 10 % at the paper's 20 ms and λ = 10);
     - (23): ``ω_d = Θ_dᵀ Sᵀ Θ̇_d``; (22b)/(24b): ``ω = ω_d + k_o Θ_dᵀ S Θ̂``.
 
     The sign of ``K_β β`` in (22a) is the one that makes (26) hold; with the other sign the
     position loop is a saddle (see ``test_core_controller``).
+
+    ``xp`` is ``math`` for one robot or ``numpy`` for many runs at once (state as arrays,
+    the time step shared); the step has no state-dependent branch.
     """
 
     __slots__ = ("k_eta", "k_beta", "k_o", "lam", "nu_eps", "bx", "by", "wx", "wy",
-                 "tdx", "tdy", "t", "initialized", "_dt", "_decay_b", "_decay_l")
+                 "tdx", "tdy", "t", "initialized", "_dt", "_decay_b", "_decay_l", "xp")
 
     def __init__(self, k_eta: float = 4.0, k_beta: float = 3.5, k_o: float = 3.0,
-                 lam: float = 10.0, nu_eps: float = 1e-9):
+                 lam: float = 10.0, nu_eps: float = 1e-9, xp=math):
         self.k_eta = positive("k_eta", k_eta)
         self.k_beta = positive("k_beta", k_beta)
         self.k_o = positive("k_o", k_o)
@@ -37,16 +41,30 @@ class TrackingController:
         self.nu_eps = positive("nu_eps", nu_eps)
         self._dt = -1.0
         self._decay_b = self._decay_l = 1.0
+        self.xp = xp
         self.reset()
 
-    def reset(self, heading: float | None = None) -> None:
+    def reset(self, heading=None) -> None:
         """Zero β and restart the dirty derivative (no windup after a pause)."""
         self.bx = self.by = 0.0
         self.initialized = False
         self.t = 0.0
-        h = 0.0 if heading is None else finite("heading", heading)
-        self.tdx, self.tdy = math.cos(h), math.sin(h)
+        h = 0.0 if heading is None else heading
+        if self.xp is math:
+            h = finite("heading", h)
+        self.tdx, self.tdy = self.xp.cos(h), self.xp.sin(h)
         self.wx, self.wy = self.tdx, self.tdy
+
+    def hold(self, held, ch, sh) -> None:
+        """Where ``held`` is 1 (the robot is held at zero), zero β and restart the dirty
+        derivative at ``Θ̂ = (ch, sh)``; where 0, change nothing."""
+        keep = 1.0 - held
+        self.bx = self.bx * keep
+        self.by = self.by * keep
+        self.tdx = self.tdx * keep + ch * held
+        self.tdy = self.tdy * keep + sh * held
+        self.wx = self.wx * keep + ch * held
+        self.wy = self.wy * keep + sh * held
 
     def step(self, t: float, rx: float, ry: float, rvx: float, rvy: float, scale: float,
              x: float, y: float, ch: float, sh: float) -> tuple[float, float, float, float, float, float]:
@@ -73,7 +91,7 @@ class TrackingController:
                 self.t = t
         kb = self.k_beta
         if dt > 0.0:
-            if dt != self._dt:
+            if abs(dt - self._dt) > 1e-12 * dt:  # same step up to rounding: reuse the decays
                 self._dt = dt
                 self._decay_b = math.exp(-(kb + self.k_eta) * dt)
                 self._decay_l = math.exp(-self.lam * dt)
@@ -82,22 +100,25 @@ class TrackingController:
             d = self._decay_b
             self.bx = -g * ex + (self.bx + g * ex) * d
             self.by = -g * ey + (self.by + g * ey) * d
-            # dirty-derivative state follows the previous Θ_d over the step
-            dl = self._decay_l
-            self.wx = self.tdx + (self.wx - self.tdx) * dl
-            self.wy = self.tdy + (self.wy - self.tdy) * dl
         # (22a) / (24a)
         ux = scale * rvx - kb * self.bx
         uy = scale * rvy - kb * self.by
-        nu = math.sqrt(ux * ux + uy * uy)
-        if nu > self.nu_eps:                                    # (17)
-            tdx = ux / nu
-            tdy = uy / nu
-        else:
-            nu = 0.0
-            tdx, tdy = self.tdx, self.tdy
-        self.tdx, self.tdy = tdx, tdy
+        nu = self.xp.sqrt(ux * ux + uy * uy)
+        ok = 1.0 * (nu > self.nu_eps)                           # (17); Θ_d held if u ≈ 0
+        inv = ok / (nu + (1.0 - ok))
+        tdx = ux * inv + self.tdx * (1.0 - ok)
+        tdy = uy * inv + self.tdy * (1.0 - ok)
+        nu = nu * ok
         lam = self.lam
+        if dt > 0.0:
+            # dirty derivative ẇ = λ(Θ_d − w), y = λ(Θ_d − w), exact for Θ_d linear over the
+            # step (first-order hold): z = w − Θ_d + r/λ obeys ż = −λz, r = ΔΘ_d/Δt.
+            rx_ = (tdx - self.tdx) / (lam * dt)
+            ry_ = (tdy - self.tdy) / (lam * dt)
+            dl = self._decay_l
+            self.wx = tdx - rx_ + (self.wx - self.tdx + rx_) * dl
+            self.wy = tdy - ry_ + (self.wy - self.tdy + ry_) * dl
+        self.tdx, self.tdy = tdx, tdy
         dtdx = lam * (tdx - self.wx)
         dtdy = lam * (tdy - self.wy)
         omega_d = tdx * dtdy - tdy * dtdx                       # (23): Θ_dᵀ Sᵀ Θ̇_d

@@ -324,7 +324,8 @@ SPIN_SLICE = 0.1
 
 def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None,
         prog: str | None = None) -> int:
-    """Run one node until SIGINT, SIGTERM or an external shutdown; returns the exit code.
+    """Run one node until SIGINT, SIGTERM, an external shutdown or the node's own
+    ``shutdown_requested`` (the ``shutdown`` parameter); returns the exit code.
 
     1. ``rclpy.init(args)`` without rclpy's signal handlers (see the module docstring);
     2. ``node_factory()``: a :class:`FormationError` or rclpy parameter error here is a
@@ -352,7 +353,7 @@ def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None,
             return EXIT_REFUSED
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        while not stop and rclpy.ok():
+        while not stop and rclpy.ok() and not getattr(node, "shutdown_requested", False):
             executor.spin_once(timeout_sec=SPIN_SLICE)
     except KeyboardInterrupt:
         pass
@@ -390,3 +391,27 @@ def _finish(node: Node, prog: str) -> int:
 def param_values(specs: Iterable[Param]) -> Mapping[str, Any]:
     """The defaults of ``specs`` (for documentation and tests)."""
     return {p.name: p.default for p in specs}
+
+
+def param_table(specs: Iterable[Param]) -> str:
+    """A Markdown table of ``specs`` (docs/nodes.md is generated from the nodes' specs)."""
+    rows = ["| parameter | default | range | runtime | description |",
+            "|---|---|---|---|---|"]
+    for p in specs:
+        rng = ""
+        if p.lo is not None or p.hi is not None:
+            rng = f"[{'' if p.lo is None else p.lo}, {'' if p.hi is None else p.hi}]"
+        choices = getattr(p.check, "choices", None)
+        if choices:
+            rng = " \\| ".join(choices)
+        default = p.default
+        if isinstance(default, bool):
+            default = str(default).lower()
+        elif default == "":
+            default = '""'
+        elif isinstance(default, list):
+            default = "[" + ", ".join(map(str, default)) + "]"
+        desc = (p.description + (f" ({p.constraints})" if p.constraints else "")).replace("|", "\\|")
+        rows.append(f"| `{p.name}` | `{default}` | {rng} | "
+                    f"{'read-only' if p.read_only else 'yes'} | {desc} |")
+    return "\n".join(rows) + "\n"

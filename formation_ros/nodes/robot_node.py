@@ -56,6 +56,18 @@ FOLLOWER = "follower"
 GAIN_NAMES = ("k_a", "k_eta", "k_beta", "k_o", "lambda_c", "kappa", "zeta",
               "delay_a", "delay_b", "delay_gamma")
 GAIN_HI = 1e4
+GAIN_DOC = {
+    "k_a": "attitude observer gain k_a of (8), > 0",
+    "k_eta": "position loop K_eta = k_eta I of (21)/(22a), > 0",
+    "k_beta": "auxiliary state K_beta = k_beta I of (21)/(22a), > 0",
+    "k_o": "attitude loop gain k_o of (22b)/(24b), > 0 (not in the paper's Table 1)",
+    "lambda_c": "dirty-derivative cutoff lambda of (23) [rad/s], > 0",
+    "kappa": "velocity observer kappa of (28), > 0",
+    "zeta": "velocity observer zeta of (28), > 0",
+    "delay_a": "delay dynamics a of (19) (3 circle, 5 lemniscate), > 0",
+    "delay_b": "delay dynamics b of (19) [m], > 0",
+    "delay_gamma": "delay dynamics gamma of (19) [1/s], > 0",
+}
 SAFETY_MARGIN = 0.03     # default safety distance = body diameter + this [m]
 
 _LEVEL = {RUNNING: DiagnosticStatus.OK, WAITING: DiagnosticStatus.WARN,
@@ -85,8 +97,8 @@ def robot_params(role: str) -> list[Param]:
 def control_params(body_diameter: float) -> list[Param]:
     """Gains, timing, safety and topic parameters."""
     g = Gains()
-    gains = [Param(n, float(getattr(g, n)), f"gain {n} (paper Table 1; see equations.md)",
-                   positive, lo=0.0, hi=GAIN_HI) for n in GAIN_NAMES]
+    gains = [Param(n, float(getattr(g, n)), GAIN_DOC[n], positive, lo=0.0, hi=GAIN_HI)
+             for n in GAIN_NAMES]
     return gains + [
         Param("delay_s0", g.delay_s0, "initial delay state s_j(0) >= 0 [s]", non_negative,
               lo=0.0, hi=GAIN_HI, read_only=True),
@@ -119,6 +131,8 @@ def control_params(body_diameter: float) -> list[Param]:
         Param("guard_clearance", 0.02,
               "proximity guard hysteresis: released beyond safety_distance + this [m]",
               non_negative, lo=0.0, hi=100.0),
+        Param("shutdown", False, "set true at run time to stop the robot (zero command) and "
+              "end the node, as SIGTERM does"),
         Param("guard_ahead", 3, "robots ahead the proximity guard watches (1 = predecessor)",
               int_at_least(1), lo=1, hi=1000, read_only=True),
         # topics
@@ -262,12 +276,15 @@ class RobotNode(Node):
         cp.on_change(("pose_timeout", "predecessor_timeout", "reference_timeout",
                       "delay_timeout"), self._apply_timeouts)
         cp.on_change(("max_speed", "jump_margin"), self._apply_gate)
+        cp.on_change(("shutdown",), self._on_shutdown_param)
+        self.shutdown_requested = False
 
         self._clock = self.get_clock()
         self.create_timer(self.control_period, self._tick)
         self.create_timer(1.0, self._publish_diagnostics)
+        model_desc = self.model.name + (f" with {', '.join(over)} from parameters" if over else "")
         self.get_logger().info(
-            f"{role} robot {index} '{name}' ({self.model.name}, max wheel speed "
+            f"{role} robot {index} '{name}' ({model_desc}, max wheel speed "
             f"{self.model.max_wheel_speed} m/s, safety distance {cp['safety_distance']} m): "
             f"mocap {mocap.format(name=name)} -> {cmd_topic}"
             + (f"; follows '{self.pred_name}'" if self.pred is not None else ""))
@@ -290,17 +307,23 @@ class RobotNode(Node):
         self._gains(values, 0.0)     # raises ParameterError naming the gain
 
     def _rebuild_agent(self, values: dict) -> None:
-        """A valid gain update: a new agent replaces the old one in one assignment.
-
-        It keeps θ̂ and s (as :meth:`RobotAgent.pause` does) and restarts the observers and
-        β at the next sample, so the command does not jump.
-        """
-        old = self.agent
-        s = old.delay_dyn.s if old.delay_dyn is not None else 0.0
-        self.agent = self._make_agent(values, init_heading=old.attitude.heading, s0=s)
+        """A valid gain update: the running agent takes the new gains in place, keeping
+        every observer, β and delay state, so the command neither jumps nor restarts."""
+        agent = self.agent
+        agent.set_gains(self._gains(values, agent.gains.delay_s0))
+        agent.safety_distance = values["safety_distance"]
+        agent.clearance = values["guard_clearance"]
         self.counts["gain_updates"] += 1
         self.get_logger().info("parameters updated: " + ", ".join(
             f"{n}={values[n]}" for n in GAIN_NAMES + ("safety_distance", "guard_clearance")))
+
+    def _on_shutdown_param(self, values: dict) -> None:
+        """``shutdown:=true`` at run time: stop the robot and end the node, as SIGTERM does
+        (:func:`common.run` sees the request and runs :meth:`on_shutdown`)."""
+        if values["shutdown"] and not self.shutdown_requested:
+            self.shutdown_requested = True
+            self.publish_zero()
+            self.get_logger().warning("shutdown requested by parameter: zero command sent, exiting")
 
     def _apply_timeouts(self, values: dict) -> None:
         self.own.watchdog.timeout = values["pose_timeout"]
@@ -401,9 +424,10 @@ class RobotNode(Node):
         self.err_pub.publish(err)
         self.counts["steps"] += 1
         self._control_error = False
-        if out.held != self._held:
-            self._held = out.held
-            if out.held:
+        held = bool(out.held)       # the core reports it as 0/1 (bool or float)
+        if held != self._held:
+            self._held = held
+            if held:
                 self.get_logger().warning(
                     f"proximity guard: closer than {self.params['safety_distance']} m to a "
                     "robot ahead, holding at zero")
@@ -486,7 +510,8 @@ class RobotNode(Node):
 
     def _on_pred_status(self, msg: DiagnosticStatus) -> None:
         if msg.level == DiagnosticStatus.ERROR:
-            self.sup.raise_flag("upstream", f"{self.pred_name} in fault ({msg.message})")
+            # a stable reason (not the predecessor's changing text): one warning per fault
+            self.sup.raise_flag("upstream", f"{self.pred_name} in fault")
         else:
             self.sup.clear_flag("upstream")
         self._update_health(self._now())
@@ -519,18 +544,23 @@ class RobotNode(Node):
         if h.state != RUNNING:
             if was == RUNNING:
                 self.publish_zero()
+                self._publish_status()     # before anything slower: the robot behind stops
                 self.agent.pause()
                 self._fault_since = now
-            if h.state == FAULT and ch.new_reasons:
+            else:
+                self._publish_status()
+            if h.state == FAULT and ch.previous.state != FAULT:
                 log.warning(f"fault: {', '.join(ch.new_reasons)}; robot stopped"
                             + self._stale_detail(now))
+            elif h.state == FAULT and ch.new_reasons:     # one warning per fault
+                log.info(f"still stopped, now also: {', '.join(ch.new_reasons)}")
             elif h.state == WAITING:
                 log.info(h.message)
         else:
+            self._publish_status()
             since = self._fault_since
             log.info("running" + (f" again after {now - since:.2f} s" if since is not None
                                   and was == FAULT else ""))
-        self._publish_status()
 
     def _stale_detail(self, now: float) -> str:
         ages = [f"{w.name} {w.age(now):.2f} s old" for w in self.sup.watchdogs
