@@ -154,6 +154,8 @@ class KheperaSim(Node):
                                             self.cmd_topic, self._on_cmd, RELIABLE_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE_QOS)
         self.timer = self.create_timer(self.period_ns / NS, self._on_timer)
+        # the clock may already have been received while this node was being built
+        self._on_timer()
         self.diag_timer = self.create_timer(1.0, self._publish_diagnostics)
         self.get_logger().info(
             f"{name}: {self.model.name} at ({p['x']:.3f}, {p['y']:.3f}, {p['theta']:.3f}), "
@@ -263,7 +265,7 @@ class KheperaSim(Node):
 
     def _publish_diagnostics(self) -> None:
         st = DiagnosticStatus()
-        st.name = f"{self.get_name()}: {self.robot_name}"
+        st.name = self.get_fully_qualified_name()    # as the robot and trajectory nodes
         st.hardware_id = self.robot_name
         if self.stopped_stale:
             st.level, st.message = DiagnosticStatus.WARN, "stopped: commands stale"

@@ -161,8 +161,10 @@ def make_plan(a: argparse.Namespace, workdir: Path) -> Plan:
         common["use_sim_time"] = False
     else:
         common["use_sim_time"] = True
-    if trajectory == "lemniscate" and "delay_a" not in user:
-        common["delay_a"] = 5.0            # the paper's a_j for the lemniscate
+    given = _yaml_params(a.params_file) if a.params_file else {}
+    if trajectory == "lemniscate" and "delay_a" not in given:
+        # the paper's a_j for the lemniscate (config/convoy.yaml has the circle's 3)
+        common["delay_a"] = 5.0
     if trajectory == "waypoints":
         wp = a.waypoints or user.get("waypoints_file") or str(PACKAGE_ROOT / "config" / "waypoints_example.yaml")
         common["waypoints_file"] = str(Path(wp).resolve())
@@ -181,7 +183,8 @@ def make_plan(a: argparse.Namespace, workdir: Path) -> Plan:
     if not a.wall_clock:
         children.append(Child("sim_clock", "sim_clock", {
             "use_sim_time": False, "speed": float(a.speed), "paused": True,
-            "step": float(a.clock_step), "max_rate": 10000.0}, group="clock"))
+            "step": float(a.clock_step), "max_rate": 10000.0},
+            group="clock"))
         if not a.no_pace:
             # the clock never runs more than max_lag ahead of any robot's control steps or
             # of the reference: a busy machine slows simulated time down instead of making
@@ -212,6 +215,28 @@ def make_plan(a: argparse.Namespace, workdir: Path) -> Plan:
         children[0].params["min_subscribers"] = len(children)
     return Plan(robots, trajectory, a.duration, a.speed, not a.wall_clock, children, files,
                 initial, merged)
+
+
+def expected_endpoints(plan: Plan) -> dict[str, tuple[set, set]]:
+    """node name -> (topics it must subscribe, topics it must publish), the key ones."""
+    r = plan.robots
+    clock = {"/clock"} if plan.sim_time else set()
+    out: dict[str, tuple[set, set]] = {}
+    for c in plan.children:
+        if c.exe == "sim_clock":
+            out[c.name] = (set(), {"/clock"})
+        elif c.exe == "trajectory":
+            out[c.name] = (set(clock), {"/formation/reference"})
+        elif c.exe in ("leader", "follower"):
+            j = c.params["index"]
+            subs = {f"/vrpn_mocap/{r[j]}/pose", "/formation/reference"} | clock
+            if j > 0:
+                subs |= {f"/vrpn_mocap/{r[j - 1]}/pose", f"/{r[j - 1]}/delay"}
+            out[c.name] = (subs, {f"/{r[j]}/cmd_vel", f"/{r[j]}/desired_pose", f"/{r[j]}/delay"})
+        elif c.exe == "khepera_sim":
+            j = c.params["index"]
+            out[c.name] = ({f"/{r[j]}/cmd_vel"} | clock, {f"/vrpn_mocap/{r[j]}/pose"})
+    return out
 
 
 def child_argv(c: Child, plan: Plan) -> list[str]:
@@ -535,6 +560,12 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     for item in a.set or []:
         if ":=" not in item or not item.partition(":=")[0]:
             ap.error(f"--set wants NAME:=VALUE, got {item!r}")
+    if a.record:
+        rec = Path(a.record)
+        if rec.exists():
+            ap.error(f"--record {a.record}: exists already (a bag is never overwritten)")
+        if not rec.resolve().parent.is_dir():
+            ap.error(f"--record {a.record}: folder {rec.resolve().parent} does not exist")
     if a.params_file and not Path(a.params_file).is_file():
         ap.error(f"--params-file {a.params_file}: no such file")
     if a.waypoints and not Path(a.waypoints).is_file():
@@ -554,6 +585,12 @@ class Runner:
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join(
             [str(PACKAGE_ROOT)] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
+        # Two simulated convoys in one DDS domain would drive each other's robots (and
+        # share /clock): unless ROS_DOMAIN_ID says which, take a random domain.
+        self.domain_given = "ROS_DOMAIN_ID" in os.environ
+        if not self.domain_given:
+            os.environ["ROS_DOMAIN_ID"] = str(random.SystemRandom().randrange(1, 233))
+        env["ROS_DOMAIN_ID"] = os.environ["ROS_DOMAIN_ID"]
         # A simulated convoy stays on this host unless asked otherwise: with Jazzy's default
         # (SUBNET) its /<name>/cmd_vel would reach real robots on the lab network.
         env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -562,6 +599,8 @@ class Runner:
         env.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
         self.procs = Processes(self.log_dir, env)
         self.failures: list[str] = []
+        self.recorder = None
+        self.warned_others = False
         self.crashed: set[str] = set()
         self.result: dict = {}
         self.codes: dict[str, int] = {}
@@ -604,7 +643,9 @@ class Runner:
             mode = (f"simulated time at {a.speed:g}x real time" if plan.sim_time
                     else "the wall clock (real time)")
             self.say(f"convoy: {len(plan.robots)} robots {plan.robots} on the {plan.trajectory}, "
-                     f"{a.duration:g} s on {mode}; logs in {self.log_dir}")
+                     f"{a.duration:g} s on {mode}; ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']}"
+                     + ("" if self.domain_given else " (random; set it to choose)")
+                     + f"; logs in {self.log_dir}")
             for c in plan.children:      # before rclpy starts its threads (fork safety)
                 self.check_children()
                 self.procs.start(c.name, child_argv(c, plan), c.group)
@@ -688,14 +729,22 @@ class Runner:
         except ImportError as e:
             raise RuntimeError(f"--record needs formation_ros.bag ({e})") from None
         out = Path(self.a.record)
-        writer = BagWriter(out)
+        stamped = bool(self.plan.merged.get("cmd_vel_stamped", False))
+        try:
+            writer = BagWriter(out, custom_data={"formation_ros.robots": ",".join(self.plan.robots)})
+        except Exception as e:  # noqa: BLE001 - BagError: exists, no parent folder
+            raise RuntimeError(f"--record: {e}") from None
         self.say(f"convoy: recording to {out}")
-        return Recorder(node, writer, self.plan.robots)
+        return Recorder(node, writer, self.plan.robots, cmd_vel_stamped=stamped,
+                        include_clock=self.plan.sim_time)
 
     def _close_ros(self, node, ex) -> None:
         try:
             if self.recorder is not None:
                 self.recorder.close()
+                n = sum(self.recorder.received.values())
+                self.say(f"convoy: wrote {n} messages to {self.recorder.writer.path}")
+                self.result["recorded_messages"] = n
         finally:
             ex.shutdown()
             node.destroy_node()
@@ -709,47 +758,60 @@ class Runner:
                 return
             ex.spin_once(timeout_sec=min(left, 0.05))
 
+    def _other_publishers(self, node) -> list[str]:
+        """Topics with more publishers than this convoy starts (one each)."""
+        topics = ["/formation/reference"] + [f"/vrpn_mocap/{r}/pose" for r in self.plan.robots] \
+            + [f"/{r}/cmd_vel" for r in self.plan.robots]
+        if self.plan.sim_time:
+            topics.append("/clock")
+        return [t for t in topics if node.count_publishers(t) > 1]
+
     def _wait_discovery(self, node, ex, mon: Monitor) -> None:
-        plan = self.plan
-        n = len(plan.robots)
-        want_nodes = {c.name for c in plan.children}
+        """Until every child node is seen with its key endpoints (by node name, so that
+        short-lived probe nodes and stale participants cannot stand in for it) and every
+        subscription of this monitor has a publisher."""
+        want = expected_endpoints(self.plan)
         deadline = time.monotonic() + self.a.startup_timeout
         last_note = 0.0
         while True:
             self.check_children()
             seen = set(node.get_node_names())
-            missing = sorted(want_nodes - seen)
-            topics = []
-            for j, name in enumerate(plan.robots):
-                # each count includes this monitor's own subscription
-                if node.count_subscribers(f"/{name}/cmd_vel") < 2:       # + the simulator
-                    topics.append(f"/{name}/cmd_vel (simulator)")
-                want = 2 if j == n - 1 else 3       # + its robot node (+ the follower behind)
-                if node.count_subscribers(f"/vrpn_mocap/{name}/pose") < want:
-                    topics.append(f"/vrpn_mocap/{name}/pose (robot nodes)")
-                if j < n - 1 and node.count_subscribers(f"/{name}/delay") < 2:
-                    topics.append(f"/{name}/delay (follower behind)")
-            if node.count_subscribers("/formation/reference") < n + 1:
-                topics.append("/formation/reference (subscribers)")
+            lacking = {}
+            for name, (subs, pubs) in want.items():
+                if name not in seen:
+                    lacking[name] = "not seen"
+                    continue
+                try:
+                    have_s = {t for t, _ in node.get_subscriber_names_and_types_by_node(name, "/")}
+                    have_p = {t for t, _ in node.get_publisher_names_and_types_by_node(name, "/")}
+                except Exception:  # noqa: BLE001 - the node left the graph meanwhile
+                    lacking[name] = "not seen"
+                    continue
+                miss = sorted(subs - have_s) + sorted(pubs - have_p)
+                if miss:
+                    lacking[name] = ", ".join(miss)
             unmatched = mon.unmatched()
-            if plan.sim_time:
-                clock_subs = node.count_subscribers("/clock")
-                want_clock = len(plan.children)       # every node but the clock, + this monitor
-                if clock_subs < want_clock:
-                    topics.append(f"/clock ({clock_subs}/{want_clock} subscribers)")
-            if not missing and not topics and not unmatched:
-                self.say(f"convoy: all {len(want_nodes)} processes up and discovered "
+            extra = self._other_publishers(node)
+            if extra and not self.warned_others:
+                self.warned_others = True
+                self.say(f"convoy: WARNING: more publishers than this convoy has on {extra}: "
+                         "another convoy in this ROS_DOMAIN_ID? Its robots and clock would mix "
+                         "with these.")
+                self.result["other_publishers"] = extra
+            if not lacking and not unmatched:
+                self.say(f"convoy: all {len(want)} processes up and discovered "
                          f"({self.wall():.1f} s)")
                 return
             if time.monotonic() > deadline:
                 self.failures.append("discovery timed out")
                 raise RuntimeError(
-                    f"discovery timed out after {self.a.startup_timeout:g} s: missing nodes "
-                    f"{missing}, topics {topics}, unmatched {unmatched}")
+                    f"discovery timed out after {self.a.startup_timeout:g} s: "
+                    + "; ".join(f"{n}: {w}" for n, w in sorted(lacking.items()))
+                    + (f"; nothing published yet on {unmatched}" if unmatched else ""))
             if time.monotonic() - last_note > 5.0 and self.wall() > 5.0 and not self.a.quiet:
                 last_note = time.monotonic()
-                self.say(f"convoy: waiting for {len(missing)} node(s) {missing[:4]} and "
-                         f"{len(topics) + len(unmatched)} topic(s) ({self.wall():.0f} s)")
+                self.say(f"convoy: waiting for {len(lacking)} node(s) {sorted(lacking)[:4]} "
+                         f"and {len(unmatched)} topic(s) ({self.wall():.0f} s)")
             self._spin(ex, 0.1)
 
     def _start_motion(self, node, ex, mon: Monitor) -> None:
@@ -877,6 +939,10 @@ class Runner:
             self.say(f"CPU seconds: {sum(cpu.values()):.1f} in all (" + ", ".join(
                 f"{n} {c:.1f}" for n, c in cpu.items()) + ")")
         self.result["cpu_s"] = cpu
+        self.result["received"] = {
+            name: {"mocap": len(mon.mocap[j]), "desired_pose": len(mon.desired[j]),
+                   "estimated_pose": len(mon.estimated[j]), "cmd_vel": len(mon.cmd[j]),
+                   "delay": len(mon.delay[j])} for j, name in enumerate(plan.robots)}
         self.result.update({
             "robots": plan.robots, "trajectory": plan.trajectory, "speed": a.speed,
             "sim_time": plan.sim_time, "duration": a.duration, "t_start": t0,
