@@ -240,3 +240,27 @@ def test_a_convoy_that_does_not_form_fails(tmp_path):
     assert "did not form" in run.text()
     result = json.loads(run.json.read_text())
     assert result["formed"] is False and result["rows"], result
+
+
+def test_record_writes_every_convoy_topic_to_a_bag(tmp_path):
+    bag = tmp_path / "bag"
+    # 3 s is too short to form (follower 2 needs ~6 s): this test is about the bag
+    run = Run(tmp_path, "--duration", "3", "--speed", "2", "--quiet", "--record", str(bag),
+              "--form-threshold", "1.0")
+    rc = run.finish(timeout=300)
+    assert rc == 0, run.text()
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    counts = {t["topic_metadata"]["name"]: t["message_count"]
+              for t in meta["topics_with_message_count"]}
+    for r in ("khepera0", "khepera1", "khepera2"):
+        for topic in (f"/vrpn_mocap/{r}/pose", f"/{r}/cmd_vel", f"/{r}/desired_pose",
+                      f"/{r}/estimated_pose", f"/{r}/delay"):
+            assert counts.get(topic, 0) > 0, (topic, counts)
+    assert counts.get("/clock", 0) > 0 and counts.get("/formation/reference", 0) > 0
+    result = json.loads(run.json.read_text())
+    assert result["recorded_messages"] == meta["message_count"]
+    # a bag is never overwritten: refused before anything starts
+    again = subprocess.run([sys.executable, "-m", "formation_ros.tools.convoy", "--record",
+                            str(bag)], env=dict(os.environ, PYTHONPATH=ROOT),
+                           capture_output=True, text=True, timeout=60)
+    assert again.returncode == 2 and "exists already" in again.stderr
