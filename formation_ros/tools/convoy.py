@@ -372,7 +372,7 @@ class Monitor:
     """Subscribes to every robot's topics on ``node`` and keeps plain lists for scoring."""
 
     def __init__(self, node, robots: list[str], stamped: bool = False):
-        from diagnostic_msgs.msg import DiagnosticStatus
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
         from geometry_msgs.msg import PoseStamped, Twist, TwistStamped, Vector3Stamped
         from sensor_msgs.msg import JointState
         from trajectory_msgs.msg import MultiDOFJointTrajectory
@@ -446,6 +446,17 @@ class Monitor:
                 sub(Vector3Stamped, f"/{name}/tracking_error", on_err, deep),
                 sub(DiagnosticStatus, f"/{name}/status", on_status, deep),
             ]
+
+        # each robot node's own counters from its 1 Hz /diagnostics (its step count is the
+        # truth the received desired poses are checked against)
+        self.node_counts: dict[str, dict[str, str]] = {}
+
+        def on_diag(m):
+            for status in m.status:
+                self.node_counts[status.name.lstrip("/")] = {kv.key: kv.value
+                                                             for kv in status.values}
+
+        self.diag_sub = sub(DiagnosticArray, "/diagnostics", on_diag, deep)
 
         def on_ref(m):
             if self.t_start is None and m.points:
@@ -600,6 +611,7 @@ class Runner:
         self.procs = Processes(self.log_dir, env)
         self.failures: list[str] = []
         self.recorder = None
+        self.estop_pub = None
         self.warned_others = False
         self.crashed: set[str] = set()
         self.result: dict = {}
@@ -710,7 +722,13 @@ class Runner:
             Parameter("use_sim_time", value=self.plan.sim_time)])
         stamped = bool(self.plan.merged.get("cmd_vel_stamped", False))
         mon = Monitor(node, self.plan.robots, stamped=stamped)
-        self.recorder = None
+        self.estop_pub = None
+        if not self.plan.sim_time:
+            from std_msgs.msg import Bool
+
+            from formation_ros.nodes.common import LATCHED_QOS
+            self.estop_pub = node.create_publisher(Bool, "/formation/estop", LATCHED_QOS)
+            self.estop_pub.publish(Bool(data=True))
         if self.a.record:
             self.recorder = self._start_recorder(node)
         try:
@@ -830,6 +848,18 @@ class Runner:
             what = "start the clock"
         else:
             from std_srvs.srv import Trigger
+            # the robots are held by the e-stop (latched, sent at start-up) so that they
+            # stay at their initial postures until the trajectory starts, as with
+            # simulated time; wait until each one reports it
+            while True:
+                self.check_children()
+                held = [r for r, (lvl, msg) in zip(self.plan.robots, mon.status)
+                        if "e-stop" not in msg]
+                if not held:
+                    break
+                if time.monotonic() > deadline:
+                    raise RuntimeError(f"robots not held by the e-stop: {held}")
+                self._spin(ex, 0.05)
             cli = node.create_client(Trigger, "/trajectory/start")
             while not cli.service_is_ready():
                 self.check_children()
@@ -843,6 +873,10 @@ class Runner:
             if time.monotonic() > deadline:
                 raise RuntimeError(f"could not {what}: no answer")
             self._spin(ex, 0.05)
+        if self.estop_pub is not None:
+            from std_msgs.msg import Bool
+            self.estop_pub.publish(Bool(data=False))     # release: the run begins
+            mon.faults = [0] * len(mon.faults)           # the e-stop hold is not a fault
         self.t_motion_wall = time.monotonic()
         self.say(f"convoy: {what}: go ({self.wall():.1f} s)")
 
@@ -928,6 +962,17 @@ class Runner:
         rates = [s.t.size / a.duration for s in robots]
         self.say("control steps per second: " + " ".join(f"{x:.1f}" for x in rates)
                  + f" (nominal {1.0 / period:g})")
+        own = []
+        for c in plan.children:
+            if c.exe in ("leader", "follower"):
+                k = mon.node_counts.get(c.name, {})
+                own.append((c.name, k.get("steps", "?"), k.get("own_pose.accepted", "?")))
+        if own:
+            self.say("robot nodes' own counts (last 1 Hz report): steps " + " ".join(
+                x[1] for x in own) + ", own mocap samples accepted " + " ".join(x[2] for x in own)
+                + " of " + " ".join(str(len(x)) for x in mon.mocap) + " received here")
+            self.result["node_counts"] = {n: {"steps": st, "mocap_accepted": acc}
+                                          for n, st, acc in own}
         formed = all(r.final_distance < a.form_threshold for r in m.robots)
         self.say("faults seen (status ERROR): " + ", ".join(
             f"{plan.robots[j]} {k}" for j, k in enumerate(mon.faults)))
