@@ -119,12 +119,22 @@ def find_robots(bag: Bag) -> list[str]:
 
 
 def run_origin_ns(bag: Bag, robots: Sequence[str]) -> int:
-    """t = 0 of the run: the reference's start (stamp − time_from_start), else the first tick."""
+    """t = 0 of the run: the reference's start (stamp − time_from_start) from the first
+    ``/formation/reference`` point with a non-zero ``time_from_start`` (as the live ``convoy``
+    runner takes it: a reference published before the clock started says nothing), else the
+    first reference, else the first tick."""
+    first_ref = None
     if '/formation/reference' in bag.topics and bag.topics['/formation/reference'] == MULTI_DOF_TRAJECTORY:
         for m in bag.messages(['/formation/reference']):
             if m.msg.points:
                 tfs = m.msg.points[0].time_from_start
-                return stamp_ns(m.msg.header.stamp) - (int(tfs.sec) * NS + int(tfs.nanosec))
+                t = stamp_ns(m.msg.header.stamp) - (int(tfs.sec) * NS + int(tfs.nanosec))
+                if tfs.sec or tfs.nanosec:
+                    return t
+                if first_ref is None:
+                    first_ref = t
+    if first_ref is not None:
+        return first_ref
     first = []
     for r in robots:
         topic = f'/{r}/desired_pose'
@@ -136,56 +146,74 @@ def run_origin_ns(bag: Bag, robots: Sequence[str]) -> int:
     return min(first)
 
 
-def convoy_series(bag: Bag, robots: Sequence[str] | None = None) -> tuple[list[Any], list[str], int]:
-    """Each robot's ``core.metrics.RobotSeries`` at its control ticks.
+def _seconds(t_ns: np.ndarray, base_ns: int) -> np.ndarray:
+    """``t_ns − base_ns`` in float seconds computed as ``sec + nanosec·1e-9``, exactly as the
+    live runner converts a ``builtin_interfaces/Time`` (so a sim-time bag, base 0, gives the
+    live run's floats bit for bit). ``base_ns`` is whole seconds: an epoch stamp (1.7e9 s)
+    as a float would keep only ~0.2 µs."""
+    d = np.asarray(t_ns, dtype=np.int64) - np.int64(base_ns)
+    return (d // NS).astype(float) + (d % NS).astype(float) * 1e-9
 
-    Tick times: ``/N/desired_pose`` stamps (x_d(t − τ_j), θ_d). At each tick: the measured
-    position and θ̂ from ``/N/estimated_pose`` (same stamp, else the nearest), θ from the mocap
-    sample ``/vrpn_mocap/N/pose`` nearest in stamp, ν and ω from the nearest ``/N/cmd_vel``
-    (Twist: by receive time, matched to the tick's receive time), τ from ``/N/delay``.
+
+def convoy_series(bag: Bag, robots: Sequence[str] | None = None, duration: float | None = None,
+                  ) -> tuple[list[Any], list[str], int]:
+    """Each robot's ``core.metrics.RobotSeries`` at its control ticks, built by
+    :func:`formation_ros.tools.series.build_series` — the function and the inputs the live
+    ``convoy`` runner scores with, so a recorded run reports the table the run printed:
+
+    * ticks: ``/N/desired_pose`` stamps (x_d(t − τ_j), θ_d);
+    * x, y, θ: the mocap ``/vrpn_mocap/N/pose`` (the true pose) interpolated to each tick
+      by header stamp; θ̂ from ``/N/estimated_pose``; τ from ``/N/delay`` (``tau``);
+    * ν, ω: the first ``/N/cmd_vel`` received at or after the tick (bag receive time; the
+      live runner uses its own receive time — the recorder runs on the same node, same clock);
+    * window: ticks in ``[t0, t0 + duration]`` (the live run scores ``--duration`` seconds
+      from the reference's start t0), every tick from t0 on if ``duration`` is None.
+
     Returns (series, robot names, origin in ns).
     """
-    from formation_ros.core.metrics import RobotSeries
+    from formation_ros.tools.series import build_series
 
     names = list(robots) if robots else find_robots(bag)
     if not names:
         raise BagError(f'{bag.path} is not a convoy run (no /N/desired_pose topic); for a foreign bag name '
                        f'its pose topic with --pose; it has: {bag.describe_topics()}')
     origin = run_origin_ns(bag, names)
+    base = 0 if origin < 1_000_000 * NS else (origin // NS) * NS
+    t0 = float(_seconds(np.array([origin]), base)[0])
+    t_range = (t0, t0 + duration if duration is not None else math.inf)
     series = []
     for j, name in enumerate(names):
         des = pose_arrays(bag, bag_topic(bag, f'/{name}/desired_pose', (POSE_STAMPED,)))
-        tick, tick_recv, rx, ry, th_d = _sorted(des.stamp_ns, des.recv_ns, des.x, des.y, des.yaw)
-        est = pose_arrays(bag, bag_topic(bag, f'/{name}/estimated_pose', (POSE_STAMPED,)))
-        et, ex, ey, eth = _sorted(est.stamp_ns, est.x, est.y, est.yaw)
-        ie = _nearest(et, tick)
         moc = pose_arrays(bag, bag_topic(bag, mocap_topic(name), POSE_TYPES))
-        mt, mx, my, myaw = _sorted(moc.stamp_ns, moc.x, moc.y, moc.yaw)
-        im = _nearest(mt, tick)
-        x = np.where(ie >= 0, _take(ex, ie), _take(mx, im))
-        y = np.where(ie >= 0, _take(ey, ie), _take(my, im))
-        nu = omega = np.full(tick.shape, math.nan)
+        est = pose_arrays(bag, bag_topic(bag, f'/{name}/estimated_pose', (POSE_STAMPED,)))
+        cmd = None
         cmd_topic = f'/{name}/cmd_vel'
         if cmd_topic in bag.topics:
-            ct, cnu, com = rate_arrays(bag, cmd_topic)
-            ct, cnu, com = _sorted(ct, cnu, com)
-            ref_t = tick_recv if bag.topics[cmd_topic] == TWIST else tick
-            ic = _nearest(ct, ref_t)
-            nu, omega = _take(cnu, ic), _take(com, ic)
-        tau = np.full(tick.shape, math.nan)
+            bag.require(cmd_topic, COMMAND_TYPES)
+            recv, cnu, com = [], [], []
+            for m in bag.messages([cmd_topic]):
+                tw = m.msg if bag.topics[cmd_topic] == TWIST else m.msg.twist
+                recv.append(m.t_ns)
+                cnu.append(tw.linear.x)
+                com.append(tw.angular.z)
+            cmd = (_seconds(np.array(recv, dtype=np.int64), base), np.array(cnu, dtype=float),
+                   np.array(com, dtype=float))
+        delay = None
         delay_topic = f'/{name}/delay'
         if delay_topic in bag.topics and bag.topics[delay_topic] == JOINT_STATE:
             dt_, dtau = [], []
             for m in bag.messages([delay_topic]):
-                dt_.append(stamp_ns(m.msg.header.stamp))
                 names_j = list(m.msg.name)
                 k = names_j.index('tau') if 'tau' in names_j else 0
-                dtau.append(float(m.msg.position[k]) if len(m.msg.position) > k else math.nan)
-            dts, dtaus = _sorted(np.array(dt_, dtype=np.int64), np.array(dtau, dtype=float))
-            tau = _take(dtaus, _nearest(dts, tick))
-        label = 'leader' if j == 0 else f'follower {j}'
-        series.append(RobotSeries(label, (tick - origin) / 1e9, x, y, _take(myaw, im), rx, ry, th_d,
-                                  _take(eth, ie), nu, omega, tau))
+                if len(m.msg.position) > k:
+                    dt_.append(stamp_ns(m.msg.header.stamp))
+                    dtau.append(float(m.msg.position[k]))
+            delay = (_seconds(np.array(dt_, dtype=np.int64), base), np.array(dtau, dtype=float))
+        series.append(build_series(
+            'leader' if j == 0 else f'follower {j}',
+            (_seconds(des.stamp_ns, base), des.x, des.y, des.yaw),
+            (_seconds(moc.stamp_ns, base), moc.x, moc.y, moc.yaw),
+            (_seconds(est.stamp_ns, base), est.yaw), cmd, delay, t0=t0, t_range=t_range))
     return series, names, origin
 
 
@@ -434,6 +462,9 @@ def _parse(argv: Sequence[str]) -> argparse.Namespace:
     p.add_argument('--paper', choices=['circle', 'lemniscate'], default=None,
                    help="print the paper's Table 2 (circle) or 3 (lemniscate) beside ours")
     p.add_argument('--threshold', type=float, default=0.01, help='convergence threshold on ||x~|| [m]')
+    p.add_argument('--duration', type=float, default=None,
+                   help='convoy run: score the ticks of the first DURATION s from the reference start, '
+                        "as `convoy --duration` does (default: every tick from the start on)")
     p.add_argument('--pose', nargs='+', default=[], metavar='TOPIC',
                    help='foreign bag: pose topic(s) with positions and true orientation to score')
     p.add_argument('--omega-topic', default='', help='foreign bag: command or odometry topic giving omega')
@@ -456,7 +487,7 @@ def report(argv: Sequence[str]) -> str:
             from formation_ros.core.metrics import format_table, score
 
             robots = [r for r in opts.robots.split(',') if r] or None
-            series, names, _ = convoy_series(bag, robots)
+            series, names, _ = convoy_series(bag, robots, opts.duration)
             table = format_table(score(series, opts.threshold), opts.paper)
             text = '\n'.join([*notes, f'convoy run {bag.path}: ' + ', '.join(f'{s.name} = {n}' for s, n in zip(series, names)),
                               table])
