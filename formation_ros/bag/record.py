@@ -41,18 +41,23 @@ def _msg_class(msgtype: str) -> Any:
     return getattr(importlib.import_module(f'{pkg}.msg'), name)
 
 
-RECORD_DEPTH = 100
+RECORD_DEPTH = 1000
 
 
-def subscription_qos(spec: TopicSpec) -> QoSProfile:
+def subscription_qos(spec: TopicSpec, best_effort: bool = False) -> QoSProfile:
     """What the recorder subscribes with.
 
-    Mocap as sensor data (best effort, volatile: matches any publisher), the rest reliable,
-    latched topics transient local. The depth is ``RECORD_DEPTH`` for all: a recorder must
-    not drop samples just because its executor fell a few callbacks behind (depth 5, the
-    robot nodes' sensor depth, lost samples in tests on a loaded 2-core machine).
+    Every topic reliable (latched ones transient local), the mocap included: the contract's
+    mocap publishers (``khepera_sim``, ``replay``) are reliable, and a best-effort
+    subscription lost every robot's samples for 0.37 s at once in a recorded 20 s convoy run
+    on the loaded 2-core machine (the live runner, subscribed reliable, got them all, so
+    the report's table differed from the run's). ``best_effort`` (sensor data, volatile) is
+    for a mocap driver that offers only best effort: :class:`Recorder` switches to it when
+    it sees such a publisher. The depth is ``RECORD_DEPTH`` for all: a recorder must not
+    drop samples because its executor fell behind (depth 5, the robot nodes' sensor
+    depth, lost samples in tests; the live runner keeps 1000).
     """
-    if spec.qos == 'sensor':
+    if spec.qos == 'sensor' and best_effort:
         return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=RECORD_DEPTH,
                           reliability=qos_profile_sensor_data.reliability,
                           durability=qos_profile_sensor_data.durability)
@@ -88,14 +93,39 @@ class Recorder:
                                    include_clock=include_clock) + list(extra_topics)
         self.received: dict[str, int] = {}
         self._subs = []
+        self._sensor: dict[int, TopicSpec] = {}   # index in _subs -> spec, still reliable
+        self.best_effort_topics: list[str] = []
         for spec in self.specs:
             writer.add_topic(spec.name, spec.msgtype, qos=offered_qos(spec))
             self.received[spec.name] = 0
-            self._subs.append(node.create_subscription(
-                _msg_class(spec.msgtype), spec.name, self._callback(spec.name),
-                subscription_qos(spec), raw=True))
+            if spec.qos == 'sensor':
+                self._sensor[len(self._subs)] = spec
+            self._subs.append(self._subscribe(spec))
         # the flush period also applies when no message arrives to trigger it
-        self._timer = node.create_timer(max(writer.flush_period / 2.0, 0.01), writer.flush_if_due)
+        self._timer = node.create_timer(max(writer.flush_period / 2.0, 0.01), self._tick)
+
+    def _subscribe(self, spec: TopicSpec, best_effort: bool = False) -> Any:
+        return self.node.create_subscription(
+            _msg_class(spec.msgtype), spec.name, self._callback(spec.name),
+            subscription_qos(spec, best_effort), raw=True)
+
+    def _tick(self) -> None:
+        self.writer.flush_if_due()
+        self.adapt_qos()
+
+    def adapt_qos(self) -> None:
+        """A reliable subscription never matches a best-effort publisher (a mocap driver may
+        offer only that): resubscribe such a sensor topic best effort, once, and say so."""
+        for i, spec in list(self._sensor.items()):
+            infos = self.node.get_publishers_info_by_topic(spec.name)
+            if any(inf.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for inf in infos):
+                self.node.destroy_subscription(self._subs[i])
+                self._subs[i] = self._subscribe(spec, best_effort=True)
+                del self._sensor[i]
+                self.best_effort_topics.append(spec.name)
+                self.node.get_logger().warning(
+                    f'{spec.name}: a publisher offers best effort only; recording it best effort '
+                    '(samples may be lost under load)')
 
     def _callback(self, topic: str) -> Any:
         writer, clock, received = self.writer, self.node.get_clock(), self.received

@@ -130,8 +130,9 @@ class BagWriter:
         fsync: bool = True,
         typestore: Any = None,
         custom_data: dict[str, str] | None = None,
+        compression: str = 'zstd',
     ) -> None:
-        from rosbags.rosbag2 import StoragePlugin, Writer
+        from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 
         self.path = Path(path)
         if self.path.exists():
@@ -145,6 +146,14 @@ class BagWriter:
         self.custom_data = dict(custom_data or {})
         self._lock = threading.RLock()
         self._w = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
+        # MCAP chunk compression ('zstd', the default, or '' for none): transparent to every
+        # MCAP reader (ros2 bag, Foxglove, rosbags, mcap); metadata.yaml says no
+        # compression, as rosbag2 does for storage-level compression. A 20 s convoy run:
+        # 2.6 MB uncompressed (many small chunks: one per flush).
+        if compression not in ('', 'zstd'):
+            raise BagError(f'compression {compression!r}: want zstd or none')
+        if compression:
+            self._w.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
         for k, v in self.custom_data.items():
             self._w.set_custom_data(k, v)
         try:
