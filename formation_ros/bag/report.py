@@ -489,6 +489,13 @@ def report(argv: Sequence[str]) -> str:
             robots = [r for r in opts.robots.split(',') if r] or None
             series, names, _ = convoy_series(bag, robots, opts.duration)
             table = format_table(score(series, opts.threshold), opts.paper)
+            if opts.duration is None:
+                t_end = max((float(s.t[-1]) for s in series if s.t.size), default=0.0)
+                notes.append(f'note: scored every tick from the reference start to the end of the bag '
+                             f'(t = {t_end:.2f} s), the stop included; for the table a '
+                             f'`convoy --duration D` run printed, pass --duration D')
+            else:
+                notes.append(f'scored t in [0, {opts.duration:g}] s from the reference start')
             text = '\n'.join([*notes, f'convoy run {bag.path}: ' + ', '.join(f'{s.name} = {n}' for s, n in zip(series, names)),
                               table])
             if out is not None:
