@@ -185,3 +185,36 @@ def test_record_refuses_an_existing_output(tmp_path):
     assert proc.returncode == 1
     assert proc.stderr.strip().splitlines()[-1].startswith('record: ') and 'exists already' in proc.stderr
     assert 'Traceback' not in proc.stderr
+
+
+@pytest.mark.dds
+def test_a_best_effort_mocap_publisher_is_recorded_best_effort(ros, tmp_path):
+    """Mocap is subscribed reliable, which never matches a best-effort publisher (a mocap
+    driver offering sensor-data QoS): the recorder must see it and resubscribe best effort."""
+    from rclpy.qos import qos_profile_sensor_data
+
+    bag_dir = tmp_path / 'be'
+    proc = _start_recorder(bag_dir)
+    try:
+        pub = ros.create_publisher(PoseStamped, '/vrpn_mocap/khepera1/pose', qos_profile_sensor_data)
+        deadline = time.monotonic() + 60
+        i = 0
+        # publish (best effort: samples may be lost, so keep going) until 20 are on disk
+        while _meta_counts(bag_dir).get('/vrpn_mocap/khepera1/pose', 0) < 20:
+            assert time.monotonic() < deadline, f'nothing recorded from a best-effort publisher: {_meta_counts(bag_dir)}'
+            assert proc.poll() is None, proc.stderr.read()
+            m = PoseStamped()
+            m.header.stamp.sec = 200 + i
+            m.pose.position.x = float(i)
+            m.pose.orientation.w = 1.0
+            pub.publish(m)
+            i += 1
+            time.sleep(0.02)
+    finally:
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0, err
+    assert 'best effort' in err and '/vrpn_mocap/khepera1/pose' in err, err
+    p = read_poses(open_bag(bag_dir), '/vrpn_mocap/khepera1/pose')
+    x = np.asarray(p.x)
+    assert x.size >= 20 and np.all(np.diff(x) > 0)   # in order, no duplicates

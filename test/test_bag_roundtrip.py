@@ -5,6 +5,7 @@ rosbags and with the mcap reader -> ``replay`` sends the same mocap poses in ord
 from __future__ import annotations
 
 import json
+import math
 import os
 import re
 import subprocess
@@ -57,7 +58,7 @@ def _rows(table: list[str]) -> dict[str, tuple[float, ...]]:
     out = {}
     for ln in table[2:2 + len(ROBOTS)]:
         name, rest = re.match(r'^(leader|follower \d+)\s+(.*)$', ln).groups()
-        out[name] = tuple(float(v) for v in rest.split('|')[0].split())
+        out[name] = tuple(math.inf if v == 'never' else float(v) for v in rest.split('|')[0].split())
     return out
 
 
@@ -188,7 +189,8 @@ def test_report_prints_the_live_runs_table_and_writes_figures_and_csv(recorded):
     for r in recorded['json']['rows']:
         got = rows[r['name']]
         for k, key in enumerate(('rms_distance', 'rms_orientation', 'rms_observation', 'converge_time')):
-            assert got[k] == pytest.approx(r[key], abs=0.5e-4 if k < 3 else 0.5e-2), (r['name'], key, got, r)
+            want = r[key] if r[key] is not None else math.inf
+            assert got[k] == pytest.approx(want, abs=0.5e-4 if k < 3 else 0.5e-2), (r['name'], key, got, r)
     # and the printed lines, character for character (same format_table, same --paper columns)
     assert report_table == live_table, '\n'.join(['live:', *live_table, 'report:', *report_table])
     m = re.search(r'min inter-robot distance: ([0-9.]+) m', report_table[-1])

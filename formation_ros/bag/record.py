@@ -18,6 +18,7 @@ from typing import Any, Sequence
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.node import Node
 from rclpy.qos import (
     DurabilityPolicy,
@@ -111,7 +112,12 @@ class Recorder:
 
     def _tick(self) -> None:
         self.writer.flush_if_due()
-        self.adapt_qos()
+        if self._sensor and self.node.context.ok():
+            try:
+                self.adapt_qos()
+            except RCLError:   # the context went down under us (SIGINT): nothing to adapt
+                if self.node.context.ok():
+                    raise
 
     def adapt_qos(self) -> None:
         """A reliable subscription never matches a best-effort publisher (a mocap driver may
