@@ -317,14 +317,25 @@ class _StopRequest:
         self._old.clear()
 
 
-def make_executor():
-    """The executor every node spins in: rclpy's EventsExecutor by default (a C++ event
-    queue: no wait set rebuilt per wake-up; mocap-to-command latency 1.1-1.3x a bare relay
-    against 1.6-2.5x with the SingleThreadedExecutor, see BENCHMARKS.md), or
-    ``FORMATION_EXECUTOR=single`` for the SingleThreadedExecutor."""
+def make_executor(node: Node | None = None):
+    """The executor a node spins in.
+
+    rclpy's EventsExecutor (a C++ event queue: no wait set rebuilt per wake-up) on wall
+    time: mocap-to-command latency 1.1-1.5x a bare relay against 1.6-2.5x with the
+    SingleThreadedExecutor (BENCHMARKS.md). Under ``use_sim_time`` the
+    SingleThreadedExecutor: with /clock driving the timers we saw the EventsExecutor fire a
+    simulator's timer three to four times too often and hang at shutdown.
+    ``FORMATION_EXECUTOR=single|events`` forces one or the other.
+    """
     import os
 
-    if os.environ.get("FORMATION_EXECUTOR", "events") == "events":
+    kind = os.environ.get("FORMATION_EXECUTOR", "")
+    if not kind:
+        sim_time = False
+        if node is not None and node.has_parameter("use_sim_time"):
+            sim_time = bool(node.get_parameter("use_sim_time").value)
+        kind = "single" if sim_time else "events"
+    if kind == "events":
         from rclpy.experimental import EventsExecutor
 
         return EventsExecutor()
@@ -365,7 +376,7 @@ def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None,
         except (FormationError, ParameterException) as e:
             print(f"{prog}: refused: {e}", file=sys.stderr)
             return EXIT_REFUSED
-        executor = make_executor()
+        executor = make_executor(node)
         executor.add_node(node)
         while not stop and rclpy.ok() and not getattr(node, "shutdown_requested", False):
             executor.spin_once(timeout_sec=SPIN_SLICE)
