@@ -229,7 +229,8 @@ def test_20_percent_mocap_dropout_still_converges(convoy):
     assert c.obs.min_distance(t0) > SAFETY
     # the drops really happened (the simulators count them) and no robot faulted
     for j, r in enumerate(ROBOTS):
-        d = o.diag[f"khepera_sim_{j}: {r}"]
+        # the simulator's status is named after its node (/khepera_sim_j)
+        d = next(v for k, v in o.diag.items() if k.lstrip("/").startswith(f"khepera_sim_{j}"))
         assert 0.17 < int(d["dropped"]) / int(d["samples"]) < 0.23, d
     assert all(p.alive() for p in c.procs.values()), c.dump()
 
