@@ -286,7 +286,7 @@ class ParameterSet:
 
 # --------------------------------------------------------------------------- main loop
 
-class _StopRequest:
+class StopRequest:
     """SIGINT/SIGTERM handler: the first signal asks the spin loop to stop; a second one
     raises KeyboardInterrupt (the user insists), which :func:`run` handles the same way."""
 
@@ -366,7 +366,7 @@ def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None,
     except Exception as e:  # bad --ros-args, unreadable params file: rcl says why
         print(f"{prog}: cannot start: {e}".splitlines()[0], file=sys.stderr)
         return EXIT_REFUSED
-    stop = _StopRequest()
+    stop = StopRequest()
     stop.install()
     node = None
     code = EXIT_OK

@@ -312,28 +312,6 @@ class Host:
         np.savez(path, **data)
 
 
-class _Stop:
-    def __init__(self) -> None:
-        self.signum: int | None = None
-        self._old = {}
-
-    def __bool__(self) -> bool:
-        return self.signum is not None
-
-    def _handle(self, signum, frame) -> None:
-        if self.signum is not None:
-            raise KeyboardInterrupt
-        self.signum = signum
-
-    def install(self) -> None:
-        for s in (signal.SIGINT, signal.SIGTERM):
-            self._old[s] = signal.signal(s, self._handle)
-
-    def restore(self) -> None:
-        for s, h in self._old.items():
-            signal.signal(s, h)
-
-
 def run_host(cfg: HostConfig, duration: float | None = None, args: Sequence[str] | None = None,
              ready: Callable[[Host], None] | None = None,
              stop: Callable[[], bool] | None = None, meter_path: str | None = None,
@@ -348,13 +326,14 @@ def run_host(cfg: HostConfig, duration: float | None = None, args: Sequence[str]
     from rclpy.signals import SignalHandlerOptions
 
     from formation_ros.core.errors import FormationError
+    from formation_ros.nodes.common import StopRequest   # the nodes' own SIGINT/SIGTERM handling
 
     rargs = list(args or [])
     if cfg.params_file:
         rargs = ["--ros-args", "--params-file", cfg.params_file] + (
             rargs[1:] if rargs[:1] == ["--ros-args"] else rargs)
     rclpy.init(args=["host"] + rargs, signal_handler_options=SignalHandlerOptions.NO)
-    flag = _Stop()
+    flag = StopRequest()
     flag.install()
     host = None
     code = 0
