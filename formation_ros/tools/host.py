@@ -33,7 +33,6 @@ import math
 import os
 import random
 import shutil
-import signal
 import sys
 import tempfile
 import time
