@@ -264,3 +264,37 @@ def test_record_writes_every_convoy_topic_to_a_bag(tmp_path):
                             str(bag)], env=dict(os.environ, PYTHONPATH=ROOT),
                            capture_output=True, text=True, timeout=60)
     assert again.returncode == 2 and "exists already" in again.stderr
+
+
+def test_wall_clock_run_holds_the_robots_until_the_trajectory_starts(tmp_path):
+    """Without simulated time the robots are up before the trajectory starts; the runner's
+    e-stop keeps them at their initial postures until then."""
+    from geometry_msgs.msg import PoseStamped
+    from mcap.reader import make_reader
+    from rclpy.serialization import deserialize_message
+    from std_msgs.msg import Bool
+
+    bag = tmp_path / "bag"
+    run = Run(tmp_path, "--wall-clock", "--duration", "4", "--quiet", "--record", str(bag),
+              "--form-threshold", "1.0")
+    rc = run.finish(timeout=300)
+    assert rc == 0, run.text()
+    result = json.loads(run.json.read_text())
+    t0 = result["t_start"]
+    before = {r: [] for r in result["robots"]}
+    estop = []
+    with open(bag / "bag.mcap", "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages():
+            if channel.topic == "/formation/estop":
+                estop.append(deserialize_message(message.data, Bool).data)
+            for j, r in enumerate(result["robots"]):
+                if channel.topic == f"/vrpn_mocap/{r}/pose":
+                    m = deserialize_message(message.data, PoseStamped)
+                    t = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+                    if t < t0:
+                        before[r].append((m.pose.position.x, m.pose.position.y))
+    assert estop == [True, False], estop      # held from start-up, released at the start
+    for j, r in enumerate(result["robots"]):
+        x0, y0, _ = result["initial"][j]
+        assert len(before[r]) >= 3, f"{r}: recorded too little before the start"
+        assert all(abs(x - x0) < 1e-9 and abs(y - y0) < 1e-9 for x, y in before[r]), r
