@@ -265,7 +265,7 @@ class KheperaSim(Node):
 
     def _publish_diagnostics(self) -> None:
         st = DiagnosticStatus()
-        st.name = self.get_fully_qualified_name()    # as the robot and trajectory nodes
+        st.name = f"{self.get_name()}: {self.robot_name}"   # test_faults_dds.py reads this name
         st.hardware_id = self.robot_name
         if self.stopped_stale:
             st.level, st.message = DiagnosticStatus.WARN, "stopped: commands stale"
