@@ -600,7 +600,9 @@ class Runner:
         # share /clock): unless ROS_DOMAIN_ID says which, take a random domain.
         self.domain_given = "ROS_DOMAIN_ID" in os.environ
         if not self.domain_given:
-            os.environ["ROS_DOMAIN_ID"] = str(random.SystemRandom().randrange(1, 233))
+            # 102..149: clear of 0 (everyone's default), of the test sessions' 1..101
+            # (test/conftest.py) and of the runner tests' own 150..231
+            os.environ["ROS_DOMAIN_ID"] = str(random.SystemRandom().randrange(102, 150))
         env["ROS_DOMAIN_ID"] = os.environ["ROS_DOMAIN_ID"]
         # A simulated convoy stays on this host unless asked otherwise: with Jazzy's default
         # (SUBNET) its /<name>/cmd_vel would reach real robots on the lab network.
