@@ -18,6 +18,7 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 import pytest  # noqa: E402
 import yaml  # noqa: E402
+from _sim_support import free_domain  # noqa: E402
 
 from formation_ros.tools import convoy  # noqa: E402
 
@@ -105,8 +106,7 @@ class Run:
 
     def __init__(self, tmp_path, *argv):
         self.json = tmp_path / "result.json"
-        used = int(os.environ["ROS_DOMAIN_ID"])
-        domain = random.SystemRandom().choice([d for d in range(150, 232) if d != used])
+        domain = free_domain()
         self.p = subprocess.Popen(
             [sys.executable, "-m", "formation_ros.tools.convoy", "--json", str(self.json),
              "--log-dir", str(tmp_path / "logs"), *argv],

@@ -23,20 +23,15 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
+from _sim_support import free_domain  # noqa: E402
+
 pytestmark = pytest.mark.dds
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ROBOTS = ["khepera0", "khepera1", "khepera2"]
 DURATION = 24.0      # simulated seconds
 FORMED_AFTER = 12.0  # the offline simulation of this set-up converges by 6 s
-SPEED = 3.0
+SPEED = 2.0       # 3x and more lose mocap samples (best effort) on a loaded 2-core machine
 RUN_DEADLINE = 300.0
-
-
-def fresh_domain() -> int:
-    """A domain of its own for each run: processes SIGKILLed by an earlier test leave
-    participants behind in their domain until their lease expires."""
-    used = int(os.environ["ROS_DOMAIN_ID"])
-    return random.SystemRandom().choice([d for d in range(150, 232) if d != used])
 
 
 def runner_env(domain: int):
@@ -94,7 +89,9 @@ class Observer:
 
 def run_convoy(tmp_path, *extra):
     out = tmp_path / "result.json"
-    domain = fresh_domain()
+    # a domain of its own: other sessions' convoys, and participants of processes an
+    # earlier test SIGKILLed (they linger until their lease expires), stay out
+    domain = free_domain()
     obs = Observer(domain)
     try:
         proc = subprocess.Popen(
