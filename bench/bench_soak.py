@@ -119,7 +119,8 @@ def soak(duration: float, speed: float, history_duration: float | None = None,
             hw = st.hardware_id
             if "reference_samples" in v and hw in hist_series:
                 diag[hw] = v
-                hist_series[hw].append((t, int(v["reference_samples"])))
+                hist_series[hw].append((t, int(v["reference_samples"]),
+                                        int(v.get("reference_trimmed", -1))))
 
     node.create_subscription(DiagnosticArray, "/diagnostics", on_diag,
                              QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
@@ -228,14 +229,18 @@ def summarise(duration, speed, history_duration, code, result, rss, hist_series,
     hist = {}
     for r, rows in hist_series.items():
         if rows:
-            n = np.array([x for _, x in rows])
+            a = np.array(rows, dtype=float)
+            n = a[:, 1]
             step = max(1, len(rows) // 40)
-            early = [(t, x) for t, x in rows if t <= hd]
-            rate = ((early[-1][1] - early[0][1]) / (early[-1][0] - early[0][0])
-                    if len(early) >= 2 and early[-1][0] > early[0][0] else math.nan)
+            # samples received = held + trimmed: a straight line over the whole run, so the
+            # rate does not depend on which reports this monitor happened to catch early
+            got = a[:, 1] + a[:, 2]
+            on = a[(got > 0) & (a[:, 2] >= 0)]      # from the first reference received
+            rate = (float(np.polyfit(on[:, 0], on[:, 1] + on[:, 2], 1)[0])
+                    if on.shape[0] >= 3 and on[-1, 0] > on[0, 0] else math.nan)
             hist[r] = {"max": int(n.max()), "last": int(n[-1]), "reports": len(rows),
                        "rate_hz": rate, "bound": int(1.1 * hd * rate) + 1 if rate == rate else None,
-                       "series_sim_s_samples": [(round(t, 1), x) for t, x in rows[::step]],
+                       "series_sim_s_samples": [(round(t, 1), x) for t, x, _ in rows[::step]],
                        "dropped": int(diag.get(r, {}).get("reference_dropped", -1)),
                        "steps": int(diag.get(r, {}).get("steps", -1))}
     qs = {}

@@ -298,3 +298,27 @@ def test_wall_clock_run_holds_the_robots_until_the_trajectory_starts(tmp_path):
         x0, y0, _ = result["initial"][j]
         assert len(before[r]) >= 3, f"{r}: recorded too little before the start"
         assert all(abs(x - x0) < 1e-9 and abs(y - y0) < 1e-9 for x, y in before[r]), r
+
+
+def test_a_convoy_that_does_not_start_says_why(tmp_path):
+    """follower_1 (only it, from a node section of the params file) expects another world
+    frame, so it rejects every mocap sample and never runs; follower_2 then never gets a
+    delay. The runner fails and prints, for each silent robot, its last status and the end
+    of its node's log."""
+    data = yaml.safe_load((Path(ROOT) / "config" / "convoy.yaml").read_text())
+    data["/follower_1"] = {"ros__parameters": {"world_frame": "elsewhere"}}
+    params = tmp_path / "params.yaml"
+    params.write_text(yaml.safe_dump(data))
+    run = Run(tmp_path, "--duration", "5", "--quiet", "--start-timeout", "6",
+              "--params-file", str(params))
+    rc = run.finish(timeout=300)
+    text = run.text()
+    assert rc == 1, text
+    assert "no control output from ['khepera1', 'khepera2']" in text, text
+    lines = text.splitlines()
+    k1 = next(i for i, ln in enumerate(lines) if ln.startswith("  khepera1 (follower_1): last"))
+    assert "own pose" in lines[k1], text                 # what it is waiting for
+    assert lines[k1 + 1].startswith("    | "), text        # and its log
+    assert "frame" in "\n".join(lines[k1:k1 + 5]), text   # the rejections, in its log
+    assert any(ln.startswith("  khepera2 (follower_2): last") and "delay" in ln
+               for ln in lines), text

@@ -604,6 +604,7 @@ class RobotNode(Node):
                 v[f"{key}.rejected_{r}"] = str(inp.gate.counts[r])
         v["reference_samples"] = str(len(self.history))
         v["reference_dropped"] = str(self.history.dropped)
+        v["reference_trimmed"] = str(self.history.trimmed)
         for w in self.sup.watchdogs:
             key = w.name.replace(" ", "_")
             v[f"{key}.age"] = f"{w.age(now):.3f}"

@@ -542,6 +542,9 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
                     "the run is below this [m] (default 0.01)")
     ap.add_argument("--startup-timeout", type=float, default=90.0,
                     help="wall seconds to wait for every process and topic (default 90)")
+    ap.add_argument("--start-timeout", type=float, default=60.0,
+                    help="wall seconds from the start of motion until every robot has sent "
+                    "control output (default 60)")
     ap.add_argument("--stop-timeout", type=float, default=10.0,
                     help="wall seconds a child gets to exit after SIGINT before SIGKILL")
     ap.add_argument("--log-dir", default=None, help="keep each child's output here "
@@ -556,7 +559,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     if a.clock_step is None:
         a.clock_step = auto_clock_step(a.speed)
     for name in ("duration", "speed", "clock_step", "spacing", "form_threshold", "startup_timeout",
-                 "stop_timeout"):
+                 "start_timeout", "stop_timeout"):
         v = getattr(a, name)
         if not (math.isfinite(v) and v > 0):
             ap.error(f"--{name.replace('_', '-')} must be > 0, got {v}")
@@ -884,7 +887,7 @@ class Runner:
 
     def _run_loop(self, ex, mon: Monitor) -> None:
         a = self.a
-        first_deadline = time.monotonic() + max(60.0, 10.0 / a.speed)
+        first_deadline = time.monotonic() + max(a.start_timeout, 10.0 / a.speed)
         # a generous bound on the whole run: it must not hang if simulated time stalls
         run_deadline = time.monotonic() + 3.0 * a.duration / a.speed + 120.0
         next_print = time.monotonic() + 1.0
@@ -899,7 +902,8 @@ class Runner:
                     raise RuntimeError(
                         "the convoy did not start: " + ("no reference in motion"
                                                         if mon.t_start is None else
-                                                        f"no control output from {silent}"))
+                                                        f"no control output from {silent}")
+                        + self._why_silent(mon, silent))
             else:
                 t = mon.now() - mon.t_start
                 if t >= a.duration + END_MARGIN:    # the last samples of the run are in
@@ -911,6 +915,25 @@ class Runner:
             if not a.quiet and now_wall >= next_print:
                 next_print += 1.0
                 self.say(self._progress(mon))
+
+    def _why_silent(self, mon: Monitor, silent: list[str]) -> str:
+        """Each silent robot's last status and the last lines of its node's log: what a
+        user (or a CI log) needs to see why it never moved."""
+        lines = []
+        for j, r in enumerate(self.plan.robots):
+            if r not in silent:
+                continue
+            lvl, msg = mon.status[j]
+            proc = "leader" if j == 0 else f"follower_{j}"
+            level = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}.get(lvl, "none")
+            lines.append(f"  {r} ({proc}): last status {level}: {msg}")
+            log = self.procs.logs.get(proc)
+            try:
+                tail = log.read_text(errors="replace").splitlines()[-4:] if log else []
+            except OSError:
+                tail = []
+            lines += [f"    | {t}" for t in tail]
+        return ("\n" + "\n".join(lines)) if lines else ""
 
     def _progress(self, mon: Monitor) -> str:
         t = mon.now() - mon.t_start if mon.t_start is not None else math.nan
