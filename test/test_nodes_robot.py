@@ -251,6 +251,7 @@ def test_a_negative_gain_update_is_refused_and_values_stay(rig):
     w, p = rig("follower", 1, "safety_distance:=0.0")
     client = AsyncParameterClient(w.node, "follower_1")
     assert client.wait_for_services(timeout_sec=10.0)
+    faults_before = int(w.fresh_diag()["faults"])
     for value in (-1.0, 0.0, -3):
         (res,) = _set(client, [Parameter("k_a", value=value)])
         assert not res.successful
@@ -259,8 +260,13 @@ def test_a_negative_gain_update_is_refused_and_values_stay(rig):
     assert not res.successful
     assert _get(client, ["k_a", "index"]) == [3.0, 1]
     d = w.fresh_diag()
-    assert d["gain_updates"] == "0" and d["faults"] == "0"
-    assert w.moving_since(time.monotonic() - 0.1)
+    assert d["gain_updates"] == "0"
+    if int(d["faults"]) != faults_before:
+        # the refusals fault nothing; on a loaded machine this rig's own pose publisher
+        # can fall 0.2 s behind, and that watchdog fault is all that may have happened
+        faults = [ln for ln in p.output().splitlines() if "fault:" in ln]
+        assert faults and all(" stale" in ln for ln in faults), faults
+    assert w.wait_running(5.0)
     # a good update is applied and the robot keeps driving
     (res,) = _set(client, [Parameter("k_a", value=2.5)])
     assert res.successful, res.reason

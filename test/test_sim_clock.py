@@ -82,6 +82,26 @@ def test_a_late_tick_slips_one_step_instead_of_jumping():
     assert locked.tick(51_000_000) == 204_000_000 and locked.slips == 0
 
 
+def test_after_a_pace_hold_the_next_step_is_due_a_step_after_the_last():
+    """Lock step: the run goes at the slower of speed and the convoy's round trip."""
+    ms = 1_000_000
+    s = ClockSchedule(speed=4.0, step=0.02, max_rate=1e6)       # 5 ms of wall a step
+    s.set_paused(False, 0)
+    assert s.tick(0) == 0
+    s.set_paused(True, 1 * ms)          # held by a pace stream
+    s.resume(2 * ms)                    # released within the step's wall time
+    assert s.next_wall_ns(0) == 5 * ms  # no extra wait
+    assert s.tick(5 * ms) == 20 * ms
+    s.set_paused(True, 6 * ms)
+    s.resume(30 * ms)                   # a long hold: the next step is due at once
+    assert s.next_wall_ns(20 * ms) == 30 * ms
+    assert s.tick(30 * ms) == 40 * ms and s.slips == 0
+    assert s.tick(35 * ms) == 60 * ms   # and on at 4x from there
+    s.set_paused(True, 36 * ms)
+    s.set_paused(False, 37 * ms)        # a user's pause still rebases on the release
+    assert s.next_wall_ns(60 * ms) == 42 * ms
+
+
 def test_header_stamp_from_serialized_messages():
     from geometry_msgs.msg import PoseStamped
     from rclpy.serialization import serialize_message

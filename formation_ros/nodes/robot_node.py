@@ -280,6 +280,7 @@ class RobotNode(Node):
         self.shutdown_requested = False
 
         self._clock = self.get_clock()
+        self._sim_time = bool(self.get_parameter("use_sim_time").value)
         self.create_timer(self.control_period, self._tick)
         self.create_timer(1.0, self._publish_diagnostics)
         model_desc = self.model.name + (f" with {', '.join(over)} from parameters" if over else "")
@@ -369,11 +370,19 @@ class RobotNode(Node):
         own = self.own
         agent = self.agent
         agent.on_position(own.t, own.x, own.y)
+        stamp = None
+        if self._sim_time and own.t > now:
+            # simulated time: the /clock message that reached the simulator before it
+            # published this sample is still on its way here. The sample's instant is the
+            # time (a wall clock never runs behind its own measurements this way, and a
+            # mocap clock ahead of ours must not move the reference lookup)
+            now = own.t
+            stamp = msg.header.stamp
         if agent.due(now):
             self._last_own_age = now - own.t
-            self._control(now)
+            self._control(now, stamp)
 
-    def _control(self, now: float) -> None:
+    def _control(self, now: float, stamp=None) -> None:
         if self.state != RUNNING or not self.sup.ok(now):
             self._update_health(now)
             if self.state != RUNNING:
@@ -388,12 +397,12 @@ class RobotNode(Node):
         tw.linear.x = out.nu
         tw.angular.z = out.omega
         if self.stamped:
-            self._cmd.header.stamp = self._clock.now().to_msg()
-            stamp = self._cmd.header.stamp
-        else:
-            stamp = None
+            if stamp is None:
+                stamp = self._clock.now().to_msg()
+            self._cmd.header.stamp = stamp
         self.cmd_pub.publish(self._cmd)
-        # --- after the command: the delay chain, then the visualisation topics
+        # --- after the command: the delay chain, then the visualisation topics, stamped
+        # with the step's time
         if stamp is None:
             stamp = self._clock.now().to_msg()
         d = out.delay

@@ -69,6 +69,7 @@ class ClockSchedule:
         self.paused = True
         self.step_ns = self._step_ns()
         self.last: int | None = None
+        self.last_wall: int | None = None   # wall time ``last`` was first returned
         self.slips = 0
         self.slipped_ns = 0
 
@@ -100,6 +101,7 @@ class ClockSchedule:
             self.wall_ref = wall_ns
         if last is None or t > last:
             self.last = t
+            self.last_wall = wall_ns
         return t
 
     def next_wall_ns(self, sim_ns: int) -> int:
@@ -121,6 +123,22 @@ class ClockSchedule:
             else:
                 self.rebase(wall_ns)
             self.paused = paused
+
+    def resume(self, wall_ns: int) -> None:
+        """Run again after a hold of the pace streams: the next step is due one step's
+        wall time after the last one was published, or now if that has passed. A hold
+        that ends within the step's wall time costs nothing, and in lock step the run
+        goes at the slower of ``speed`` and the convoy's round trip (a plain unpause
+        would wait a whole step's wall time after the release, every step)."""
+        if not self.paused:
+            return
+        self.paused = False
+        if self.last is None or self.last_wall is None:
+            self.rebase(wall_ns)
+            return
+        per_step = int(self.step_ns / self.speed)
+        self.sim_ref = self.last
+        self.wall_ref = max(wall_ns - per_step, self.last_wall)
 
     def set_speed(self, speed: float, wall_ns: int) -> None:
         self.rebase(wall_ns)
@@ -323,6 +341,8 @@ class SimClock(Node):
                 prev_wall = now
                 if held and not was_held:
                     self.holds += 1
+                if running and not held and was_held and sched.paused:
+                    sched.resume(now)
                 was_held = held
                 sched.set_paused(not running or held, now)
                 t = sched.tick(now)

@@ -68,6 +68,25 @@ def auto_clock_step(speed: float) -> float:
     return 0.01 if speed <= 2.5 else 0.02
 
 
+def pace_lag(a: argparse.Namespace, control_period: float, reference_rate: float) -> float:
+    """The sim_clock's ``max_lag``: ``--pace-lag`` if given, else lock step.
+
+    Lock step: the clock does not publish the next tick until every robot has stepped at
+    the current control instant (and the trajectory has published its sample), so a busy
+    machine slows the run down instead of changing it: each robot steps at every control
+    instant (its due sample carries the instant), whatever the CPU load. That is a lag
+    of one control period less one clock tick (robots step every other tick at 10 ms),
+    plus what the simulated mocap delays its samples by; with dropouts a lost sample
+    would stall the clock, so three control periods are allowed instead.
+    """
+    if a.pace_lag is not None:
+        return a.pace_lag
+    period = max(control_period, 1.0 / reference_rate)
+    if a.dropout:
+        return 3.0 * period
+    return max(0.001, period - a.clock_step + 0.001 + a.latency)
+
+
 def find_executable(name: str) -> list[str]:
     """How to start ``name``: its console script next to ``sys.executable`` (a venv's
     ``bin/``), else in ``<prefix>/lib/formation_ros/`` (a colcon install), else
@@ -192,6 +211,9 @@ def make_plan(a: argparse.Namespace, workdir: Path) -> Plan:
             children[0].params["pace_topics"] = (
                 [f"geometry_msgs/msg/PoseStamped:/{r}/desired_pose" for r in robots]
                 + ["trajectory_msgs/msg/MultiDOFJointTrajectory:/formation/reference"])
+            children[0].params["max_lag"] = pace_lag(
+                a, float(merged.get("control_period", 0.02)),
+                float(merged.get("publish_rate", 50.0)))
     children.append(Child("trajectory", "trajectory",
                           {} if not a.wall_clock else {"autostart": False}))
     for j in range(len(robots)):
@@ -523,6 +545,10 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     ap.add_argument("--no-pace", action="store_true",
                     help="let simulated time run at --speed even when the convoy falls behind "
                     "(default: the clock waits for the slowest robot)")
+    ap.add_argument("--pace-lag", type=float, default=None, metavar="S",
+                    help="simulated seconds the clock may run ahead of the slowest robot "
+                    "(default: lock step, one control period less one clock step; three "
+                    "control periods with --dropout)")
     ap.add_argument("--wall-clock", action="store_true", help="no /clock: every node on the "
                     "system clock, as in the lab (real time only)")
     ap.add_argument("--noise", type=float, default=0.0, help="mocap noise std per axis [m]")
@@ -563,6 +589,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         v = getattr(a, name)
         if not (math.isfinite(v) and v > 0):
             ap.error(f"--{name.replace('_', '-')} must be > 0, got {v}")
+    if a.pace_lag is not None and not (math.isfinite(a.pace_lag) and a.pace_lag >= 0.001):
+        ap.error(f"--pace-lag must be >= 0.001, got {a.pace_lag}")
     for name in ("noise", "latency"):
         v = getattr(a, name)
         if not (math.isfinite(v) and v >= 0):
