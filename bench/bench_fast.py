@@ -26,31 +26,49 @@ def run(speed: float) -> dict:
         return r
 
 
+FAST_RUNS = 2
+
+
 def main() -> dict:
-    slow, fast = run(1.0), run(4.0)
+    slow = run(1.0)
+    fasts = [run(4.0) for _ in range(FAST_RUNS)]
     lines = ["The paper's 3-robot 60 s circle over DDS through `convoy` (every node its own "
-             "process, `use_sim_time` on a `/clock` from `sim_clock`, paced on the slowest "
-             "robot). Wall time of the 60 simulated seconds (start-up excluded), and the RMS "
-             "figures of both runs (fast relative to real time).", "",
-             "| run | wall time of 60 s | formed | target |", "|---|---|---|---|",
-             f"| --speed 1 | {slow['wall_run_s']:.1f} s | {slow['formed']} | |",
-             f"| --speed 4 | {fast['wall_run_s']:.1f} s | {fast['formed']} | ≤ {TARGET_WALL_S:g} s: "
-             f"{'met' if fast['wall_run_s'] <= TARGET_WALL_S else '**missed**'} |", "",
-             "| robot | RMS distance real time / fast | orientation | observation |", "|---|---|---|---|"]
+             "process, `use_sim_time` on a `/clock` from `sim_clock`, in lock step with the "
+             "slowest robot). Wall time of the 60 simulated seconds (start-up excluded), and "
+             f"the RMS figures of one real-time run and {FAST_RUNS} runs at --speed 4 "
+             "(each relative to the real-time one).", "",
+             "| run | wall time of 60 s | formed | control steps/s (L/F1/F2) | target |",
+             "|---|---|---|---|---|",
+             f"| --speed 1 | {slow['wall_run_s']:.1f} s | {slow['formed']} | "
+             + "/".join(f"{r['steps_per_s']:.1f}" for r in slow["rows"]) + " | |"]
+    for k, fast in enumerate(fasts, 1):
+        ok = fast["wall_run_s"] <= TARGET_WALL_S
+        lines.append(f"| --speed 4, run {k} | {fast['wall_run_s']:.1f} s | {fast['formed']} | "
+                     + "/".join(f"{r['steps_per_s']:.1f}" for r in fast["rows"])
+                     + f" | ≤ {TARGET_WALL_S:g} s: {'met' if ok else '**missed**'} |")
+    lines += ["", "| robot | RMS distance real time / fast runs | orientation | observation |",
+              "|---|---|---|---|"]
     worst = 0.0
     keys = [k for k in ("rms_distance", "rms_orientation", "rms_observation") if k in slow["rows"][0]]
-    for a, b in zip(slow["rows"], fast["rows"]):
+    for i, a in enumerate(slow["rows"]):
         cells = []
         for k in keys:
-            rel = abs(b[k] - a[k]) / a[k] if a[k] else 0.0
-            worst = max(worst, rel)
-            cells.append(f"{a[k]:.4f} / {b[k]:.4f} ({rel * 100:.0f} % apart)")
+            parts = []
+            for fast in fasts:
+                b = fast["rows"][i]
+                rel = abs(b[k] - a[k]) / a[k] if a[k] else 0.0
+                worst = max(worst, rel)
+                parts.append(f"{b[k]:.4f} ({rel * 100:.0f} %)")
+            cells.append(f"{a[k]:.4f} / " + ", ".join(parts))
         lines.append(f"| {a.get('name', '?')} | " + " | ".join(cells) + " |")
-    lines += ["", f"Largest relative difference: {worst * 100:.0f} % (target within 10 %: "
-              f"{'met' if worst <= 0.10 else '**missed**'}). The followers' RMS is dominated by "
-              "the start-up queue, which depends on DDS timing in the first seconds."]
+    slowest = max(f["wall_run_s"] for f in fasts)
+    lines += ["", f"Slowest fast run: {slowest:.1f} s (target ≤ {TARGET_WALL_S:g} s: "
+              f"{'met' if slowest <= TARGET_WALL_S else '**missed**'}). Largest relative RMS "
+              f"difference: {worst * 100:.0f} % (target within 10 %: "
+              f"{'met' if worst <= 0.10 else '**missed**'})."]
     res = {"speed1": {k: slow[k] for k in ("wall_run_s", "formed", "rows")},
-           "speed4": {k: fast[k] for k in ("wall_run_s", "formed", "rows")},
+           "speed4_runs": [{k: f[k] for k in ("wall_run_s", "formed", "rows")} for f in fasts],
+           "slowest_fast_wall_s": slowest,
            "worst_relative_rms_difference": worst, "markdown": lines,
            "command": "python bench/bench_fast.py"}
     print("\n".join(lines))

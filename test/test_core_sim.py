@@ -169,3 +169,36 @@ def test_set_gains_keeps_the_state_and_uses_the_new_gains():
     assert a.velocity.kappa == 15.0 and math.isfinite(out_a.nu)
     assert a.controller.bx != b.controller.bx      # the new K_beta, K_eta are in use
     assert fresh.steps == 0
+
+
+@pytest.mark.parametrize("rate, phase", [(100.0, 0.0), (120.0, 0.0), (100.0, 0.0037),
+                                         (240.0, 0.001)])
+def test_steps_stay_on_the_control_grid_whatever_the_mocap_rate_and_phase(rate, phase):
+    """A step at the first sample of each 20 ms period: 50 steps a second at any mocap
+    rate, each within a sample period after its grid instant, the first one wherever it
+    falls."""
+    hist = ReferenceHistory(100.0)
+    ref = Circle()
+    for k in range(0, 600):
+        hist.add(k * 0.02, *ref.sample(k * 0.02))
+    ag = RobotAgent(0)
+    steps = []
+    k = 0
+    while True:
+        t = 0.5 + phase + k / rate
+        if t > 10.5:
+            break
+        ag.on_position(t, *ref.sample(t)[:2])
+        if ag.due(t):
+            ag.step(t, hist)
+            steps.append(t)
+        k += 1
+    steps = np.array(steps)
+    assert abs(len(steps) - 50 * 10) <= 1, len(steps)
+    after = steps[1:] - np.floor(steps[1:] / 0.02 + 0.1) * 0.02    # from its grid instant
+    assert after.min() >= -0.002 - 1e-9 and after.max() < 1.0 / rate + 1e-9
+    # a pause forgets the grid position: the next sample steps at once
+    ag.pause()
+    t = steps[-1] + 0.5 / rate
+    ag.on_position(t, *ref.sample(t)[:2])
+    assert ag.due(t)

@@ -159,8 +159,10 @@ def test_bad_poses_are_rejected_counted_and_do_not_stop_the_robot(rig):
     assert after["faults"] == "0"
     assert w.moving_since(time.monotonic() - 0.1)
     out = p.output()
-    for reason in ("duplicate", "backward", "nonfinite", "jump", "frame"):
+    for reason in ("backward", "nonfinite", "jump", "frame"):
         assert out.count(f"'{reason}' rejections are only counted") == 1, out
+    # a sample again (a held simulator, some mocap drivers) is only counted
+    assert "'duplicate' rejections" not in out, out
     assert "frame_id 'map' is not world_frame 'world'" in out
 
 

@@ -122,6 +122,9 @@ def test_behind_waits_only_for_live_streams():
     assert behind(streams, 1_000_000_000, 60_000_000, 500, 200) == [b]   # 70 ms behind
     assert behind(streams, 990_000_000, 60_000_000, 500, 200) == []      # 60 ms: fine
     assert behind(streams, 1_000_000_000, 60_000_000, 500, 700) == []    # b went quiet
+    # wait_for_first: a stream that never published is waited for, for a while
+    assert behind(streams, 990_000_000, 60_000_000, 500, 200, 100, 1000) == [c]
+    assert behind(streams, 990_000_000, 60_000_000, 500, 1200, 100, 1000) == []
 
 
 def test_pace_topic_list_is_checked():

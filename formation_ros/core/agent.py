@@ -107,6 +107,7 @@ class RobotAgent:
         self.delay = LEADER_DELAY
         self.omega_applied = 0.0
         self.last_step = -math.inf
+        self.next_due = -math.inf
         self.px = self.py = 0.0
         self.pt = -math.inf
         self.has_position = False
@@ -129,12 +130,21 @@ class RobotAgent:
         return ok
 
     def due(self, t: float) -> bool:
-        """A step is due once 90 % of the control period has passed since the last one.
+        """A step is due at the first sample of each control period: periods are a fixed
+        grid ``k × control_period`` of the stamps, and a sample up to 10 % of a period
+        early counts for the next grid instant.
 
-        The slack lets a step be driven by the mocap sample itself (lowest latency) even
-        when samples jitter around the period.
+        Steps are driven by the mocap sample itself (lowest latency) and stay on the grid
+        whatever the mocap rate and phase: 120 Hz samples give 50 steps a second, not the
+        40 a rule of "a period since the last step" gives, and every robot of a simulated
+        convoy steps at the same instants (the first step, whenever it comes, re-anchors
+        nothing).
         """
-        return self.has_position and t - self.last_step >= 0.9 * self.control_period
+        return self.has_position and t >= self.next_due - 0.1 * self.control_period
+
+    def _schedule_next(self, t: float) -> None:
+        p = self.control_period
+        self.next_due = (math.floor((t + 0.1 * p) / p) + 1.0) * p
 
     def step(self, t: float, reference: Reference,
              predecessor: tuple[float, float] | None = None,
@@ -187,6 +197,7 @@ class RobotAgent:
             omega = omega * (1.0 - held)
         self.omega_applied = omega
         self.last_step = t
+        self._schedule_next(t)
         self.steps += 1
         return ControlOutput(t, nu, omega, rx, ry, xp.atan2(tdy, tdx), xp.atan2(sh, ch),
                              ex, ey, d, vx, vy, held)
@@ -221,3 +232,4 @@ class RobotAgent:
         if self.delay_dyn is not None:
             self.delay_dyn.pause()
         self.last_step = -math.inf
+        self.next_due = -math.inf

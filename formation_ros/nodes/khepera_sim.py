@@ -30,6 +30,7 @@ from collections import deque
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.time import Time
 
@@ -143,7 +144,8 @@ class KheperaSim(Node):
         self.stale_at: int | None = None     # ns: when the current command goes stale
         self.outbox: deque[tuple[int, PoseStamped]] = deque()
         self.counters = {"samples": 0, "dropped": 0, "published": 0, "commands": 0,
-                         "ignored_commands": 0, "stale_stops": 0, "clock_jumps_back": 0}
+                         "ignored_commands": 0, "stale_stops": 0, "clock_jumps_back": 0,
+                         "repeated": 0}
         self.stopped_stale = False
 
         name = self.robot_name
@@ -157,6 +159,16 @@ class KheperaSim(Node):
         # the clock may already have been received while this node was being built
         self._on_timer()
         self.diag_timer = self.create_timer(1.0, self._publish_diagnostics)
+        # simulated time held (a convoy in lock step waiting for a robot): the newest
+        # sample again, same stamp, every 0.2 s of wall time, so that a subscriber that
+        # matched after it went out still gets it (robot nodes count it as a duplicate
+        # if they had it); a clock that never holds never triggers this
+        self.last_msg: PoseStamped | None = None
+        self._held_since: int | None = None
+        self._repeat_timer = None
+        if self.get_parameter("use_sim_time").value:
+            self._repeat_timer = self.create_timer(
+                0.2, self._repeat_when_held, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
             f"{name}: {self.model.name} at ({p['x']:.3f}, {p['y']:.3f}, {p['theta']:.3f}), "
             f"{self.cmd_topic} -> {self.pose_topic} at {self.rate:g} Hz"
@@ -212,7 +224,8 @@ class KheperaSim(Node):
         self._integrate(now)
         ob = self.outbox
         while ob and ob[0][0] <= now:
-            self.pub.publish(ob.popleft()[1])
+            self.last_msg = ob.popleft()[1]
+            self.pub.publish(self.last_msg)
             self.counters["published"] += 1
 
     def _sample(self, t: int) -> None:
@@ -237,7 +250,16 @@ class KheperaSim(Node):
             self.outbox.append((t + self.latency_ns, msg))
         else:
             self.pub.publish(msg)
+            self.last_msg = msg
             self.counters["published"] += 1
+
+    def _repeat_when_held(self) -> None:
+        now = self._now_ns()
+        if self.last_msg is None or now != self._held_since:
+            self._held_since = now            # time moved: not held
+            return
+        self.pub.publish(self.last_msg)
+        self.counters["repeated"] += 1
 
     # ------------------------------------------------------------------ callbacks
     def _on_timer(self) -> None:

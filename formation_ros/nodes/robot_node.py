@@ -29,6 +29,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import sys
+import time
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -44,7 +45,7 @@ from ..core.delay import DELAY_FORMS, DelayInfo
 from ..core.errors import FormationError, NonFiniteError, ParameterError
 from ..core.reference import ReferenceHistory
 from ..core.robot import PRESETS, preset
-from ..core.safety import FAULT, REASONS, RUNNING, WAITING, PoseInput, Supervisor, Watchdog
+from ..core.safety import DUPLICATE, FAULT, REASONS, RUNNING, WAITING, PoseInput, Supervisor, Watchdog
 from .common import (LATCHED_QOS, RELIABLE_QOS, REFERENCE_QOS, SENSOR_QOS, Param,
                      ParameterSet, any_number, int_at_least, name_list, non_negative,
                      one_of, positive, run, stamp_to_sec)
@@ -69,6 +70,9 @@ GAIN_DOC = {
     "delay_gamma": "delay dynamics gamma of (19) [1/s], > 0",
 }
 SAFETY_MARGIN = 0.03     # default safety distance = body diameter + this [m]
+
+#: wall seconds a ready node waits for the latched e-stop state of a publisher it sees
+ESTOP_GRACE = 1.0
 
 _LEVEL = {RUNNING: DiagnosticStatus.OK, WAITING: DiagnosticStatus.WARN,
           FAULT: DiagnosticStatus.ERROR}
@@ -281,6 +285,13 @@ class RobotNode(Node):
 
         self._clock = self.get_clock()
         self._sim_time = bool(self.get_parameter("use_sim_time").value)
+        self._own_stamp = None
+        self._upstream_t = -math.inf        # stamp of the newest delay-chain message
+        self._pred_running = False          # the predecessor's last status said running
+        self._pending: tuple | None = None  # a due step waiting for the predecessor
+        self._estop_heard = False
+        self._estop_wait_since: float | None = None
+        self._estop_topic = cp["estop_topic"]
         self.create_timer(self.control_period, self._tick)
         self.create_timer(1.0, self._publish_diagnostics)
         model_desc = self.model.name + (f" with {', '.join(over)} from parameters" if over else "")
@@ -356,6 +367,10 @@ class RobotNode(Node):
         if inp.offer(now, st.sec + st.nanosec * 1e-9, p.x, p.y, msg.header.frame_id):
             return True
         reason = inp.gate.last_reason
+        if reason == DUPLICATE:
+            # a sample again with the same stamp (a held simulator, some mocap drivers):
+            # harmless, counted in /diagnostics only
+            return False
         if (inp.name, reason) not in self._logged_rejections:
             self._logged_rejections.add((inp.name, reason))
             self.get_logger().warning(
@@ -367,24 +382,80 @@ class RobotNode(Node):
         now = self._now()
         if not self._gate(self.own, now, msg):
             return
+        if self._pending is not None:
+            # the predecessor did not report this instant in time: step with what we have
+            self._run_pending()
         own = self.own
         agent = self.agent
         agent.on_position(own.t, own.x, own.y)
-        stamp = None
-        if self._sim_time and own.t > now:
-            # simulated time: the /clock message that reached the simulator before it
-            # published this sample is still on its way here. The sample's instant is the
-            # time (a wall clock never runs behind its own measurements this way, and a
-            # mocap clock ahead of ours must not move the reference lookup)
-            now = own.t
-            stamp = msg.header.stamp
-        if agent.due(now):
+        self._own_stamp = msg.header.stamp
+        t, stamp = self._step_time(now)
+        if agent.due(t):
             self._last_own_age = now - own.t
-            self._control(now, stamp)
+            if self._wait_for_predecessor(t):
+                self._pending = (t, stamp)
+                return
+            self._control(t, stamp)
+
+    def _step_time(self, now: float):
+        """The time of a step: the node clock's ``now``; on simulated time the stamp of
+        the newest own sample (which may be a clock tick behind or ahead of this node's
+        clock), so that a step computes the same whatever the CPU load. On wall time a
+        mocap clock that is off from ours must not move the reference lookup."""
+        if self._sim_time and self.agent.has_position:
+            return self.own.t, self._own_stamp
+        return now, None
+
+    def _wait_for_predecessor(self, t: float) -> bool:
+        """Simulated time: a follower steps at ``t`` with its predecessor's position and
+        delay of the same instant, as the offline simulation does (on wall time it takes
+        the newest it has: waiting would add the predecessor's latency to its own)."""
+        if not self._sim_time or self.pred is None or not self._pred_running:
+            return False
+        return not self._pred_ready(t)
+
+    def _pred_ready(self, t: float) -> bool:
+        eps = 1e-4
+        return self.pred.t >= t - eps and self._upstream_t >= t - eps
+
+    def _estop_unheard(self) -> bool:
+        """An e-stop publisher is in the graph but nothing has come from it yet: its
+        latched state can reach a node after the poses and the reference, so a node
+        started after the e-stop waits for it, up to ESTOP_GRACE s of wall time (a
+        publisher that has never published sends nothing). Asked only while not
+        running, never on the hot path."""
+        if self._estop_heard:
+            return False
+        if self.count_publishers(self._estop_topic) == 0:
+            return False
+        t = time.monotonic()
+        if self._estop_wait_since is None:
+            self._estop_wait_since = t
+        return t - self._estop_wait_since < ESTOP_GRACE
+
+    def _run_pending(self) -> None:
+        t, stamp = self._pending
+        self._pending = None
+        self._control(t, stamp)
+
+    def _maybe_start(self, now: float) -> None:
+        """The last missing input has arrived: step at once (at the newest own sample)
+        rather than at the next sample, so every robot of a simulated convoy starts at
+        the instant its inputs are there."""
+        if self.state == RUNNING or not self.agent.has_position or not self.sup.ok(now):
+            return
+        self._update_health(now)
+        if self.state != RUNNING:
+            return
+        t, stamp = self._step_time(now)
+        if self.agent.due(t) and not self._wait_for_predecessor(t):
+            self._control(t, stamp)
 
     def _control(self, now: float, stamp=None) -> None:
-        if self.state != RUNNING or not self.sup.ok(now):
-            self._update_health(now)
+        """One step at time ``now`` (see :meth:`_step_time`); ``stamp`` its message form,
+        if at hand. The watchdogs are judged on the node clock."""
+        if self.state != RUNNING or not self.sup.ok(self._now()):
+            self._update_health(self._now())
             if self.state != RUNNING:
                 return
         try:
@@ -459,6 +530,15 @@ class RobotNode(Node):
         if self._gate(self.pred, now, msg):
             self._pred_xy[0] = self.pred.x
             self._pred_xy[1] = self.pred.y
+            self._after_pred_input(now)
+
+    def _after_pred_input(self, now: float) -> None:
+        p = self._pending
+        if p is not None:
+            if self._pred_ready(p[0]):
+                self._run_pending()
+        elif self.state != RUNNING:
+            self._maybe_start(now)
 
     def _on_other_pose(self, k: int, msg: PoseStamped) -> None:
         inp = self.others[k]
@@ -500,6 +580,8 @@ class RobotNode(Node):
             self.counts["reference_rejected"] += 1
             return
         dog.feed(now)
+        if self.state != RUNNING:
+            self._maybe_start(now)
 
     def _on_delay(self, msg: JointState) -> None:
         now = self._now()
@@ -515,9 +597,14 @@ class RobotNode(Node):
             self.counts["delay_rejected"] += 1
             return
         self._upstream = DelayInfo(tau, tau_dot, s, s_dot)
+        self._upstream_t = stamp_to_sec(msg.header.stamp)
         self.delay_dog.feed(now)
+        self._after_pred_input(now)
 
     def _on_pred_status(self, msg: DiagnosticStatus) -> None:
+        self._pred_running = msg.message.startswith("running")
+        if not self._pred_running and self._pending is not None:
+            self._run_pending()
         if msg.level == DiagnosticStatus.ERROR:
             # a stable reason (not the predecessor's changing text): one warning per fault
             self.sup.raise_flag("upstream", f"{self.pred_name} in fault")
@@ -526,6 +613,7 @@ class RobotNode(Node):
         self._update_health(self._now())
 
     def _on_estop(self, msg: Bool) -> None:
+        self._estop_heard = True
         if msg.data:
             if "estop" not in self.sup.flags:
                 self.counts["estops"] += 1
@@ -543,6 +631,8 @@ class RobotNode(Node):
             self.publish_zero()
 
     def _update_health(self, now: float) -> None:
+        if self.state != RUNNING and self.sup.ok(now) and self._estop_unheard():
+            return          # ready, but not before the e-stop's latched state is known
         ch = self.sup.update(now)
         if ch is None:
             return

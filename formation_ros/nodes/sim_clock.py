@@ -65,6 +65,7 @@ class ClockSchedule:
         self.max_rate = max_rate
         self.lock_to_wall = lock_to_wall
         self.sim_ref = int(round(start * NS))
+        self.sim_ref_start = self.sim_ref    # the start: the pace streams hold after it
         self.wall_ref: int | None = None
         self.paused = True
         self.step_ns = self._step_ns()
@@ -167,6 +168,11 @@ def clock_params() -> list[Param]:
               pace_list, read_only=True),
         Param("max_lag", 0.06, "simulated seconds the clock may run ahead of a pace stream",
               positive, lo=1e-3, hi=60.0),
+        Param("wait_for_first", False, "hold at the first step until every pace stream "
+              "has published once (a convoy that starts at one instant)", read_only=True),
+        Param("first_timeout", 15.0, "wall seconds wait_for_first waits at most (DDS "
+              "discovery between two processes can take a few seconds)", positive,
+              lo=1e-3, hi=600.0, read_only=True),
         Param("silent_after", 3.0, "wall seconds after which a quiet pace stream is not "
               "waited for (until it publishes again)", positive, lo=1e-3, hi=60.0),
     ]
@@ -216,12 +222,20 @@ class PaceStream:
             self.wake.set()
 
 
-def behind(streams, sim_ns: int, max_lag_ns: int, silent_ns: int, wall_ns: int):
-    """The streams more than ``max_lag`` behind ``sim_ns``; a stream that never published,
-    or has been quiet for ``silent`` wall time, is not waited for."""
-    return [s for s in streams
-            if s.stamp_ns is not None and wall_ns - s.wall_ns < silent_ns
-            and sim_ns - s.stamp_ns > max_lag_ns]
+def behind(streams, sim_ns: int, max_lag_ns: int, silent_ns: int, wall_ns: int,
+           first_since_ns: int | None = None, first_wait_ns: int = 0):
+    """The streams more than ``max_lag`` behind ``sim_ns``; a stream quiet for ``silent``
+    wall time is not waited for. A stream that never published is not waited for either,
+    unless ``first_since_ns`` (the wall time the clock started running) is given: then it
+    is, for ``first_wait_ns`` of wall time from there (``wait_for_first``)."""
+    out = []
+    for s in streams:
+        if s.stamp_ns is None:
+            if first_since_ns is not None and wall_ns - first_since_ns < first_wait_ns:
+                out.append(s)
+        elif wall_ns - s.wall_ns < silent_ns and sim_ns - s.stamp_ns > max_lag_ns:
+            out.append(s)
+    return out
 
 
 class SimClock(Node):
@@ -264,6 +278,9 @@ class SimClock(Node):
             # reliable (the publishers are), raw: only the stamp is read
             self.create_subscription(cls, topic, st.on_raw, QoSProfile(
                 depth=10, reliability=ReliabilityPolicy.RELIABLE), raw=True)
+        self.wait_for_first = bool(v["wait_for_first"])
+        self.first_wait_ns = int(v["first_timeout"] * NS)
+        self.started_wall: int | None = None   # wall time the clock first ran
         self.held_wall_ns = 0  # wall time the pace streams held the clock
         self.holds = 0
         self.published = 0
@@ -325,14 +342,17 @@ class SimClock(Node):
                                 or self.pub.get_subscription_count() >= self.min_subscribers))
                 if running and not self.started:
                     self.started = True
+                    self.started_wall = now
                     self.get_logger().info(
                         f"running at {sched.speed:g}x real time, steps of "
                         f"{sched.step_ns / 1e6:g} ms, {self.pub.get_subscription_count()} "
                         f"subscriber(s)")
                 held = False
-                if running and self.streams and sched.last is not None:
+                first = self.started_wall if self.wait_for_first else None
+                if running and self.streams and sched.last is not None \
+                        and sched.last > sched.sim_ref_start:
                     held = bool(behind(self.streams, sched.last, self.max_lag_ns,
-                                       self.silent_ns, now))
+                                       self.silent_ns, now, first, self.first_wait_ns))
                 if running and prev_wall is not None:
                     if sched.paused and was_held:
                         self.held_wall_ns += now - prev_wall
@@ -363,7 +383,8 @@ class SimClock(Node):
                 if sched.paused:
                     self.wake.clear()
                     if held and not behind(self.streams, sched.last, self.max_lag_ns,
-                                           self.silent_ns, time.monotonic_ns()):
+                                           self.silent_ns, time.monotonic_ns(), first,
+                                           self.first_wait_ns):
                         continue      # caught up between the check and here
                     self.wake.wait(wait)
                 else:

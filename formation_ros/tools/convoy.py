@@ -60,12 +60,12 @@ EXIT_OK, EXIT_FAIL, EXIT_USAGE = 0, 1, 2
 END_MARGIN = 0.2     # simulated seconds run past --duration so every stream covers the end
 
 
-def auto_clock_step(speed: float) -> float:
-    """The /clock step for ``speed``: the mocap period (10 ms) while that costs at most 250
-    messages a wall second, else the control period (20 ms). Coarser steps would merge
-    control periods (a robot steps at most once per tick), so the step stops there and
-    the rate grows instead."""
-    return 0.01 if speed <= 2.5 else 0.02
+def auto_clock_step(speed: float, control_period: float = 0.02) -> float:
+    """The /clock step: the control period, at every speed. Each tick then carries one
+    control instant (the simulators emit every mocap sample the tick spans, stamped with
+    its instant), so the clock can go in lock step with the robots; a finer step would
+    cost every node a callback per message and buy nothing."""
+    return control_period
 
 
 def pace_lag(a: argparse.Namespace, control_period: float, reference_rate: float) -> float:
@@ -84,7 +84,11 @@ def pace_lag(a: argparse.Namespace, control_period: float, reference_rate: float
     period = max(control_period, 1.0 / reference_rate)
     if a.dropout:
         return 3.0 * period
-    return max(0.001, period - a.clock_step + 0.001 + a.latency)
+    step = a.clock_step
+    # a robot steps at its grid instant once the clock has got there; a sample delayed by
+    # --latency comes out at the first tick after its instant + latency
+    ticks_late = max(0, math.ceil(a.latency / step - 1e-9))
+    return max(0.001, period - step + 0.001 + ticks_late * step)
 
 
 def find_executable(name: str) -> list[str]:
@@ -196,6 +200,8 @@ def make_plan(a: argparse.Namespace, workdir: Path) -> Plan:
     merged = dict(user)
     merged.update(common)
 
+    if a.clock_step is None:
+        a.clock_step = auto_clock_step(a.speed, float(merged.get("control_period", 0.02)))
     ref = make_trajectory(trajectory, common.get("waypoints_file", ""))
     initial = default_layout(ref, len(robots), a.spacing, random.Random(a.seed))
     children = []
@@ -211,6 +217,7 @@ def make_plan(a: argparse.Namespace, workdir: Path) -> Plan:
             children[0].params["pace_topics"] = (
                 [f"geometry_msgs/msg/PoseStamped:/{r}/desired_pose" for r in robots]
                 + ["trajectory_msgs/msg/MultiDOFJointTrajectory:/formation/reference"])
+            children[0].params["wait_for_first"] = True      # every robot starts together
             children[0].params["max_lag"] = pace_lag(
                 a, float(merged.get("control_period", 0.02)),
                 float(merged.get("publish_rate", 50.0)))
@@ -538,10 +545,9 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     ap.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall "
                     "second (default 1 = real time); e.g. 4 runs the 60 s circle in 15 s")
     ap.add_argument("--clock-step", type=float, default=None,
-                    help="simulated seconds per /clock message; default 0.01 (the mocap "
-                    "period: each tick carries one sample, every other one a control step) "
-                    "up to --speed 2.5, 0.02 (the control period) above: every /clock "
-                    "message costs every node a callback")
+                    help="simulated seconds per /clock message; default the control period "
+                    "(one control instant a tick, the simulators emit every mocap sample "
+                    "the tick spans): every /clock message costs every node a callback")
     ap.add_argument("--no-pace", action="store_true",
                     help="let simulated time run at --speed even when the convoy falls behind "
                     "(default: the clock waits for the slowest robot)")
@@ -582,13 +588,13 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     a = ap.parse_args(argv)
     if a.robots is not None and not 1 <= a.robots <= 200:
         ap.error(f"--robots must be in 1..200, got {a.robots}")
-    if a.clock_step is None:
-        a.clock_step = auto_clock_step(a.speed)
-    for name in ("duration", "speed", "clock_step", "spacing", "form_threshold", "startup_timeout",
+    for name in ("duration", "speed", "spacing", "form_threshold", "startup_timeout",
                  "start_timeout", "stop_timeout"):
         v = getattr(a, name)
         if not (math.isfinite(v) and v > 0):
             ap.error(f"--{name.replace('_', '-')} must be > 0, got {v}")
+    if a.clock_step is not None and not (math.isfinite(a.clock_step) and a.clock_step > 0):
+        ap.error(f"--clock-step must be > 0, got {a.clock_step}")
     if a.pace_lag is not None and not (math.isfinite(a.pace_lag) and a.pace_lag >= 0.001):
         ap.error(f"--pace-lag must be >= 0.001, got {a.pace_lag}")
     for name in ("noise", "latency"):
@@ -927,11 +933,12 @@ class Runner:
                 if now_wall > first_deadline:
                     silent = [r for r, d in zip(self.plan.robots, mon.desired) if not d]
                     self.failures.append("convoy did not form")
-                    raise RuntimeError(
-                        "the convoy did not start: " + ("no reference in motion"
-                                                        if mon.t_start is None else
-                                                        f"no control output from {silent}")
-                        + self._why_silent(mon, silent))
+                    why = [f"no control output from {silent}"] if silent else []
+                    if mon.t_start is None:
+                        # in lock step the clock waits at the first step for every robot
+                        why.append("no reference in motion")
+                    raise RuntimeError("the convoy did not start: " + "; ".join(why)
+                                       + self._why_silent(mon, silent))
             else:
                 t = mon.now() - mon.t_start
                 if t >= a.duration + END_MARGIN:    # the last samples of the run are in
