@@ -34,6 +34,7 @@ setup(
             'leader = formation_ros.nodes.robot_node:leader_main',
             'follower = formation_ros.nodes.robot_node:follower_main',
             'khepera_sim = formation_ros.nodes.khepera_sim:main',
+            'sim_clock = formation_ros.nodes.sim_clock:main',
             'convoy = formation_ros.tools.convoy:main',
             'record = formation_ros.bag.record:main',
             'replay = formation_ros.bag.replay:main',

@@ -28,7 +28,13 @@ def main(argv: list[str]) -> int:
             print(f"(no benchmark {mod}.py)")
             continue
         print(f"\n### {name}")
-        importlib.import_module(mod).main()
+        fn = importlib.import_module(mod).main
+        # the benchmarks with options of their own parse argv: give them none (else they
+        # would read run_all's own arguments)
+        if fn.__code__.co_argcount:
+            fn([])
+        else:
+            fn()
     from report_md import write
     path = write()
     print(f"\nwrote {path}")

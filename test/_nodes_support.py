@@ -41,6 +41,21 @@ REPO = Path(__file__).resolve().parent.parent
 ROBOTS = ("khepera0", "khepera1", "khepera2")
 
 
+def spin_in_thread(ctx, executor) -> threading.Thread:
+    """Spin ``executor`` in a daemon thread until ``ctx`` shuts down (an exception from
+    shutting down under it ends the thread quietly)."""
+    def spin() -> None:
+        try:
+            while ctx.ok():
+                executor.spin_once(timeout_sec=0.05)
+        except Exception:   # noqa: BLE001 - context shut down under us at close()
+            pass
+
+    th = threading.Thread(target=spin, daemon=True)
+    th.start()
+    return th
+
+
 def wait_for(pred: Callable[[], bool], timeout: float, step: float = 0.005) -> bool:
     """Poll ``pred`` until true or ``timeout`` s pass (a deadline, not a fixed sleep)."""
     deadline = time.monotonic() + timeout
@@ -184,17 +199,9 @@ class World:
         n.create_timer(self.MOCAP_PERIOD, self._tick)
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(n)
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
+        self._thread = spin_in_thread(self.ctx, self.executor)
 
     # ------------------------------------------------------------ plumbing
-
-    def _spin(self) -> None:
-        try:
-            while self.ctx.ok():
-                self.executor.spin_once(timeout_sec=0.05)
-        except Exception:   # noqa: BLE001 - context shut down under us at close()
-            pass
 
     def close(self) -> None:
         self.executor.shutdown(timeout_sec=1.0)

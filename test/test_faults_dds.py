@@ -12,13 +12,12 @@ import math
 import random
 import re
 import signal
-import threading
 import time
 from collections import deque
 
 import pytest
 
-from _nodes_support import ROBOTS, NodeProcess, node_cmd, wait_for  # noqa: I100
+from _nodes_support import ROBOTS, NodeProcess, node_cmd, spin_in_thread, wait_for  # noqa: I100,E501
 
 import rclpy  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
@@ -81,15 +80,7 @@ class Observer:
         self.estop_pub = n.create_publisher(Bool, "/formation/estop", LATCHED_QOS)
         self.ex = SingleThreadedExecutor(context=self.ctx)
         self.ex.add_node(n)
-        self.th = threading.Thread(target=self._spin, daemon=True)
-        self.th.start()
-
-    def _spin(self):
-        try:
-            while self.ctx.ok():
-                self.ex.spin_once(timeout_sec=0.05)
-        except Exception:   # noqa: BLE001 - shut down under us
-            pass
+        self.th = spin_in_thread(self.ctx, self.ex)
 
     def _on_pose(self, r, m):
         self.pos[r].append((time.monotonic(), m.pose.position.x, m.pose.position.y))

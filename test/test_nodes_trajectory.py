@@ -2,12 +2,11 @@
 from __future__ import annotations
 
 import math
-import threading
 import time
 
 import pytest
 
-from _nodes_support import NodeProcess, node_cmd, wait_for  # noqa: I100
+from _nodes_support import NodeProcess, node_cmd, spin_in_thread, wait_for  # noqa: I100
 
 import rclpy  # noqa: E402
 from nav_msgs.msg import Path  # noqa: E402
@@ -34,15 +33,7 @@ class Listener:
                                       REFERENCE_QOS)
         self.ex = SingleThreadedExecutor(context=self.ctx)
         self.ex.add_node(self.node)
-        self.th = threading.Thread(target=self._spin, daemon=True)
-        self.th.start()
-
-    def _spin(self):
-        try:
-            while self.ctx.ok():
-                self.ex.spin_once(timeout_sec=0.05)
-        except Exception:   # noqa: BLE001 - shut down under us
-            pass
+        self.th = spin_in_thread(self.ctx, self.ex)
 
     def subscribe_path(self):
         """A late joiner (after the path went out): transient local must still deliver it."""

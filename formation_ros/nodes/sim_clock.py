@@ -1,7 +1,7 @@
 """``sim_clock``: publishes ``/clock`` so that nodes run with ``use_sim_time:=true`` at
 ``speed`` × real time (faster than real time for ``speed > 1``).
 
-Run it as its own process (``python -m formation_ros.nodes.sim_clock --ros-args -p
+Run it as its own process (``sim_clock --ros-args -p
 speed:=4.0``; the ``convoy`` runner does). Simulated time follows the wall clock:
 ``t_sim = start + speed × (wall time since start, less paused time)``, published in steps
 of ``step`` seconds of simulated time (1 ms by default), but never more than
@@ -392,7 +392,7 @@ class SimClock(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    """``python -m formation_ros.nodes.sim_clock --ros-args -p speed:=4.0``."""
+    """``sim_clock --ros-args -p speed:=4.0``."""
     return run(SimClock, args, prog="sim_clock")
 
 
