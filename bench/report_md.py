@@ -84,8 +84,13 @@ def latency(r: dict) -> list[str]:
             lines.append(f"| {k} | {x['median_us']:.0f} | {x['p99_us']:.0f} | {x['n']} | "
                          f"{x['median_ratio']:.2f}× | {x['p99_ratio']:.2f}× | {_ok(x['meets_target'])} |")
     lines += ["", "Targets: median within 1.3× and p99 within 2× of the relay. The nodes are "
-              "event-driven: a pose that finds a control step due (90 % of the 20 ms period since "
-              "the last) is answered in its own callback, so no timer wait is added.", ""]
+              "event-driven: a pose that finds a control step due (the first sample of each 20 ms "
+              "period of a fixed grid) is answered in its own callback, so no timer wait is "
+              "added. Not found: where the rest of the gap goes. In-process, the node's Python "
+              "work before it publishes the command is 46 µs (median; step, gate, clock reads), "
+              "against 200–300 µs measured above the relay, and the medians swing between "
+              "rounds; a run without the visualisation topics did not settle it (2 rounds: "
+              "leader worse, follower better).", ""]
     if r.get("note"):
         lines += [r["note"], ""]
     return lines

@@ -23,7 +23,7 @@ import rclpy  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
 from geometry_msgs.msg import PoseStamped, Twist, Vector3Stamped  # noqa: E402
 from rclpy.context import Context  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.experimental import EventsExecutor  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Bool  # noqa: E402
 
@@ -78,7 +78,9 @@ class Observer:
         self.relay = n.create_publisher(PoseStamped, f"/vrpn_mocap/{ROBOTS[1]}/pose",
                                         RELIABLE_QOS)
         self.estop_pub = n.create_publisher(Bool, "/formation/estop", LATCHED_QOS)
-        self.ex = SingleThreadedExecutor(context=self.ctx)
+        # the EventsExecutor: this observer takes ~700 messages a second, and its receive
+        # times are what the timing bounds below are checked on
+        self.ex = EventsExecutor(context=self.ctx)
         self.ex.add_node(n)
         self.th = spin_in_thread(self.ctx, self.ex)
 

@@ -34,6 +34,7 @@ import time
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped, Vector3Stamped
+from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -291,6 +292,13 @@ class RobotNode(Node):
         self._pending: tuple | None = None  # a due step waiting for the predecessor
         self._estop_heard = False
         self._estop_wait_since: float | None = None
+        if self._sim_time:
+            # simulated time held (a convoy in lock step waiting for a robot): the newest
+            # delay-chain message again every 0.2 s of wall time, so a follower whose
+            # subscription matched after it went out still gets it
+            self._repeat_at = None
+            self.create_timer(0.2, self._repeat_delay_when_held,
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._estop_topic = cp["estop_topic"]
         self.create_timer(self.control_period, self._tick)
         self.create_timer(1.0, self._publish_diagnostics)
@@ -417,6 +425,13 @@ class RobotNode(Node):
     def _pred_ready(self, t: float) -> bool:
         eps = 1e-4
         return self.pred.t >= t - eps and self._upstream_t >= t - eps
+
+    def _repeat_delay_when_held(self) -> None:
+        now = self._clock.now().nanoseconds
+        if self.counts["steps"] == 0 or now != self._repeat_at:
+            self._repeat_at = now
+            return
+        self.delay_pub.publish(self._delay_msg)
 
     def _estop_unheard(self) -> bool:
         """An e-stop publisher is in the graph but nothing has come from it yet: its

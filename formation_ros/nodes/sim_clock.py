@@ -39,6 +39,9 @@ from formation_ros.nodes.common import (Param, ParameterSet, int_at_least, non_n
                                         positive, run)
 
 NS = 1_000_000_000
+#: while the pace streams hold the clock, the held time again every 10 ms of wall time (a
+#: lock-step round trip takes 1-5 ms; a node that lost the last tick costs this much)
+HELD_REPEAT_NS = 10_000_000
 #: rclpy's and rclcpp's TimeSource subscribe best effort, depth 1; a reliable publisher
 #: matches them and any reliable subscriber (e.g. a recorder).
 CLOCK_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -205,10 +208,11 @@ def header_stamp_ns(raw: bytes) -> int | None:
 class PaceStream:
     """The newest stamp of one paced topic, and when (wall) it last published."""
 
-    __slots__ = ("topic", "stamp_ns", "wall_ns", "wake")
+    __slots__ = ("topic", "stamp_ns", "wall_ns", "wake", "sub")
 
     def __init__(self, topic: str, wake: threading.Event | None = None):
         self.topic = topic
+        self.sub = None
         self.stamp_ns: int | None = None
         self.wall_ns = 0
         self.wake = wake
@@ -276,7 +280,7 @@ class SimClock(Node):
             st = PaceStream(topic, self.wake)
             self.streams.append(st)
             # reliable (the publishers are), raw: only the stamp is read
-            self.create_subscription(cls, topic, st.on_raw, QoSProfile(
+            st.sub = self.create_subscription(cls, topic, st.on_raw, QoSProfile(
                 depth=10, reliability=ReliabilityPolicy.RELIABLE), raw=True)
         self.wait_for_first = bool(v["wait_for_first"])
         self.first_wait_ns = int(v["first_timeout"] * NS)
@@ -321,6 +325,14 @@ class SimClock(Node):
             + (f"; held {self.holds} time(s), {self.held_wall_ns / NS:.3f} s wall in all, "
                f"waiting for {len(self.streams)} pace stream(s)" if self.streams else ""))
 
+    def _pace_matched(self) -> bool:
+        """With ``wait_for_first``: every pace subscription has matched its publisher
+        (DDS can take seconds to match two endpoints after both are in the graph, and a
+        stream this clock never hears would hold the first step until first_timeout)."""
+        if not self.wait_for_first:
+            return True
+        return all(st.sub is None or st.sub.get_publisher_count() > 0 for st in self.streams)
+
     def _publish(self, sim_ns: int) -> None:
         msg = Clock()
         msg.clock.sec, msg.clock.nanosec = divmod(sim_ns, NS)
@@ -331,6 +343,7 @@ class SimClock(Node):
         """Publish until ``ok()`` is false."""
         sched = self.sched
         last = None
+        last_pub = 0
         prev_wall = None
         was_held = False
         while ok():
@@ -339,7 +352,8 @@ class SimClock(Node):
             with self.lock:
                 running = (not self.want_paused
                            and (self.started
-                                or self.pub.get_subscription_count() >= self.min_subscribers))
+                                or (self.pub.get_subscription_count() >= self.min_subscribers
+                                    and self._pace_matched())))
                 if running and not self.started:
                     self.started = True
                     self.started_wall = now
@@ -372,9 +386,13 @@ class SimClock(Node):
                     nxt = now + hold
                 else:
                     nxt = sched.next_wall_ns(t)
-            if t != last or (sched.paused and not held):
+            # while held, the held time again (HELD_REPEAT_NS): rclpy's clock subscription
+            # is best effort, and a node that lost the last tick would otherwise wait on a
+            # clock that waits on it
+            if t != last or (sched.paused and (not held or now - last_pub >= HELD_REPEAT_NS)):
                 self._publish(t)
                 last = t
+                last_pub = now
             now2 = time.monotonic_ns()
             if not sched.paused and now2 > nxt:
                 self.late_max_ns = max(self.late_max_ns, now2 - nxt)
