@@ -403,7 +403,7 @@ class RobotNode(Node):
             if self._wait_for_predecessor(t):
                 self._pending = (t, stamp)
                 return
-            self._control(t, stamp)
+            self._control(t, stamp, now)
 
     def _step_time(self, now: float):
         """The time of a step: the node clock's ``now``; on simulated time the stamp of
@@ -464,13 +464,16 @@ class RobotNode(Node):
             return
         t, stamp = self._step_time(now)
         if self.agent.due(t) and not self._wait_for_predecessor(t):
-            self._control(t, stamp)
+            self._control(t, stamp, now)
 
-    def _control(self, now: float, stamp=None) -> None:
+    def _control(self, now: float, stamp=None, clock_now: float | None = None) -> None:
         """One step at time ``now`` (see :meth:`_step_time`); ``stamp`` its message form,
-        if at hand. The watchdogs are judged on the node clock."""
-        if self.state != RUNNING or not self.sup.ok(self._now()):
-            self._update_health(self._now())
+        if at hand. The watchdogs are judged on the node clock, ``clock_now`` (read here
+        if not given)."""
+        if clock_now is None:
+            clock_now = self._now()
+        if self.state != RUNNING or not self.sup.ok(clock_now):
+            self._update_health(clock_now)
             if self.state != RUNNING:
                 return
         try:
