@@ -317,6 +317,29 @@ class StopRequest:
         self._old.clear()
 
 
+def repeat_while_held(node: Node, publish: Callable[[], None], period: float = 0.2) -> None:
+    """On simulated time: while the node clock stands still (a convoy in lock step waiting
+    for a robot), call ``publish`` every ``period`` s of wall time. It publishes the newest
+    message again (if it has one), so a subscriber that matched after that message went
+    out still gets it. A clock that never holds never
+    triggers it; on wall time nothing is set up."""
+    if not node.get_parameter("use_sim_time").value:
+        return
+    from rclpy.clock import Clock, ClockType
+
+    clock = node.get_clock()
+    seen = [None]
+
+    def check() -> None:
+        now = clock.now().nanoseconds
+        if now != seen[0]:
+            seen[0] = now               # time moved: not held
+            return
+        publish()
+
+    node.create_timer(period, check, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+
 def make_executor(node: Node | None = None):
     """The executor a node spins in: rclpy's EventsExecutor (a C++ event queue: no wait
     set rebuilt per wake-up), on wall time and on simulated time alike.

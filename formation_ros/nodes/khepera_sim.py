@@ -30,7 +30,6 @@ from collections import deque
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
-from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.time import Time
 
@@ -38,7 +37,7 @@ from formation_ros.core.errors import ParameterError
 from formation_ros.core.robot import PRESETS, SimRobot, preset
 from formation_ros.nodes.common import (RELIABLE_QOS, Param, ParameterSet, any_number,
                                         int_at_least, name_list, non_negative, one_of,
-                                        positive, run)
+                                        positive, repeat_while_held, run)
 
 NS = 1_000_000_000
 DEFAULT_ROBOTS = ["khepera0", "khepera1", "khepera2"]
@@ -159,16 +158,10 @@ class KheperaSim(Node):
         # the clock may already have been received while this node was being built
         self._on_timer()
         self.diag_timer = self.create_timer(1.0, self._publish_diagnostics)
-        # simulated time held (a convoy in lock step waiting for a robot): the newest
-        # sample again, same stamp, every 0.2 s of wall time, so that a subscriber that
-        # matched after it went out still gets it (robot nodes count it as a duplicate
-        # if they had it); a clock that never holds never triggers this
+        # simulated time held: the newest sample again, same stamp (robot nodes count it
+        # as a duplicate if they had it)
         self.last_msg: PoseStamped | None = None
-        self._held_since: int | None = None
-        self._repeat_timer = None
-        if self.get_parameter("use_sim_time").value:
-            self._repeat_timer = self.create_timer(
-                0.2, self._repeat_when_held, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        repeat_while_held(self, self._repeat_sample)
         self.get_logger().info(
             f"{name}: {self.model.name} at ({p['x']:.3f}, {p['y']:.3f}, {p['theta']:.3f}), "
             f"{self.cmd_topic} -> {self.pose_topic} at {self.rate:g} Hz"
@@ -253,13 +246,10 @@ class KheperaSim(Node):
             self.last_msg = msg
             self.counters["published"] += 1
 
-    def _repeat_when_held(self) -> None:
-        now = self._now_ns()
-        if self.last_msg is None or now != self._held_since:
-            self._held_since = now            # time moved: not held
-            return
-        self.pub.publish(self.last_msg)
-        self.counters["repeated"] += 1
+    def _repeat_sample(self) -> None:
+        if self.last_msg is not None:
+            self.pub.publish(self.last_msg)
+            self.counters["repeated"] += 1
 
     # ------------------------------------------------------------------ callbacks
     def _on_timer(self) -> None:

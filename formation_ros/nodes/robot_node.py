@@ -34,7 +34,6 @@ import time
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped, Vector3Stamped
-from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -49,7 +48,7 @@ from ..core.robot import PRESETS, preset
 from ..core.safety import DUPLICATE, FAULT, REASONS, RUNNING, WAITING, PoseInput, Supervisor, Watchdog
 from .common import (LATCHED_QOS, RELIABLE_QOS, REFERENCE_QOS, SENSOR_QOS, Param,
                      ParameterSet, any_number, int_at_least, name_list, non_negative,
-                     one_of, positive, run, stamp_to_sec)
+                     one_of, positive, repeat_while_held, run, stamp_to_sec)
 
 LEADER = "leader"
 FOLLOWER = "follower"
@@ -292,13 +291,9 @@ class RobotNode(Node):
         self._pending: tuple | None = None  # a due step waiting for the predecessor
         self._estop_heard = False
         self._estop_wait_since: float | None = None
-        if self._sim_time:
-            # simulated time held (a convoy in lock step waiting for a robot): the newest
-            # delay-chain message again every 0.2 s of wall time, so a follower whose
-            # subscription matched after it went out still gets it
-            self._repeat_at = None
-            self.create_timer(0.2, self._repeat_delay_when_held,
-                              clock=Clock(clock_type=ClockType.STEADY_TIME))
+        # simulated time held: the newest delay-chain message again, for a follower
+        # whose subscription matched after it went out
+        repeat_while_held(self, self._repeat_delay)
         self._estop_topic = cp["estop_topic"]
         self.create_timer(self.control_period, self._tick)
         self.create_timer(1.0, self._publish_diagnostics)
@@ -426,12 +421,9 @@ class RobotNode(Node):
         eps = 1e-4
         return self.pred.t >= t - eps and self._upstream_t >= t - eps
 
-    def _repeat_delay_when_held(self) -> None:
-        now = self._clock.now().nanoseconds
-        if self.counts["steps"] == 0 or now != self._repeat_at:
-            self._repeat_at = now
-            return
-        self.delay_pub.publish(self._delay_msg)
+    def _repeat_delay(self) -> None:
+        if self.counts["steps"]:
+            self.delay_pub.publish(self._delay_msg)
 
     def _estop_unheard(self) -> bool:
         """An e-stop publisher is in the graph but nothing has come from it yet: its
