@@ -22,7 +22,10 @@ import threading
 import time
 from pathlib import Path
 
-os.environ.setdefault("ROS_DOMAIN_ID", str(150 + os.getpid() % 50))
+if "ROS_DOMAIN_ID" not in os.environ:     # 1..100, held until exit (tools/domains.py)
+    from formation_ros.tools.domains import reserve  # noqa: E402
+    _DOMAIN = reserve()
+    os.environ["ROS_DOMAIN_ID"] = str(_DOMAIN.domain)
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 import rclpy  # noqa: E402

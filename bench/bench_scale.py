@@ -358,8 +358,14 @@ def search(mode: str, start: int, cap: int, motion: float, work: Path, domain: i
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="short runs (development)")
-    ap.add_argument("--domain", type=int, default=150 + os.getpid() % 60)
+    ap.add_argument("--domain", type=int, default=None,
+                    help="ROS_DOMAIN_ID (default: a free one in 1..100, tools/domains.py)")
     a = ap.parse_args(argv)
+    lease = None
+    if a.domain is None:
+        from formation_ros.tools.domains import reserve
+        lease = reserve()
+        a.domain = lease.domain
     motion = 15.0 if a.quick else 30.0
     work = Path(tempfile.mkdtemp(prefix="bench-scale-"))
     t0 = time.monotonic()

@@ -1,14 +1,14 @@
 """Shared by the runner and end-to-end tests: a DDS domain nobody else is using.
 
 Several test sessions may run on one machine at once (CI, a developer's shell); two
-convoys in one domain drive each other's robots. Each run gets a domain of its own, in
-150..231 (test/conftest.py gives sessions 1..101, the runner's own default is 102..149),
-and one where no participant answers within a short look is preferred.
+convoys in one domain drive each other's robots. Each run gets a domain of its own from
+formation_ros.tools.domains: 1..100 (above 100 Fast DDS's ports fall in Linux's ephemeral
+range, where discovery fails at random), reserved by a lock the kernel drops when this
+session exits, and one where no participant answers within a short look.
 """
 from __future__ import annotations
 
 import os
-import random
 import subprocess
 import sys
 
@@ -25,17 +25,27 @@ print(len(seen))
 """
 
 
-def free_domain(look: float = 0.7, tries: int = 4) -> int:
-    """A domain in 150..231 other than this session's, empty as far as a ``look``-second
-    probe can tell (the last candidate is taken if all were busy)."""
+#: Domains this session holds. They are kept until it exits: a SIGKILLed child's
+#: participants linger in their domain until their lease expires, so no later test of this
+#: session takes a domain an earlier one used.
+_HELD: list = []
+
+
+def free_domain(look: float = 0.7, tries: int = 6) -> int:
+    """A reserved domain in 1..100 other than this session's, empty as far as a
+    ``look``-second probe can tell (the last candidate is taken if all were busy)."""
+    from formation_ros.tools.domains import reserve
+
     used = int(os.environ.get("ROS_DOMAIN_ID", "0"))
-    rng = random.SystemRandom()
-    choice = used
+    held = {r.domain for r in _HELD}
+    choice = None
     for _ in range(tries):
-        choice = rng.choice([d for d in range(150, 232) if d != used])
-        p = subprocess.run([sys.executable, "-c", PROBE, str(choice), str(look)],
+        choice = reserve(exclude=held | {used})
+        _HELD.append(choice)
+        held.add(choice.domain)
+        p = subprocess.run([sys.executable, "-c", PROBE, str(choice.domain), str(look)],
                            capture_output=True, text=True, timeout=60,
-                           env=dict(os.environ, ROS_DOMAIN_ID=str(choice)))
+                           env=dict(os.environ, ROS_DOMAIN_ID=str(choice.domain)))
         if p.returncode == 0 and p.stdout.strip() == "0":
-            return choice
-    return choice
+            return choice.domain
+    return choice.domain

@@ -9,21 +9,26 @@ FORMATION_TEST_DOMAIN=<id> pins the domain (e.g. to watch a test from another sh
 from __future__ import annotations
 
 import os
-import random
 
 import pytest
 
-DOMAIN_RANGE = range(1, 102)  # 1..101; keeps clear of 0, the default everyone else uses
+#: This session's domain, reserved (formation_ros.tools.domains) for as long as it runs:
+#: 1..100, clear of 0 (everyone's default) and of Linux's ephemeral port range, and of
+#: every other session on this machine that reserves its domain the same way.
+_RESERVATION = None
 
 
 def _session_domain() -> int:
+    global _RESERVATION
     pinned = os.environ.get('FORMATION_TEST_DOMAIN')
     if pinned is not None:
         if not pinned.isdigit() or not 0 <= int(pinned) <= 232:
             raise pytest.UsageError(f'FORMATION_TEST_DOMAIN={pinned!r}: want 0..232')
         return int(pinned)
-    offset = random.SystemRandom().randrange(len(DOMAIN_RANGE))
-    return DOMAIN_RANGE[(os.getpid() + offset) % len(DOMAIN_RANGE)]
+    from formation_ros.tools.domains import reserve
+
+    _RESERVATION = reserve()
+    return _RESERVATION.domain
 
 
 os.environ['ROS_DOMAIN_ID'] = str(_session_domain())

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import os
-import random
 import signal
 import stat
 import subprocess
@@ -13,7 +12,6 @@ import threading
 import time
 from pathlib import Path
 
-os.environ.setdefault("ROS_DOMAIN_ID", str(random.SystemRandom().randrange(150, 232)))
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 import pytest  # noqa: E402
@@ -322,3 +320,34 @@ def test_a_convoy_that_does_not_start_says_why(tmp_path):
     assert "frame" in "\n".join(lines[k1:k1 + 5]), text   # the rejections, in its log
     assert any(ln.startswith("  khepera2 (follower_2): last") and "delay" in ln
                for ln in lines), text
+
+
+def test_a_node_never_discovered_is_shown_with_its_log_and_stacks(tmp_path, monkeypatch):
+    """What a discovery timeout prints about a child that is alive but unseen: its pid,
+    that it runs, the end of its log, and every thread's Python stack (SIGUSR1, which each
+    node's main loop registers with faulthandler): the real khepera_sim here."""
+    monkeypatch.setenv("PYTHONPATH", ROOT)
+    runner = convoy.Runner(convoy.parse_args(["--robots", "1", "--log-dir",
+                                              str(tmp_path / "logs"), "--quiet"]))
+    if runner.domain_lease is not None:
+        monkeypatch.delenv("ROS_DOMAIN_ID")   # the runner set it for itself
+    sim = next(c for c in runner.plan.children if c.name == "khepera_sim_0")
+    try:
+        runner.procs.start(sim.name, convoy.child_argv(sim, runner.plan), "sim")
+        log = runner.procs.logs[sim.name]
+        deadline = time.monotonic() + 60
+        while "-> /vrpn_mocap/khepera0/pose" not in log.read_text(errors="replace"):
+            assert runner.procs._reap(sim.name) is None, log.read_text()
+            assert time.monotonic() < deadline, log.read_text()
+            time.sleep(0.05)
+        text = runner._why_unseen(["khepera_sim_0"])
+        pid = runner.procs.procs[sim.name].pid
+        assert f"khepera_sim_0: process {pid} running" in text, text
+        assert "-> /vrpn_mocap/khepera0/pose" in text         # its log
+        assert "thread 0x" in text.lower() and "File " in text, text  # its stacks
+        assert "khepera_sim" in text
+    finally:
+        codes = runner.procs.stop_all(10.0)
+        if runner.domain_lease is not None:
+            runner.domain_lease.release()
+    assert codes == {"khepera_sim_0": 0}, runner.procs.tail(sim.name)

@@ -12,12 +12,10 @@ from __future__ import annotations
 import json
 import math
 import os
-import random
 import subprocess
 import sys
 import time
 
-os.environ.setdefault("ROS_DOMAIN_ID", str(random.SystemRandom().randrange(150, 232)))
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 import numpy as np  # noqa: E402

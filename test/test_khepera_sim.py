@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import math
 import os
-import random
 import signal
 import subprocess
 import sys
@@ -16,7 +15,6 @@ import threading
 import time
 
 # isolation before rclpy is imported (test/conftest.py does the same when present)
-os.environ.setdefault("ROS_DOMAIN_ID", str(120 + os.getpid() % 40))
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 import pytest  # noqa: E402

@@ -2,13 +2,11 @@
 from __future__ import annotations
 
 import os
-import random
 import signal
 import subprocess
 import sys
 import time
 
-os.environ.setdefault("ROS_DOMAIN_ID", str(random.SystemRandom().randrange(150, 232)))
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 import pytest  # noqa: E402

@@ -19,6 +19,7 @@ still alive, and only after it the node is destroyed and the context shut down.
 """
 from __future__ import annotations
 
+import faulthandler
 import math
 import signal
 import sys
@@ -381,6 +382,9 @@ def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None,
        ``rclpy.try_shutdown()``; exit code 0.
     """
     prog = prog or Path(sys.argv[0]).name
+    # SIGUSR1 prints every thread's Python stack to stderr, even while a thread is stuck
+    # in C (rclpy, DDS): the convoy runner asks for it when a node never shows up.
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as e:  # bad --ros-args, unreadable params file: rcl says why

@@ -42,6 +42,7 @@ from formation_ros.core.agent import Gains
 from formation_ros.core.metrics import format_table, score
 from formation_ros.core.reference import make_trajectory
 from formation_ros.core.sim import default_layout
+from formation_ros.tools import domains
 from formation_ros.tools.series import build_series, robot_label, yaw_from_quaternion
 
 NS = 1_000_000_000
@@ -636,10 +637,12 @@ class Runner:
         # Two simulated convoys in one DDS domain would drive each other's robots (and
         # share /clock): unless ROS_DOMAIN_ID says which, take a random domain.
         self.domain_given = "ROS_DOMAIN_ID" in os.environ
+        self.domain_lease = None
         if not self.domain_given:
-            # 102..149: clear of 0 (everyone's default), of the test sessions' 1..101
-            # (test/conftest.py) and of the runner tests' own 150..231
-            os.environ["ROS_DOMAIN_ID"] = str(random.SystemRandom().randrange(102, 150))
+            # 1..100 (clear of Linux's ephemeral ports), reserved against other convoys on
+            # this machine until this runner exits
+            self.domain_lease = domains.reserve()
+            os.environ["ROS_DOMAIN_ID"] = str(self.domain_lease.domain)
         env["ROS_DOMAIN_ID"] = os.environ["ROS_DOMAIN_ID"]
         # A simulated convoy stays on this host unless asked otherwise: with Jazzy's default
         # (SUBNET) its /<name>/cmd_vel would reach real robots on the lab network.
@@ -697,6 +700,10 @@ class Runner:
                      f"{a.duration:g} s on {mode}; ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']}"
                      + ("" if self.domain_given else " (random; set it to choose)")
                      + f"; logs in {self.log_dir}")
+            risk = domains.unsafe_reason(int(os.environ["ROS_DOMAIN_ID"])) \
+                if os.environ["ROS_DOMAIN_ID"].isdigit() else None
+            if risk:
+                self.say(f"convoy: WARNING: {risk}")
             for c in plan.children:      # before rclpy starts its threads (fork safety)
                 self.check_children()
                 self.procs.start(c.name, child_argv(c, plan), c.group)
@@ -864,7 +871,8 @@ class Runner:
                 raise RuntimeError(
                     f"discovery timed out after {self.a.startup_timeout:g} s: "
                     + "; ".join(f"{n}: {w}" for n, w in sorted(lacking.items()))
-                    + (f"; nothing published yet on {unmatched}" if unmatched else ""))
+                    + (f"; nothing published yet on {unmatched}" if unmatched else "")
+                    + self._why_unseen(sorted(lacking)))
             if time.monotonic() - last_note > 5.0 and self.wall() > 5.0 and not self.a.quiet:
                 last_note = time.monotonic()
                 self.say(f"convoy: waiting for {len(lacking)} node(s) {sorted(lacking)[:4]} "
@@ -950,6 +958,27 @@ class Runner:
             if not a.quiet and now_wall >= next_print:
                 next_print += 1.0
                 self.say(self._progress(mon))
+
+    def _why_unseen(self, names: list[str]) -> str:
+        """For each child the monitor never saw: whether its process is alive, and the end
+        of its log after it was asked (SIGUSR1) to print its threads' stacks."""
+        alive = [n for n in names if n in self.procs.procs and self.procs._reap(n) is None]
+        for n in alive:
+            try:
+                os.kill(self.procs.procs[n].pid, signal.SIGUSR1)
+            except ProcessLookupError:
+                pass
+        if alive:
+            time.sleep(1.0)            # let faulthandler write
+        lines = []
+        for n in names:
+            if n not in self.procs.procs:
+                continue
+            state = "running" if n in alive else f"exited ({self.procs.procs[n].returncode})"
+            lines.append(f"  {n}: process {self.procs.procs[n].pid} {state}; "
+                         f"the end of {self.procs.logs.get(n)}:")
+            lines += [f"    | {t}" for t in self.procs.tail(n, 40).splitlines()]
+        return ("\n" + "\n".join(lines)) if lines else ""
 
     def _why_silent(self, mon: Monitor, silent: list[str]) -> str:
         """Each silent robot's last status and the last lines of its node's log: what a
