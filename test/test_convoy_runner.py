@@ -87,7 +87,8 @@ def test_plan_for_lemniscate_and_wall_clock(tmp_path):
 
 @pytest.mark.parametrize("argv", [["--robots", "0"], ["--speed", "0"], ["--duration", "-1"],
                                   ["--dropout", "1.0"], ["--wall-clock", "--speed", "2"],
-                                  ["--set", "k_a=3"], ["--params-file", "/nonexistent.yaml"]])
+                                  ["--set", "k_a=3"], ["--params-file", "/nonexistent.yaml"],
+                                  ["--prefix", "leader"], ["--restart-unseen", "-1"]])
 def test_bad_arguments_exit_2(argv):
     p = subprocess.run([sys.executable, "-m", "formation_ros.tools.convoy", *argv],
                        env=dict(os.environ, PYTHONPATH=ROOT), capture_output=True, text=True,
@@ -351,3 +352,46 @@ def test_a_node_never_discovered_is_shown_with_its_log_and_stacks(tmp_path, monk
         if runner.domain_lease is not None:
             runner.domain_lease.release()
     assert codes == {"khepera_sim_0": 0}, runner.procs.tail(sim.name)
+
+
+HANG_ONCE = """#!/bin/sh
+# the first start of this child never creates its node; the second runs it
+if [ ! -e "$0.started" ]; then
+  touch "$0.started"
+  echo "hang-once: sleeping instead of starting"
+  exec sleep 600
+fi
+exec "$@"
+"""
+
+
+def test_a_child_nobody_discovers_is_shown_and_restarted_once(tmp_path):
+    """khepera_sim_1 runs under a --prefix that, the first time, sleeps instead of starting
+    the node: the runner prints that it is alive but unseen, with its log, restarts it
+    after --restart-unseen s, and the convoy then runs to its end."""
+    wrapper = tmp_path / "hang_once.sh"
+    wrapper.write_text(HANG_ONCE)
+    wrapper.chmod(0o755)
+    run = Run(tmp_path, "--duration", "3", "--speed", "2", "--restart-unseen", "5",
+              "--form-threshold", "1.0",   # 3 s is too short to form; it must run
+              "--prefix", f"khepera_sim_1={wrapper}")
+    rc = run.finish(timeout=300)
+    text = run.text()
+    assert rc == 0, text
+    assert "['khepera_sim_1'] not discovered after" in text and "restarting them once" in text
+    assert "khepera_sim_1: process" in text and "running" in text
+    assert "hang-once: sleeping instead of starting" in text
+    assert "khepera_sim_1 restarted" in text
+    result = json.loads(run.json.read_text())
+    assert result["restarted"] == ["khepera_sim_1"]
+    assert result["exit_codes"]["khepera_sim_1"] == 0
+    assert (tmp_path / "logs" / "khepera_sim_1.1.log").exists()
+
+
+def test_prefix_for_an_unknown_child_is_refused(tmp_path):
+    p = subprocess.run([sys.executable, "-m", "formation_ros.tools.convoy", "--prefix",
+                        "follower_9=valgrind", "--log-dir", str(tmp_path)],
+                       env=dict(os.environ, PYTHONPATH=ROOT), capture_output=True, text=True,
+                       timeout=60)
+    assert p.returncode == 2, p.stderr
+    assert "--prefix for ['follower_9']" in p.stderr and "follower_2" in p.stderr

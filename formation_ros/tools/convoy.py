@@ -25,6 +25,7 @@ import json
 import math
 import os
 import random
+import shlex
 import shutil
 import signal
 import subprocess
@@ -146,6 +147,7 @@ class Plan:
     params_files: list[str]
     initial: list[tuple[float, float, float]]
     merged: dict = field(default_factory=dict)    # every node's parameters, as far as known
+    prefix: dict = field(default_factory=dict)    # child name -> command run in front of it
 
 
 def _yaml_params(path: str) -> dict:
@@ -243,8 +245,13 @@ def make_plan(a: argparse.Namespace, workdir: Path) -> Plan:
         # the clock also holds until its own publisher has matched every node's /clock
         # subscription (each child but the clock, and the runner's monitor)
         children[0].params["min_subscribers"] = len(children)
+    prefix = dict(getattr(a, "prefix", None) or {})
+    unknown = sorted(set(prefix) - {c.name for c in children})
+    if unknown:
+        raise ValueError(f"--prefix for {unknown}: this convoy's processes are "
+                         f"{[c.name for c in children]}")
     return Plan(robots, trajectory, a.duration, a.speed, not a.wall_clock, children, files,
-                initial, merged)
+                initial, merged, prefix)
 
 
 def expected_endpoints(plan: Plan) -> dict[str, tuple[set, set]]:
@@ -270,7 +277,7 @@ def expected_endpoints(plan: Plan) -> dict[str, tuple[set, set]]:
 
 
 def child_argv(c: Child, plan: Plan) -> list[str]:
-    argv = find_executable(c.exe) + ["--ros-args"]
+    argv = list(plan.prefix.get(c.name, [])) + find_executable(c.exe) + ["--ros-args"]
     if c.exe != "sim_clock":
         for f in plan.params_files:
             argv += ["--params-file", f]
@@ -299,6 +306,7 @@ class Processes:
         self.env = env
         self.procs: dict[str, subprocess.Popen] = {}
         self.groups: dict[str, str] = {}
+        self.argv: dict[str, list[str]] = {}
         self.stopping: set[str] = set()
         self.logs: dict[str, Path] = {}
         self.cpu: dict[str, float] = {}     # CPU seconds (user + system) of exited children
@@ -307,7 +315,19 @@ class Processes:
         except OSError:
             self.libc = None
 
+    def restart(self, name: str, timeout: float) -> int:
+        """Stop ``name`` (SIGINT, then SIGKILL after ``timeout``) and start it again with
+        the same command; its old log is kept as ``<name>.1.log``. Returns the old
+        process's exit code."""
+        code = self.stop([name], timeout)[name]
+        self.stopping.discard(name)
+        log = self.logs[name]
+        log.replace(log.with_name(f"{name}.1.log"))
+        self.start(name, self.argv[name], self.groups[name])
+        return code
+
     def start(self, name: str, argv: list[str], group: str) -> None:
+        self.argv[name] = argv
         log = self.log_dir / f"{name}.log"
         self.logs[name] = log
         f = open(log, "wb")
@@ -578,6 +598,12 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     ap.add_argument("--start-timeout", type=float, default=60.0,
                     help="wall seconds from the start of motion until every robot has sent "
                     "control output (default 60)")
+    ap.add_argument("--restart-unseen", type=float, default=30.0, metavar="S",
+                    help="restart, once, a child still not discovered after S wall seconds "
+                    "(its log and stacks are printed first; 0: never; default 30)")
+    ap.add_argument("--prefix", action="append", default=[], metavar="NAME=CMD",
+                    help="run child NAME (e.g. follower_1) under CMD, as launch's prefix does "
+                    "(e.g. 'valgrind', 'python -X importtime'); repeatable")
     ap.add_argument("--stop-timeout", type=float, default=10.0,
                     help="wall seconds a child gets to exit after SIGINT before SIGKILL")
     ap.add_argument("--log-dir", default=None, help="keep each child's output here "
@@ -594,6 +620,16 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         v = getattr(a, name)
         if not (math.isfinite(v) and v > 0):
             ap.error(f"--{name.replace('_', '-')} must be > 0, got {v}")
+    if not (math.isfinite(a.restart_unseen) and a.restart_unseen >= 0):
+        ap.error(f"--restart-unseen must be >= 0, got {a.restart_unseen}")
+    prefixes = {}
+    for item in a.prefix:
+        name, sep, cmd = item.partition("=")
+        words = shlex.split(cmd) if sep else []
+        if not name or not words:
+            ap.error(f"--prefix wants NAME=CMD, got {item!r}")
+        prefixes[name] = words
+    a.prefix = prefixes
     if a.clock_step is not None and not (math.isfinite(a.clock_step) and a.clock_step > 0):
         ap.error(f"--clock-step must be > 0, got {a.clock_step}")
     if a.pace_lag is not None and not (math.isfinite(a.pace_lag) and a.pace_lag >= 0.001):
@@ -835,8 +871,10 @@ class Runner:
         short-lived probe nodes and stale participants cannot stand in for it) and every
         subscription of this monitor has a publisher."""
         want = expected_endpoints(self.plan)
-        deadline = time.monotonic() + self.a.startup_timeout
+        t0 = time.monotonic()
+        deadline = t0 + self.a.startup_timeout
         last_note = 0.0
+        restarted: list[str] = []
         while True:
             self.check_children()
             seen = set(node.get_node_names())
@@ -866,6 +904,22 @@ class Runner:
                 self.say(f"convoy: all {len(want)} processes up and discovered "
                          f"({self.wall():.1f} s)")
                 return
+            unseen = [n for n, w in sorted(lacking.items())
+                      if w == "not seen" and n not in restarted and n in self.procs.procs]
+            if (unseen and self.a.restart_unseen > 0
+                    and time.monotonic() - t0 > self.a.restart_unseen
+                    and time.monotonic() < deadline):
+                # A process that is up but that nobody discovers: seen twice in CI, never
+                # reproduced here. A new process (a new DDS participant) costs a few seconds
+                # before anything moves; what the old one shows is printed first.
+                self.say(f"convoy: WARNING: {unseen} not discovered after "
+                         f"{time.monotonic() - t0:.0f} s; restarting them once"
+                         + self._why_unseen(unseen))
+                for n in unseen:
+                    code = self.procs.restart(n, self.a.stop_timeout)
+                    self.say(f"convoy: {n} restarted (the old process exited with {code})")
+                restarted += unseen
+                self.result["restarted"] = list(restarted)
             if time.monotonic() > deadline:
                 self.failures.append("discovery timed out")
                 raise RuntimeError(
@@ -1125,7 +1179,12 @@ def offline_prediction(plan: Plan, a: argparse.Namespace):
 
 def main(argv: Sequence[str] | None = None) -> int:
     a = parse_args(argv)
-    return Runner(a).run()
+    try:
+        runner = Runner(a)
+    except ValueError as e:
+        print(f"convoy: error: {e}", file=sys.stderr)
+        return 2
+    return runner.run()
 
 
 if __name__ == "__main__":
