@@ -368,6 +368,94 @@ def make_executor(node: Node | None = None):
 SPIN_SLICE = 0.1
 
 
+#: Wall seconds the DDS teardown of a node (destroy_node, rclpy shutdown) may take
+#: before the process leaves anyway; it normally takes well under 0.5 s.
+TEARDOWN_TIMEOUT = 4.0
+
+
+class TeardownGuard:
+    """Bounds the DDS teardown that follows a node's own shutdown work.
+
+    Fast DDS 2.14 (Jazzy's) can deadlock while it destroys a participant: the main thread
+    waits in ``DomainParticipant::set_listener`` for a discovery callback that waits for a
+    lock the main thread holds. It happens when other participants leave at the same
+    moment (a convoy stopped at once); seen here at about 1 process exit in 100, then
+    spinning at 100 % CPU forever. The stuck thread holds the GIL, so no Python thread can
+    help. So this guard arms, in C: faulthandler prints every thread's stack at
+    ``timeout - 1`` s, and a POSIX timer whose expiry calls ``_exit(code)`` from a thread
+    of libc's own (``SIGEV_THREAD``) at ``timeout`` s, with the exit code the node had
+    earned (its zero command was already sent and acknowledged). :meth:`cancel` disarms
+    both. Where that timer is not available, faulthandler exits with status 1 instead.
+    """
+
+    def __init__(self, timeout: float, code: int):
+        self._timer = None
+        for f in (sys.stdout, sys.stderr):     # _exit does not flush Python's buffers
+            try:
+                f.flush()
+            except (OSError, ValueError, AttributeError):
+                pass
+        faulthandler.dump_traceback_later(max(timeout - 1.0, 0.5), exit=False)
+        try:
+            self._timer = _exit_timer(timeout, code)
+        except (OSError, AttributeError, ValueError):
+            faulthandler.cancel_dump_traceback_later()
+            faulthandler.dump_traceback_later(timeout, exit=True)
+
+    def cancel(self) -> None:
+        faulthandler.cancel_dump_traceback_later()
+        if self._timer is not None:
+            libc, tid = self._timer
+            libc.timer_delete(tid)
+            self._timer = None
+
+
+def _exit_timer(seconds: float, code: int):
+    """A POSIX timer (CLOCK_MONOTONIC, SIGEV_THREAD) that runs libc's ``_exit(code)``
+    after ``seconds``; returns (libc, timer id) for ``timer_delete``."""
+    import ctypes
+    import ctypes.util
+
+    class SigVal(ctypes.Union):
+        _fields_ = [("sival_int", ctypes.c_int), ("sival_ptr", ctypes.c_void_p)]
+
+    class ThreadNotify(ctypes.Structure):
+        _fields_ = [("function", ctypes.c_void_p), ("attribute", ctypes.c_void_p)]
+
+    class Un(ctypes.Union):
+        _fields_ = [("pad", ctypes.c_int * 12), ("tid", ctypes.c_int), ("thread", ThreadNotify)]
+
+    class SigEvent(ctypes.Structure):
+        _fields_ = [("value", SigVal), ("signo", ctypes.c_int), ("notify", ctypes.c_int),
+                    ("un", Un)]
+
+    class TimeSpec(ctypes.Structure):
+        _fields_ = [("sec", ctypes.c_long), ("nsec", ctypes.c_long)]
+
+    class ITimerSpec(ctypes.Structure):
+        _fields_ = [("interval", TimeSpec), ("value", TimeSpec)]
+
+    name = ctypes.util.find_library("c")
+    if not sys.platform.startswith("linux") or name is None:
+        raise OSError("POSIX timers with SIGEV_THREAD: Linux only here")
+    libc = ctypes.CDLL(name, use_errno=True)
+    ev = SigEvent()
+    ev.notify = 2                               # SIGEV_THREAD
+    ev.value.sival_int = int(code)
+    ev.un.thread.function = ctypes.cast(libc._exit, ctypes.c_void_p).value
+    tid = ctypes.c_void_p()
+    if libc.timer_create(1, ctypes.byref(ev), ctypes.byref(tid)) != 0:    # CLOCK_MONOTONIC
+        raise OSError(ctypes.get_errno(), "timer_create")
+    spec = ITimerSpec()
+    spec.value.sec = int(seconds)
+    spec.value.nsec = int((seconds - int(seconds)) * 1e9)
+    if libc.timer_settime(tid, 0, ctypes.byref(spec), None) != 0:
+        err = ctypes.get_errno()
+        libc.timer_delete(tid)
+        raise OSError(err, "timer_settime")
+    return libc, tid
+
+
 def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None,
         prog: str | None = None) -> int:
     """Run one node until SIGINT, SIGTERM, an external shutdown or the node's own
@@ -379,7 +467,7 @@ def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None,
     3. spin until a signal arrives (checked at least every :data:`SPIN_SLICE` s);
     4. ``node.on_shutdown()`` while the context is alive (robot nodes publish their zero
        command and wait, bounded, for it to be acknowledged), ``destroy_node()``,
-       ``rclpy.try_shutdown()``; exit code 0.
+       ``rclpy.try_shutdown()`` under a :class:`TeardownGuard`; exit code 0.
     """
     prog = prog or Path(sys.argv[0]).name
     # SIGUSR1 prints every thread's Python stack to stderr, even while a thread is stuck
@@ -410,13 +498,22 @@ def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None,
         pass
     finally:
         if node is not None:
-            code = _finish(node, prog)
-        stop.restore()
-        rclpy.try_shutdown()
+            code = _shutdown_hook(node, prog)
+        guard = TeardownGuard(TEARDOWN_TIMEOUT, code)
+        try:
+            if node is not None:
+                try:
+                    node.destroy_node()
+                except Exception:  # noqa: BLE001 - the context may be gone already
+                    pass
+            stop.restore()
+            rclpy.try_shutdown()
+        finally:
+            guard.cancel()
     return code
 
 
-def _finish(node: Node, prog: str) -> int:
+def _shutdown_hook(node: Node, prog: str) -> int:
     code = EXIT_OK
     hook = getattr(node, "on_shutdown", None)
     if hook is not None:
@@ -430,10 +527,6 @@ def _finish(node: Node, prog: str) -> int:
             print(f"{prog}: rclpy context already shut down, could not run the shutdown "
                   "hook (no zero command sent)", file=sys.stderr)
             code = EXIT_ERROR
-    try:
-        node.destroy_node()
-    except Exception:  # noqa: BLE001 - the context may be gone already
-        pass
     return code
 
 

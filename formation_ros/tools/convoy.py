@@ -780,13 +780,20 @@ class Runner:
             self.result["failures"] = self.failures
             self.result["exit"] = code
             if node is not None:
-                self._close_ros(node, ex)
+                try:
+                    self._close_recorder()
+                except Exception as e:  # noqa: BLE001 - report it, still clean up
+                    self.say(f"convoy: closing the bag failed: {e}")
+                    self.failures.append("bag not closed")
+                    code = self.result["exit"] = EXIT_FAIL
             if a.json:
                 Path(a.json).write_text(json.dumps(self.result, indent=2, default=float))
             if code == EXIT_OK and not self.keep_logs:
                 shutil.rmtree(self.log_dir, ignore_errors=True)
             elif code != EXIT_OK:
                 self.say(f"convoy: logs kept in {self.log_dir}")
+            if node is not None:
+                self._close_ros(node, ex, code)
             signal.signal(signal.SIGINT, signal.SIG_DFL)
             signal.signal(signal.SIGTERM, signal.SIG_DFL)
         return code
@@ -838,17 +845,25 @@ class Runner:
         return Recorder(node, writer, self.plan.robots, cmd_vel_stamped=stamped,
                         include_clock=self.plan.sim_time)
 
-    def _close_ros(self, node, ex) -> None:
+    def _close_recorder(self) -> None:
+        if self.recorder is not None:
+            self.recorder.close()
+            n = sum(self.recorder.received.values())
+            self.say(f"convoy: wrote {n} messages to {self.recorder.writer.path}")
+            self.result["recorded_messages"] = n
+
+    def _close_ros(self, node, ex, code: int) -> None:
+        """The monitor's DDS teardown, last of all (the figures are out), bounded like every
+        node's (nodes.common.TeardownGuard): this process exits with ``code`` regardless."""
+        from formation_ros.nodes.common import TEARDOWN_TIMEOUT, TeardownGuard
+
+        guard = TeardownGuard(TEARDOWN_TIMEOUT, code)
         try:
-            if self.recorder is not None:
-                self.recorder.close()
-                n = sum(self.recorder.received.values())
-                self.say(f"convoy: wrote {n} messages to {self.recorder.writer.path}")
-                self.result["recorded_messages"] = n
-        finally:
             ex.shutdown()
             node.destroy_node()
             self.rclpy.try_shutdown()
+        finally:
+            guard.cancel()
 
     def _spin(self, ex, seconds: float) -> None:
         end = time.monotonic() + seconds
