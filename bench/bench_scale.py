@@ -439,6 +439,7 @@ def markdown(results: dict, baseline: list[dict], wall: float) -> list[str]:
         L += ["", f"One process per node, at N = {m['n']}: robot process {m['cpu_pct_robot_process']:.1f} % "
               f"CPU and {m['rss_mib_robot_process']:.1f} MiB RSS, simulator process "
               f"{m['cpu_pct_sim_process']:.1f} % and {m['rss_mib_sim_process']:.1f} MiB."]
+    L += why_missed(results)
     L += ["", "Every run:", "", "| mode | N | window s | late % | late | missed | median ms | p99 ms | "
           "max final RMS ‖x̃‖ cm | CPU %/robot | RSS MiB/robot | load |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for mode, r in results.items():
@@ -449,6 +450,41 @@ def markdown(results: dict, baseline: list[dict], wall: float) -> list[str]:
                      f"{x['rss_mib_per_robot']:.1f} | {x['loadavg_before']:.2f} |")
     L += ["", f"Whole benchmark: {wall / 60:.1f} min wall."]
     return L
+
+
+def why_missed(results: dict) -> list[str]:
+    """The reason for each missed target, from this run's own figures: CPU per robot
+    against what the mode can have, and how the median lateness grows with N."""
+    out = []
+    single = results.get("single")
+    if single and not single["met"]:
+        runs = [x for x in single["runs"] if math.isfinite(x["median_ms"])]
+        ns = np.array([x["n"] for x in runs], float)
+        med = np.array([x["median_ms"] for x in runs], float)
+        cpu = float(np.median([x["cpu_pct_per_robot"] for x in runs]))
+        slope, icpt = np.polyfit(ns, med, 1) if len(set(ns)) > 1 else (math.nan, math.nan)
+        t = single["target"]
+        out += ["", f"Why {t} in one process is missed: one process is one GIL, at most 100 % of "
+                f"one core, and each robot (its node and its simulator, both in that process here) "
+                f"costs {cpu:.1f} % of a "
+                f"core here (median over the runs), so {t} robots would need about "
+                f"{cpu * t:.0f} % of one core. The lateness grows with N because one executor "
+                f"thread handles each mocap burst robot by robot: a least-squares fit over these "
+                f"runs gives a median of {icpt:.2f} ms + {slope:.3f} ms per robot, "
+                f"{icpt + slope * t:.1f} ms at N = {t} against the 5 ms bound."]
+    multi = results.get("multi")
+    if multi and not multi["met"]:
+        runs = multi["runs"]
+        cpu = float(np.median([x["cpu_pct_per_robot"] for x in runs]))
+        t = multi["target"]
+        cores = os.cpu_count() or 1
+        out += ["", f"Why {t} with a process per node is missed: each robot's two processes (node "
+                f"and simulator) cost {cpu:.1f} % of a core here (median over the runs), so "
+                f"{t} robots would need about {cpu * t:.0f} % against the {cores * 100} % "
+                f"this {cores}-core machine has, before the trajectory, the clock and any "
+                f"headroom for the 5 ms bound; the late share rises long before that (the runs "
+                f"above)."]
+    return out
 
 
 if __name__ == "__main__":

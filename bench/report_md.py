@@ -83,14 +83,19 @@ def latency(r: dict) -> list[str]:
         else:
             lines.append(f"| {k} | {x['median_us']:.0f} | {x['p99_us']:.0f} | {x['n']} | "
                          f"{x['median_ratio']:.2f}× | {x['p99_ratio']:.2f}× | {_ok(x['meets_target'])} |")
+    base = (r["relay_before"]["median_us"] + r["relay_after"]["median_us"]) / 2
+    gap = {k: r[k]["median_us"] - base for k in ("leader", "follower")}
+    missed = [k for k in ("leader", "follower") if not r[k]["meets_target"]]
     lines += ["", "Targets: median within 1.3× and p99 within 2× of the relay. The nodes are "
               "event-driven: a pose that finds a control step due (the first sample of each 20 ms "
               "period of a fixed grid) is answered in its own callback, so no timer wait is "
-              "added. Not found: where the rest of the gap goes. In-process, the node's Python "
-              "work before it publishes the command is 46 µs (median; step, gate, clock reads), "
-              "against 200–300 µs measured above the relay, and the medians swing between "
-              "rounds; a run without the visualisation topics did not settle it (2 rounds: "
-              "leader worse, follower better).", ""]
+              "added. Measured separately, in-process, the node's Python work before it publishes the command is "
+              "46 µs (median; step, gate, clock reads), against medians "
+              f"{gap['leader']:.0f} µs (leader) and {gap['follower']:.0f} µs (follower) above "
+              "the relay in this run, and the ratios swing between rounds (below)."
+              + (f" Missed here: {', '.join(missed)}; not found: where the rest of the gap "
+                 "goes (a run without the visualisation topics did not settle it: 2 rounds, "
+                 "leader worse, follower better)." if missed else ""), ""]
     if r.get("note"):
         lines += [r["note"], ""]
     return lines
