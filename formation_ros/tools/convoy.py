@@ -315,10 +315,14 @@ class Processes:
         except OSError:
             self.libc = None
 
+    def running(self, name: str) -> bool:
+        return name in self.procs and self._reap(name) is None
+
     def restart(self, name: str, timeout: float) -> int:
         """Stop ``name`` (SIGINT, then SIGKILL after ``timeout``) and start it again with
         the same command; its old log is kept as ``<name>.1.log``. Returns the old
-        process's exit code."""
+        process's exit code. Unlike the first start this forks while rclpy's threads run;
+        the child only calls prctl and getppid before exec."""
         code = self.stop([name], timeout)[name]
         self.stopping.discard(name)
         log = self.logs[name]
@@ -1031,7 +1035,7 @@ class Runner:
     def _why_unseen(self, names: list[str]) -> str:
         """For each child the monitor never saw: whether its process is alive, and the end
         of its log after it was asked (SIGUSR1) to print its threads' stacks."""
-        alive = [n for n in names if n in self.procs.procs and self.procs._reap(n) is None]
+        alive = [n for n in names if self.procs.running(n)]
         for n in alive:
             try:
                 os.kill(self.procs.procs[n].pid, signal.SIGUSR1)
