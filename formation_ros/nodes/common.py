@@ -379,9 +379,9 @@ class TeardownGuard:
     Fast DDS 2.14 (Jazzy's) can deadlock while it destroys a participant: the main thread
     waits in ``DomainParticipant::set_listener`` for a discovery callback that waits for a
     lock the main thread holds. It happens when other participants leave at the same
-    moment (a convoy stopped at once); seen here at about 1 process exit in 100, then
-    spinning at 100 % CPU forever. The stuck thread holds the GIL, so no Python thread can
-    help. So this guard arms, in C: faulthandler prints every thread's stack at
+    moment (a convoy stopped at once); seen here twice in about 290 exits of processes
+    stopped ten at a time, then spinning at 100 % CPU forever. The stuck thread holds the
+    GIL, so no Python thread can help. So this guard arms, in C: faulthandler prints every thread's stack at
     ``timeout - 1`` s, and a POSIX timer whose expiry calls ``_exit(code)`` from a thread
     of libc's own (``SIGEV_THREAD``) at ``timeout`` s, with the exit code the node had
     earned (its zero command was already sent and acknowledged). :meth:`cancel` disarms
