@@ -381,6 +381,8 @@ def test_a_child_nobody_discovers_is_shown_and_restarted_once(tmp_path):
     assert "['khepera_sim_1'] not discovered after" in text and "restarting them once" in text
     assert "khepera_sim_1: process" in text and "running" in text
     assert "hang-once: sleeping instead of starting" in text
+    assert "khepera_sim_1: publishers seen here of its topics: /vrpn_mocap/khepera1/pose 0" \
+        in text
     assert "khepera_sim_1 restarted" in text
     result = json.loads(run.json.read_text())
     assert result["restarted"] == ["khepera_sim_1"]

@@ -75,3 +75,41 @@ def test_executable_publishes_its_topic(observer: Node, tmp_path: Path, executab
     finally:
         stop(proc)
         log.close()
+
+
+@pytest.mark.parametrize('executable, how', [('follower', 'arg'), ('follower', 'file'),
+                                             ('khepera_sim', 'arg'), ('khepera_sim', 'file')])
+def test_node_name_follows_the_index(observer: Node, tmp_path: Path, executable: str,
+                                     how: str) -> None:
+    """`follower_2` / `khepera_sim_2`, whether the index comes with `-p index:=2` (read from
+    the command line) or from a params file (read by a probe node)."""
+    cmd = [str(BIN / executable), '--ros-args', '--params-file', str(PARAMS)]
+    if how == 'arg':
+        cmd += ['-p', 'index:=2']
+    else:
+        extra = tmp_path / 'index.yaml'
+        extra.write_text('/**:\n  ros__parameters:\n    index: 2\n')
+        cmd += ['--params-file', str(extra)]
+    want = f'{executable}_2'
+    gone = time.monotonic() + STARTUP_S      # the previous case's node has left the graph
+    while want in observer.get_node_names():
+        assert time.monotonic() < gone, f'{want} still in the graph from an earlier test'
+        time.sleep(0.1)
+    log = (tmp_path / 'out.log').open('w+')
+    proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, text=True,
+                            cwd=tmp_path, env=dict(os.environ))
+    try:
+        deadline = time.monotonic() + STARTUP_S
+        while time.monotonic() < deadline:
+            if proc.poll() is not None:
+                log.seek(0)
+                pytest.fail(f'{executable} exited with {proc.returncode}:\n{log.read()}')
+            if want in observer.get_node_names():
+                return
+            time.sleep(0.2)
+        log.seek(0)
+        pytest.fail(f'{executable}: no node {want} after {STARTUP_S} s '
+                    f'({observer.get_node_names()}):\n{log.read()}')
+    finally:
+        stop(proc)
+        log.close()

@@ -86,3 +86,22 @@ def test_integer_gains_in_a_params_file_are_accepted(tmp_path):
         assert p.wait(10) == 0, p.output()
     finally:
         p.stop()
+
+
+@pytest.mark.parametrize("argv, want", [
+    (["--ros-args", "-p", "index:=1"], 1),
+    (["--ros-args", "--param", "index:=12", "-r", "__node:=x"], 12),
+    (["--ros-args", "-p", "index:=1", "-p", "index:=2"], 2),          # the last one wins
+    (["--ros-args", "--params-file", "f.yaml", "-p", "index:=3"], 3),
+    (["--ros-args", "-p", "index:=3", "--params-file", "f.yaml"], None),  # the file may set it
+    (["-p", "index:=4"], None),                                        # not a ROS argument
+    (["--ros-args", "-p", "index:=x"], None),                          # the node reports it
+    (["--ros-args", "-p", "index:=1.0"], None),
+    (["--ros-args", "-p", "follower_1:index:=5"], None),               # node-scoped: probe
+    (["--ros-args", "-p", "index:=-1"], -1),
+    (["--ros-args", "--", "-p", "index:=6"], None),
+])
+def test_index_from_the_command_line_without_a_probe_node(argv, want):
+    from formation_ros.nodes.common import index_from_args
+
+    assert index_from_args(argv) == want

@@ -368,6 +368,29 @@ def make_executor(node: Node | None = None):
 SPIN_SLICE = 0.1
 
 
+def index_from_args(args: Sequence[str] | None = None) -> int | None:
+    """``N`` from the last ``-p index:=N`` (or ``--param``) among the ROS arguments
+    (``sys.argv`` when ``args`` is None), or None: none given, not a plain integer, or a
+    ``--params-file`` after it (a file read later sets the value). Followers and
+    simulators name themselves after their index; with it at hand they need no probe node
+    to read it (a node created and destroyed in the graph just before the real one)."""
+    argv = list(sys.argv[1:] if args is None else args)
+    value: int | None = None
+    in_ros = False
+    for i, tok in enumerate(argv):
+        if tok == "--ros-args":
+            in_ros = True
+        elif tok == "--":
+            in_ros = False
+        elif in_ros and tok in ("-p", "--param") and i + 1 < len(argv):
+            name, sep, text = argv[i + 1].partition(":=")
+            if sep and name == "index":
+                value = int(text) if text.strip().lstrip("+-").isdigit() else None
+        elif in_ros and tok == "--params-file":
+            value = None
+    return value
+
+
 #: Wall seconds the DDS teardown of a node (destroy_node, rclpy shutdown) may take
 #: before the process leaves anyway; it normally takes well under 0.5 s.
 TEARDOWN_TIMEOUT = 4.0

@@ -36,8 +36,9 @@ from rclpy.time import Time
 from formation_ros.core.errors import ParameterError
 from formation_ros.core.robot import PRESETS, SimRobot, preset
 from formation_ros.nodes.common import (RELIABLE_QOS, Param, ParameterSet, any_number,
-                                        int_at_least, name_list, non_negative, one_of,
-                                        positive, repeat_while_held, run)
+                                        index_from_args, int_at_least, name_list,
+                                        non_negative, one_of, positive, repeat_while_held,
+                                        run)
 
 NS = 1_000_000_000
 DEFAULT_ROBOTS = ["khepera0", "khepera1", "khepera2"]
@@ -297,11 +298,16 @@ class KheperaSim(Node):
         self.diag_pub.publish(arr)
 
 
-def _node_name(context=None) -> str:
+def _node_name(context=None, args=None) -> str:
     """``khepera_sim_<index>``, so that several simulators get distinct node names (and
-    parameter services); the index is read by a short-lived hidden probe node, as the
-    followers do. A bad value is reported by the real node."""
+    parameter services); the index comes from ``-p index:=N`` or else is read by a
+    short-lived hidden probe node, as the followers do. A bad value is reported by the
+    real node."""
     import rclpy
+
+    given = index_from_args(args)
+    if given is not None:
+        return f"khepera_sim_{given}" if given >= 0 else "khepera_sim"
 
     probe = rclpy.create_node("_formation_sim_probe", context=context,
                               start_parameter_services=False, enable_rosout=False)
@@ -317,7 +323,7 @@ def _node_name(context=None) -> str:
 def main(args: list[str] | None = None) -> int:
     """``khepera_sim --ros-args -p index:=j [...]``: SIGINT/SIGTERM end it cleanly (exit 0),
     a bad parameter is refused with its name (exit 2)."""
-    return run(lambda: KheperaSim(_node_name()), args, prog="khepera_sim")
+    return run(lambda: KheperaSim(_node_name(args=args)), args, prog="khepera_sim")
 
 
 if __name__ == "__main__":

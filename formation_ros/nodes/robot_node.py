@@ -47,8 +47,9 @@ from ..core.reference import ReferenceHistory
 from ..core.robot import PRESETS, preset
 from ..core.safety import DUPLICATE, FAULT, REASONS, RUNNING, WAITING, PoseInput, Supervisor, Watchdog
 from .common import (LATCHED_QOS, RELIABLE_QOS, REFERENCE_QOS, SENSOR_QOS, Param,
-                     ParameterSet, any_number, int_at_least, name_list, non_negative,
-                     one_of, positive, repeat_while_held, run, stamp_to_sec)
+                     ParameterSet, any_number, index_from_args, int_at_least, name_list,
+                     non_negative, one_of, positive, repeat_while_held, run,
+                     stamp_to_sec)
 
 LEADER = "leader"
 FOLLOWER = "follower"
@@ -746,10 +747,14 @@ class RobotNode(Node):
         self.get_logger().info("shut down: zero command sent")
 
 
-def _follower_node_name(context=None) -> str:
+def _follower_node_name(context=None, args=None) -> str:
     """``follower_<index>`` so that several followers get distinct node names (and
-    parameter services). The index is read by a short-lived hidden probe node, the same
-    way the real node will read it; a bad value is reported by the real node."""
+    parameter services). The index comes from ``-p index:=N`` on the command line
+    (:func:`common.index_from_args`) or else is read by a short-lived hidden probe node,
+    the same way the real node will read it; a bad value is reported by the real node."""
+    given = index_from_args(args)
+    if given is not None:
+        return f"follower_{given}" if given >= 0 else FOLLOWER
     probe = rclpy.create_node("_formation_follower_probe", context=context,
                               start_parameter_services=False, enable_rosout=False)
     try:
@@ -766,7 +771,8 @@ def leader_main(args=None) -> int:
 
 
 def follower_main(args=None) -> int:
-    return run(lambda: RobotNode(FOLLOWER, _follower_node_name()), args, prog=FOLLOWER)
+    return run(lambda: RobotNode(FOLLOWER, _follower_node_name(args=args)), args,
+               prog=FOLLOWER)
 
 
 def main(argv=None) -> int:

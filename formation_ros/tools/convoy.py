@@ -933,7 +933,7 @@ class Runner:
                 # before anything moves; what the old one shows is printed first.
                 self.say(f"convoy: WARNING: {unseen} not discovered after "
                          f"{time.monotonic() - t0:.0f} s; restarting them once"
-                         + self._why_unseen(unseen))
+                         + self._why_unseen(unseen, node, want))
                 for n in unseen:
                     code = self.procs.restart(n, self.a.stop_timeout)
                     self.say(f"convoy: {n} restarted (the old process exited with {code})")
@@ -945,7 +945,7 @@ class Runner:
                     f"discovery timed out after {self.a.startup_timeout:g} s: "
                     + "; ".join(f"{n}: {w}" for n, w in sorted(lacking.items()))
                     + (f"; nothing published yet on {unmatched}" if unmatched else "")
-                    + self._why_unseen(sorted(lacking)))
+                    + self._why_unseen(sorted(lacking), node, want))
             if time.monotonic() - last_note > 5.0 and self.wall() > 5.0 and not self.a.quiet:
                 last_note = time.monotonic()
                 self.say(f"convoy: waiting for {len(lacking)} node(s) {sorted(lacking)[:4]} "
@@ -1032,9 +1032,11 @@ class Runner:
                 next_print += 1.0
                 self.say(self._progress(mon))
 
-    def _why_unseen(self, names: list[str]) -> str:
-        """For each child the monitor never saw: whether its process is alive, and the end
-        of its log after it was asked (SIGUSR1) to print its threads' stacks."""
+    def _why_unseen(self, names: list[str], node=None, want: dict | None = None) -> str:
+        """For each child the monitor never saw: whether its process is alive, how many
+        publishers its topics have here (its DDS participant may be known while its node
+        name is not), and the end of its log after it was asked (SIGUSR1) to print its
+        threads' stacks."""
         alive = [n for n in names if self.procs.running(n)]
         for n in alive:
             try:
@@ -1050,6 +1052,10 @@ class Runner:
             state = "running" if n in alive else f"exited ({self.procs.procs[n].returncode})"
             lines.append(f"  {n}: process {self.procs.procs[n].pid} {state}; "
                          f"the end of {self.procs.logs.get(n)}:")
+            if node is not None and want and n in want:
+                counts = [f"{t} {node.count_publishers(t)}" for t in sorted(want[n][1])]
+                lines.insert(len(lines) - 1, f"  {n}: publishers seen here of its topics: "
+                             + ", ".join(counts))
             lines += [f"    | {t}" for t in self.procs.tail(n, 40).splitlines()]
         return ("\n" + "\n".join(lines)) if lines else ""
 
