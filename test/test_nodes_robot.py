@@ -213,6 +213,27 @@ def test_a_node_started_after_the_estop_stays_stopped(tmp_path):
         w.close()
 
 
+def test_estop_required_holds_a_node_until_the_estop_topic_is_heard(tmp_path):
+    """The e-stop publisher is in the graph but silent: without estop_required a node moves
+    after ESTOP_GRACE (1 s); with it, it keeps sending zero until a latched false comes."""
+    w = World(index=0)
+    p = None
+    try:
+        p = NodeProcess(node_cmd("leader", "estop_required:=true"), tmp_path, "leader")
+        assert wait_for(lambda: len(w.cmds) >= 10, 25), p.output()
+        t_cmds = time.monotonic()
+        time.sleep(2.5)                     # well past the 1 s grace
+        assert len(w.cmds) > 10 and not w.moving_since(0.0), p.output()
+        assert time.monotonic() - t_cmds >= 2.5
+        t = time.monotonic()
+        w.estop(False)
+        assert wait_for(lambda: w.moving_since(t), 3), p.output()
+    finally:
+        if p is not None:
+            p.stop()
+        w.close()
+
+
 # ---------------------------------------------------------------- proximity guard
 
 def test_the_proximity_guard_holds_a_follower_too_close_and_releases_it(rig):

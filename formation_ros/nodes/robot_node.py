@@ -150,6 +150,9 @@ def control_params(body_diameter: float) -> list[Param]:
               read_only=True),
         Param("estop_topic", "/formation/estop", "convoy e-stop (std_msgs/Bool, latched)",
               read_only=True),
+        Param("estop_required", False, "never move before a message on the e-stop topic "
+              "has been heard (a latched false releases): for a convoy whose e-stop "
+              "publisher always runs", read_only=True),
     ]
 
 
@@ -296,6 +299,7 @@ class RobotNode(Node):
         # whose subscription matched after it went out
         repeat_while_held(self, self._repeat_delay)
         self._estop_topic = cp["estop_topic"]
+        self._estop_required = bool(cp["estop_required"])
         self.create_timer(self.control_period, self._tick)
         self.create_timer(1.0, self._publish_diagnostics)
         model_desc = self.model.name + (f" with {', '.join(over)} from parameters" if over else "")
@@ -430,10 +434,13 @@ class RobotNode(Node):
         """An e-stop publisher is in the graph but nothing has come from it yet: its
         latched state can reach a node after the poses and the reference, so a node
         started after the e-stop waits for it, up to ESTOP_GRACE s of wall time (a
-        publisher that has never published sends nothing). Asked only while not
-        running, never on the hot path."""
+        publisher that has never published sends nothing). With ``estop_required`` it
+        waits, without a time limit, until the e-stop topic has been heard at all. Asked
+        only while not running, never on the hot path."""
         if self._estop_heard:
             return False
+        if self._estop_required:
+            return True               # no grace: until the latched state has arrived
         if self.count_publishers(self._estop_topic) == 0:
             return False
         t = time.monotonic()

@@ -185,6 +185,9 @@ def make_plan(a: argparse.Namespace, workdir: Path) -> Plan:
     common: dict = {"robots": robots, "trajectory": trajectory}
     if a.wall_clock:
         common["use_sim_time"] = False
+        # the runner's latched e-stop holds the robots until the trajectory starts; a robot
+        # whose inputs arrive before it has discovered the runner must not move meanwhile
+        common["estop_required"] = True
     else:
         common["use_sim_time"] = True
     given = _yaml_params(a.params_file) if a.params_file else {}
