@@ -46,6 +46,29 @@ def stop(proc: subprocess.Popen[str]) -> None:
             proc.wait()
 
 
+def run_until(cmd: list[str], tmp_path: Path, ready, failure) -> None:
+    """Start ``cmd`` as a user would, wait (deadline STARTUP_S) until ``ready()``, stop it.
+    Fails with its output if it exits first or ``ready()`` never holds (``failure()`` says
+    what was missing)."""
+    log = (tmp_path / 'out.log').open('w+')
+    proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, text=True,
+                            cwd=tmp_path, env=dict(os.environ))
+    try:
+        deadline = time.monotonic() + STARTUP_S
+        while time.monotonic() < deadline:
+            if proc.poll() is not None:
+                log.seek(0)
+                pytest.fail(f'{Path(cmd[0]).name} exited with {proc.returncode}:\n{log.read()}')
+            if ready():
+                return
+            time.sleep(0.2)
+        log.seek(0)
+        pytest.fail(f'{failure()} after {STARTUP_S} s:\n{log.read()}')
+    finally:
+        stop(proc)
+        log.close()
+
+
 @pytest.mark.parametrize('executable, index, topic, msg_type', [
     ('trajectory', None, '/formation/reference', 'trajectory_msgs/msg/MultiDOFJointTrajectory'),
     ('leader', 0, '/khepera0/cmd_vel', 'geometry_msgs/msg/Twist'),
@@ -58,23 +81,9 @@ def test_executable_publishes_its_topic(observer: Node, tmp_path: Path, executab
     cmd = [str(BIN / executable), '--ros-args', '--params-file', str(PARAMS)]
     if index is not None:
         cmd += ['-p', f'index:={index}']
-    log = (tmp_path / 'out.log').open('w+')
-    proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, text=True,
-                            cwd=tmp_path, env=dict(os.environ))
-    try:
-        deadline = time.monotonic() + STARTUP_S
-        while time.monotonic() < deadline:
-            if proc.poll() is not None:
-                log.seek(0)
-                pytest.fail(f'{executable} exited with {proc.returncode}:\n{log.read()}')
-            if msg_type in dict(observer.get_topic_names_and_types()).get(topic, []):
-                return
-            time.sleep(0.2)
-        log.seek(0)
-        pytest.fail(f'{executable}: no {topic} [{msg_type}] after {STARTUP_S} s:\n{log.read()}')
-    finally:
-        stop(proc)
-        log.close()
+    run_until(cmd, tmp_path,
+              lambda: msg_type in dict(observer.get_topic_names_and_types()).get(topic, []),
+              lambda: f'{executable}: no {topic} [{msg_type}]')
 
 
 @pytest.mark.parametrize('executable, how', [('follower', 'arg'), ('follower', 'file'),
@@ -95,21 +104,5 @@ def test_node_name_follows_the_index(observer: Node, tmp_path: Path, executable:
     while want in observer.get_node_names():
         assert time.monotonic() < gone, f'{want} still in the graph from an earlier test'
         time.sleep(0.1)
-    log = (tmp_path / 'out.log').open('w+')
-    proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, text=True,
-                            cwd=tmp_path, env=dict(os.environ))
-    try:
-        deadline = time.monotonic() + STARTUP_S
-        while time.monotonic() < deadline:
-            if proc.poll() is not None:
-                log.seek(0)
-                pytest.fail(f'{executable} exited with {proc.returncode}:\n{log.read()}')
-            if want in observer.get_node_names():
-                return
-            time.sleep(0.2)
-        log.seek(0)
-        pytest.fail(f'{executable}: no node {want} after {STARTUP_S} s '
-                    f'({observer.get_node_names()}):\n{log.read()}')
-    finally:
-        stop(proc)
-        log.close()
+    run_until(cmd, tmp_path, lambda: want in observer.get_node_names(),
+              lambda: f'{executable}: no node {want} ({observer.get_node_names()})')
