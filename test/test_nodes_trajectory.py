@@ -123,3 +123,43 @@ def test_without_autostart_it_holds_the_first_point_until_start(listener, tmp_pa
         assert math.hypot(vx, vy) == pytest.approx(0.05, rel=1e-6)
     finally:
         p.stop()
+
+
+def test_on_held_simulated_time_a_late_subscriber_still_gets_the_reference(listener, tmp_path):
+    """A convoy in lock step holds simulated time at its first step until every robot has
+    stepped; a robot whose reference subscription matches after the one reference of
+    that step went out must still get it (the trajectory repeats it while time stands
+    still), or the clock and the robot wait for each other."""
+    from rosgraph_msgs.msg import Clock
+
+    from formation_ros.nodes.sim_clock import CLOCK_QOS
+
+    clock_pub = listener.node.create_publisher(Clock, "/clock", CLOCK_QOS)
+    held_ns = 20_000_000
+
+    def publish_clock(ns):
+        m = Clock()
+        m.clock.sec, m.clock.nanosec = divmod(ns, 1_000_000_000)
+        clock_pub.publish(m)
+
+    p = NodeProcess(node_cmd("trajectory", "use_sim_time:=true"), tmp_path, "trajectory")
+    try:
+        assert wait_for(lambda: clock_pub.get_subscription_count() >= 1, 25), p.output()
+        # time starts and stays at one step (republished, as sim_clock does while held)
+        deadline = time.monotonic() + 15
+        while not listener.refs and time.monotonic() < deadline:
+            publish_clock(held_ns)
+            time.sleep(0.01)
+        assert listener.refs, p.output()
+        assert stamp_to_sec(listener.refs[0][1].header.stamp) == pytest.approx(0.02)
+        late = []
+        listener.node.create_subscription(MultiDOFJointTrajectory, "/formation/reference",
+                                          late.append, REFERENCE_QOS)
+        deadline = time.monotonic() + 10
+        while not late and time.monotonic() < deadline:
+            publish_clock(held_ns)
+            time.sleep(0.01)
+        assert late, "the late subscriber got no reference while time was held"
+        assert all(stamp_to_sec(m.header.stamp) == pytest.approx(0.02) for m in late)
+    finally:
+        p.stop()

@@ -222,7 +222,7 @@ class RobotNode(Node):
         self._pred_xy = [0.0, 0.0]
         self._upstream: DelayInfo | None = None
         self.counts = {"steps": 0, "zero_commands": 0, "reference_rejected": 0,
-                       "delay_rejected": 0, "control_errors": 0, "estops": 0,
+                       "reference_repeated": 0, "delay_rejected": 0, "control_errors": 0, "estops": 0,
                        "gain_updates": 0}
         self._logged_rejections: set[tuple[str, str]] = set()
         self._held = False
@@ -588,6 +588,11 @@ class RobotNode(Node):
             vx = vy = 0.0
         t = stamp_to_sec(msg.header.stamp)
         hist = self.history
+        if hist.span and t == hist.span[1]:
+            # the newest sample again: the trajectory repeats it while simulated time is
+            # held, for a robot whose subscription matched after it went out
+            self.counts["reference_repeated"] += 1
+            return
         if dog.last is not None and not dog.fresh(now) and hist.span and t <= hist.span[1]:
             hist.clear()      # the reference restarted with older stamps (a sim-clock reset)
         try:

@@ -26,7 +26,8 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectory
 from ..core.errors import FormationError, ParameterError
 from ..core.reference import make_trajectory
 from .common import (LATCHED_QOS, REFERENCE_QOS, RELIABLE_QOS, Param, ParameterSet,
-                     int_at_least, non_negative, one_of, positive, run, sec_to_stamp)
+                     int_at_least, non_negative, one_of, positive, repeat_while_held, run,
+                     sec_to_stamp)
 
 TRAJECTORIES = ("circle", "lemniscate", "waypoints")
 
@@ -101,6 +102,10 @@ class TrajectoryNode(Node):
         self._clock = self.get_clock()
         self.create_timer(1.0 / p["publish_rate"], self._tick)
         self.create_timer(1.0, self._publish_diagnostics)
+        # simulated time held (a convoy in lock step waits at its first step for every
+        # robot): the newest sample again, or a robot whose subscription matched after it
+        # went out would wait for a reference that waits for it
+        repeat_while_held(self, self._repeat_reference)
         self._publish_path()
         self.get_logger().info(
             f"trajectory '{name}'" + (f" from {p['waypoints_file']}" if name == "waypoints" else "")
@@ -155,6 +160,10 @@ class TrajectoryNode(Node):
         pt.time_from_start.sec, pt.time_from_start.nanosec = divmod(ns, 1_000_000_000)
         self.ref_pub.publish(msg)
         self.published += 1
+
+    def _repeat_reference(self) -> None:
+        if self.published:
+            self.ref_pub.publish(self._msg)
 
     # ---------------------------------------------------------------- path, status
 
