@@ -62,7 +62,11 @@ def test_plan_processes_parameters_and_seeded_postures(tmp_path):
     clock = plan.children[0].params
     assert clock["speed"] == 3.0 and clock["paused"] is True and clock["step"] == 0.02
     assert clock["min_subscribers"] == len(plan.children)   # every node and the monitor
-    assert len(clock["pace_topics"]) == 5
+    # every robot's desired pose, the reference, and the monitor with its own lag
+    assert len(clock["pace_topics"]) == 6
+    assert clock["pace_topics"][-1] == f"std_msgs/msg/Header:{convoy.PROGRESS_TOPIC}:0.5"
+    assert plan.paces_monitor()
+    assert not plan_for(tmp_path, "--robots", "4", "--no-pace").paces_monitor()
     over = yaml.safe_load(Path(plan.params_files[-1]).read_text())["/**"]["ros__parameters"]
     assert over["robots"] == ["khepera0", "khepera1", "khepera2", "khepera3"]
     assert over["use_sim_time"] is True
@@ -397,3 +401,22 @@ def test_prefix_for_an_unknown_child_is_refused(tmp_path):
                        timeout=60)
     assert p.returncode == 2, p.stderr
     assert "--prefix for ['follower_9']" in p.stderr and "follower_2" in p.stderr
+
+
+def test_a_monitor_slower_than_the_convoy_holds_the_clock_and_misses_nothing(tmp_path):
+    """Regression (found with two busy loops on 2 cores): the runner's monitor fell
+    seconds behind the convoy, saw the end of the run on /clock before the data, and
+    scored 40 of the 50 steps a second. Here every monitor callback sleeps 0.5 ms, far
+    slower than the convoy at 4x: the clock must wait for the monitor's progress, and the
+    run must score every step and the offline prediction's figures."""
+    run = Run(tmp_path, "--duration", "5", "--speed", "4", "--quiet", "--form-threshold",
+              "1.0", "--monitor-cost", "0.0005")
+    rc = run.finish(timeout=300)
+    assert rc == 0, run.text()
+    result = json.loads(run.json.read_text())
+    for row, off in zip(result["rows"], result["offline"]):
+        assert row["samples"] >= 5 * 50, (row, run.text())
+        for k in ("rms_distance", "rms_orientation", "rms_observation"):
+            assert row[k] == pytest.approx(off[k], rel=0.01), (k, row, off)
+    clock_log = (tmp_path / "logs" / "sim_clock.log").read_text()
+    assert "waiting for 5 pace stream(s)" in clock_log, clock_log

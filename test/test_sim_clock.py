@@ -310,3 +310,36 @@ def test_clock_holds_for_a_lagging_pace_stream(ros):
         rc, err = stop(p)
     assert rc == 0 and "Traceback" not in err, err
     assert "held" in err
+
+
+def test_a_pace_stream_can_have_its_own_lag():
+    from formation_ros.nodes.sim_clock import pace_item
+    assert pace_item("std_msgs/msg/Header:/convoy_monitor/progress:0.5") == (
+        "std_msgs/msg/Header", "/convoy_monitor/progress", 0.5)
+    assert pace_item("geometry_msgs/msg/PoseStamped:/a/desired_pose") == (
+        "geometry_msgs/msg/PoseStamped", "/a/desired_pose", None)
+    for bad in ("std_msgs/msg/Header:/p:0", "std_msgs/msg/Header:/p:-1",
+                "std_msgs/msg/Header:/p:soon", "std_msgs/msg/Header:/p:nan"):
+        with pytest.raises(ValueError):
+            pace_list([bad])
+    near, far = PaceStream("/robot"), PaceStream("/monitor", lag_ns=500_000_000)
+    near.stamp_ns = far.stamp_ns = 1_000_000_000
+    near.wall_ns = far.wall_ns = 100
+    # 100 ms ahead of both: too far for the 60 ms of the clock's max_lag, not for 500 ms
+    assert behind([near, far], 1_100_000_000, 60_000_000, 500, 200) == [near]
+    assert behind([near, far], 1_600_000_000, 60_000_000, 500, 200) == [near, far]
+
+
+def test_pace_types_start_with_a_header_or_are_one():
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import Header
+
+    from formation_ros.nodes.sim_clock import starts_with_header
+    assert starts_with_header("geometry_msgs/msg/PoseStamped", PoseStamped)
+    assert starts_with_header("std_msgs/msg/Header", Header)
+    assert not starts_with_header("diagnostic_msgs/msg/DiagnosticStatus", DiagnosticStatus)
+    h = Header(frame_id="x")
+    h.stamp.sec, h.stamp.nanosec = 7, 250
+    assert header_stamp_ns(serialize_message(h)) == 7 * NS + 250

@@ -167,7 +167,8 @@ def clock_params() -> list[Param]:
         Param("min_subscribers", 0, "hold at the start until this many /clock "
               "subscriptions match", int_at_least(0), lo=0, hi=100000, read_only=True),
         Param("pace_topics", [""], "'pkg/msg/Type:/topic' streams with a std_msgs/Header "
-              "first; the clock does not run more than max_lag ahead of any of them",
+              "first; the clock does not run more than max_lag ahead of any of them "
+              "('pkg/msg/Type:/topic:LAG': LAG simulated seconds for this one)",
               pace_list, read_only=True),
         Param("max_lag", 0.06, "simulated seconds the clock may run ahead of a pace stream",
               positive, lo=1e-3, hi=60.0),
@@ -181,17 +182,43 @@ def clock_params() -> list[Param]:
     ]
 
 
+def pace_item(item: str) -> tuple[str, str, float | None]:
+    """``'pkg/msg/Type:/topic'`` or ``'pkg/msg/Type:/topic:LAG'`` -> (type, topic, lag in
+    simulated seconds or None for ``max_lag``). ValueError if malformed."""
+    typ, sep, rest = item.partition(":")
+    topic, sep2, lag_s = rest.partition(":")
+    if not sep or typ.count("/") != 2 or not topic.startswith("/"):
+        raise ValueError(f"want 'pkg/msg/Type:/topic[:LAG]' items, got {item!r}")
+    if not sep2:
+        return typ, topic, None
+    try:
+        lag = float(lag_s)
+    except ValueError:
+        lag = math.nan
+    if not (math.isfinite(lag) and lag > 0):
+        raise ValueError(f"the LAG of {item!r} must be a number of seconds > 0")
+    return typ, topic, lag
+
+
 def pace_list(v) -> list[str]:
-    """``pace_topics``: ``pkg/msg/Type:/topic`` items (an empty string means none)."""
+    """``pace_topics``: ``pkg/msg/Type:/topic[:LAG]`` items (an empty string means none)."""
     out = []
     for item in v:
         if not item:
             continue
-        typ, sep, topic = item.partition(":")
-        if not sep or typ.count("/") != 2 or not topic.startswith("/"):
-            raise ValueError(f"want 'pkg/msg/Type:/topic' items, got {item!r}")
+        pace_item(item)
         out.append(item)
     return out
+
+
+def starts_with_header(typ: str, cls) -> bool:
+    """A pace type: ``std_msgs/msg/Header`` itself (the convoy runner's progress) or a
+    message whose first field is a ``std_msgs/Header``; either way its CDR begins with
+    the stamp that :func:`header_stamp_ns` reads."""
+    if typ == "std_msgs/msg/Header":
+        return True
+    fields = cls.get_fields_and_field_types()
+    return next(iter(fields), None) == "header" and fields["header"] == "std_msgs/Header"
 
 
 def header_stamp_ns(raw: bytes) -> int | None:
@@ -208,10 +235,12 @@ def header_stamp_ns(raw: bytes) -> int | None:
 class PaceStream:
     """The newest stamp of one paced topic, and when (wall) it last published."""
 
-    __slots__ = ("topic", "stamp_ns", "wall_ns", "wake", "sub")
+    __slots__ = ("topic", "stamp_ns", "wall_ns", "wake", "sub", "lag_ns")
 
-    def __init__(self, topic: str, wake: threading.Event | None = None):
+    def __init__(self, topic: str, wake: threading.Event | None = None,
+                 lag_ns: int | None = None):
         self.topic = topic
+        self.lag_ns = lag_ns        # its own max_lag, or None for the clock's
         self.sub = None
         self.stamp_ns: int | None = None
         self.wall_ns = 0
@@ -228,8 +257,8 @@ class PaceStream:
 
 def behind(streams, sim_ns: int, max_lag_ns: int, silent_ns: int, wall_ns: int,
            first_since_ns: int | None = None, first_wait_ns: int = 0):
-    """The streams more than ``max_lag`` behind ``sim_ns``; a stream quiet for ``silent``
-    wall time is not waited for. A stream that never published is not waited for either,
+    """The streams more than ``max_lag`` (or their own ``lag_ns``) behind ``sim_ns``; a
+    stream quiet for ``silent`` wall time is not waited for. A stream that never published is not waited for either,
     unless ``first_since_ns`` (the wall time the clock started running) is given: then it
     is, for ``first_wait_ns`` of wall time from there (``wait_for_first``)."""
     out = []
@@ -237,7 +266,8 @@ def behind(streams, sim_ns: int, max_lag_ns: int, silent_ns: int, wall_ns: int,
         if s.stamp_ns is None:
             if first_since_ns is not None and wall_ns - first_since_ns < first_wait_ns:
                 out.append(s)
-        elif wall_ns - s.wall_ns < silent_ns and sim_ns - s.stamp_ns > max_lag_ns:
+        elif wall_ns - s.wall_ns < silent_ns and sim_ns - s.stamp_ns > (
+                max_lag_ns if s.lag_ns is None else s.lag_ns):
             out.append(s)
     return out
 
@@ -267,17 +297,16 @@ class SimClock(Node):
         self.silent_ns = int(v["silent_after"] * NS)
         self.streams: list[PaceStream] = []
         for item in v["pace_topics"]:
-            typ, _, topic = item.partition(":")
+            typ, topic, lag = pace_item(item)
             pkg, _, name = typ.split("/")
             try:
                 cls = getattr(importlib.import_module(f"{pkg}.msg"), name)
             except (ImportError, AttributeError):
                 raise ParameterError(f"parameter 'pace_topics': no message type {typ!r}") from None
-            if "header" not in cls.get_fields_and_field_types() or \
-                    next(iter(cls.get_fields_and_field_types())) != "header":
+            if not starts_with_header(typ, cls):
                 raise ParameterError(f"parameter 'pace_topics': {typ} does not start with a "
                                      "std_msgs/Header")
-            st = PaceStream(topic, self.wake)
+            st = PaceStream(topic, self.wake, None if lag is None else int(round(lag * NS)))
             self.streams.append(st)
             # reliable (the publishers are), raw: only the stamp is read
             st.sub = self.create_subscription(cls, topic, st.on_raw, QoSProfile(

@@ -60,6 +60,23 @@ EXECUTABLES = {
 
 EXIT_OK, EXIT_FAIL, EXIT_USAGE = 0, 1, 2
 END_MARGIN = 0.2     # simulated seconds run past --duration so every stream covers the end
+#: the monitor's progress (newest instant of every robot's steps received), a pace stream
+#: of the clock: a monitor that falls behind holds simulated time instead of losing data
+PROGRESS_TOPIC = "/convoy_monitor/progress"
+#: simulated seconds the clock may run ahead of the monitor: enough that a monitor which
+#: keeps up on average never holds the run (its latency is off the robots' critical path),
+#: small enough that its backlog stays far below its subscriptions' depth (1000)
+MONITOR_LAG = 0.5
+#: after simulated time has passed the end, wall seconds to wait for the monitor's data to
+#: catch up (a robot that has stopped stepping is not waited for longer than this)
+DRAIN_TIMEOUT = 5.0
+
+
+def _stamp_msg(t: float):
+    from builtin_interfaces.msg import Time
+
+    ns = int(round(t * 1e9))
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
 def auto_clock_step(speed: float, control_period: float = 0.02) -> float:
@@ -149,6 +166,11 @@ class Plan:
     merged: dict = field(default_factory=dict)    # every node's parameters, as far as known
     prefix: dict = field(default_factory=dict)    # child name -> command run in front of it
 
+    def paces_monitor(self) -> bool:
+        """The clock waits for the monitor's progress (lock step on simulated time)."""
+        return any(PROGRESS_TOPIC in item for c in self.children if c.exe == "sim_clock"
+                   for item in c.params.get("pace_topics", []))
+
 
 def _yaml_params(path: str) -> dict:
     """The ``ros__parameters`` that apply to every node in a params file (``/**`` and
@@ -220,9 +242,12 @@ def make_plan(a: argparse.Namespace, workdir: Path) -> Plan:
             # the clock never runs more than max_lag ahead of any robot's control steps or
             # of the reference: a busy machine slows simulated time down instead of making
             # the convoy's inputs look stale to its watchdogs
+            # ... nor ahead of this runner's monitor: on an overloaded machine a monitor
+            # that fell behind would otherwise score a run whose end it has not received
             children[0].params["pace_topics"] = (
                 [f"geometry_msgs/msg/PoseStamped:/{r}/desired_pose" for r in robots]
-                + ["trajectory_msgs/msg/MultiDOFJointTrajectory:/formation/reference"])
+                + ["trajectory_msgs/msg/MultiDOFJointTrajectory:/formation/reference",
+                   f"std_msgs/msg/Header:{PROGRESS_TOPIC}:{MONITOR_LAG:g}"])
             children[0].params["wait_for_first"] = True      # every robot starts together
             children[0].params["max_lag"] = pace_lag(
                 a, float(merged.get("control_period", 0.02)),
@@ -428,7 +453,13 @@ class Stop(Exception):
 class Monitor:
     """Subscribes to every robot's topics on ``node`` and keeps plain lists for scoring."""
 
-    def __init__(self, node, robots: list[str], stamped: bool = False):
+    def __init__(self, node, robots: list[str], stamped: bool = False,
+                 progress: bool = False, cost: float = 0.0):
+        """``progress``: publish :data:`PROGRESS_TOPIC` (a ``std_msgs/Header`` stamped
+        with the newest instant every robot's last message of a step has reached this
+        monitor), so that the clock can keep this monitor in its lock step. ``cost``:
+        seconds slept in every callback, for tests that need a monitor slower than the
+        convoy it watches."""
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
         from geometry_msgs.msg import PoseStamped, Twist, TwistStamped, Vector3Stamped
         from sensor_msgs.msg import JointState
@@ -456,7 +487,24 @@ class Monitor:
         self.faults = [0] * n
         self.t_start: float | None = None
         self.subs = []
-        sub = node.create_subscription
+        # per robot, the stamp of its newest tracking error: the last message a robot
+        # publishes for a step, so every other topic of that step is in before it
+        self.step_t = [-math.inf] * n
+        self.progress_t = -math.inf
+        self.progress_pub = None
+        if progress:
+            from std_msgs.msg import Header
+
+            from formation_ros.nodes.common import RELIABLE_QOS
+            self._progress = Header()
+            self.progress_pub = node.create_publisher(Header, PROGRESS_TOPIC, RELIABLE_QOS)
+
+        def sub(typ, topic, cb, qos):
+            if cost > 0:
+                def cb(m, inner=cb):
+                    time.sleep(cost)
+                    inner(m)
+            return node.create_subscription(typ, topic, cb, qos)
 
         def st(m):
             return m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
@@ -485,6 +533,7 @@ class Monitor:
 
             def on_err(m, j=j):
                 self.err[j] = m.vector.z
+                self._stepped(j, m.header.stamp)
 
             error = ord(DiagnosticStatus.ERROR)
 
@@ -522,6 +571,22 @@ class Monitor:
                     self.t_start = st(m) - (tfs.sec + tfs.nanosec * 1e-9)
 
         self.subs.append(sub(MultiDOFJointTrajectory, "/formation/reference", on_ref, deep))
+
+    def _stepped(self, j: int, stamp) -> None:
+        t = stamp.sec + stamp.nanosec * 1e-9
+        if t <= self.step_t[j]:
+            return
+        self.step_t[j] = t
+        low = min(self.step_t)
+        if low > self.progress_t:
+            self.progress_t = low
+            if self.progress_pub is not None:
+                self._progress.stamp = stamp if t == low else _stamp_msg(low)
+                self.progress_pub.publish(self._progress)
+
+    def data_time(self) -> float:
+        """The newest instant every robot's steps have reached this monitor."""
+        return self.progress_t
 
     def unmatched(self) -> list[str]:
         return [s.topic_name for s in self.subs if s.get_publisher_count() == 0]
@@ -579,6 +644,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     ap.add_argument("--no-pace", action="store_true",
                     help="let simulated time run at --speed even when the convoy falls behind "
                     "(default: the clock waits for the slowest robot)")
+    # tests only: seconds slept in every monitor callback (a monitor slower than the run)
+    ap.add_argument("--monitor-cost", type=float, default=0.0, help=argparse.SUPPRESS)
     ap.add_argument("--pace-lag", type=float, default=None, metavar="S",
                     help="simulated seconds the clock may run ahead of the slowest robot "
                     "(default: lock step, one control period less one clock step; three "
@@ -817,7 +884,8 @@ class Runner:
         node = Node("convoy_monitor", parameter_overrides=[
             Parameter("use_sim_time", value=self.plan.sim_time)])
         stamped = bool(self.plan.merged.get("cmd_vel_stamped", False))
-        mon = Monitor(node, self.plan.robots, stamped=stamped)
+        mon = Monitor(node, self.plan.robots, stamped=stamped,
+                      progress=self.plan.paces_monitor(), cost=self.a.monitor_cost)
         self.estop_pub = None
         if not self.plan.sim_time:
             from std_msgs.msg import Bool
@@ -1025,8 +1093,9 @@ class Runner:
                                        + self._why_silent(mon, silent))
             else:
                 t = mon.now() - mon.t_start
-                if t >= a.duration + END_MARGIN:    # the last samples of the run are in
+                if t >= a.duration + END_MARGIN:    # the clock is past the end
                     self.t_end_wall = now_wall
+                    self._drain(ex, mon)
                     return
             if now_wall > run_deadline:
                 self.failures.append("run stalled")
@@ -1034,6 +1103,27 @@ class Runner:
             if not a.quiet and now_wall >= next_print:
                 next_print += 1.0
                 self.say(self._progress(mon))
+
+    def _drain(self, ex, mon: Monitor) -> None:
+        """Simulated time has passed the end; spin until this monitor has every robot's
+        steps up to it too. A monitor paced by the clock is at most a step behind; one
+        that is not (``--no-pace``, wall clock) can be seconds behind on a loaded
+        machine, and its figures would miss the end of the run. A robot that stopped
+        stepping is waited for until no data has come for DRAIN_TIMEOUT wall seconds."""
+        target = mon.t_start + self.a.duration + 0.5 * END_MARGIN
+        last, since = mon.data_time(), time.monotonic()
+        while mon.data_time() < target:
+            self._spin(ex, 0.05)
+            self.check_children()
+            now = time.monotonic()
+            if mon.data_time() != last:
+                last, since = mon.data_time(), now
+            elif now - since > DRAIN_TIMEOUT:
+                self.say(f"convoy: the monitor's data stops at t="
+                         f"{last - mon.t_start:.2f} s, not the end of the run")
+                break
+        self._spin(ex, 0.05)     # what else of the last step is on its way
+        self.result["drain_wall_s"] = round(time.monotonic() - self.t_end_wall, 3)
 
     def _why_unseen(self, names: list[str], node=None, want: dict | None = None) -> str:
         """For each child the monitor never saw: whether its process is alive, how many
