@@ -73,6 +73,25 @@ def _all_counts_at_least(bag_dir: Path, n: int) -> bool:
     return ok
 
 
+def _wait_flushed(bag_dir: Path, n: int, timeout: float = 30.0, quiet: float = 1.0) -> None:
+    """Until every topic has at least ``n`` messages on disk and the counts have not changed
+    for ``quiet`` s (10 flush periods), the publishing being over. At least 61 alone is not
+    enough: the recorder may have more than one warm-up message of a topic, and the last
+    real one can still be on its way (seen once in a full run: cmd_vel 0.59 missing)."""
+    deadline = time.monotonic() + timeout
+    last, since = None, time.monotonic()
+    while True:
+        counts, now = _meta_counts(bag_dir), time.monotonic()
+        if counts != last:
+            last, since = counts, now
+        elif all(counts.get(t, 0) >= n for t in TOPICS) and now - since >= quiet:
+            return
+        if now > deadline:
+            raise AssertionError(f'timed out after {timeout} s waiting for the flush of every '
+                                 f'message ({counts})')
+        time.sleep(0.02)
+
+
 def _start_recorder(bag_dir: Path) -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, '-m', 'formation_ros.bag.record', '--output', str(bag_dir),
@@ -145,7 +164,7 @@ def test_record_then_stop_closes_a_complete_bag(ros, tmp_path, sig):
     proc = _start_recorder(bag_dir)
     try:
         _publish_run(ros, bag_dir)
-        wait_for(lambda: _all_counts_at_least(bag_dir, 61), 30, 'the periodic flush to show every message')
+        _wait_flushed(bag_dir, 61)
         proc.send_signal(sig)
         out, err = proc.communicate(timeout=30)
     finally:
@@ -164,7 +183,7 @@ def test_record_killed_keeps_what_it_flushed(ros, tmp_path):
     proc = _start_recorder(bag_dir)
     try:
         _publish_run(ros, bag_dir)
-        wait_for(lambda: _all_counts_at_least(bag_dir, 61), 30, 'the periodic flush to show every message')
+        _wait_flushed(bag_dir, 61)
         proc.send_signal(signal.SIGKILL)
         proc.communicate(timeout=30)
     finally:
