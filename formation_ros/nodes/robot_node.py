@@ -295,9 +295,10 @@ class RobotNode(Node):
         self._pending: tuple | None = None  # a due step waiting for the predecessor
         self._estop_heard = False
         self._estop_wait_since: float | None = None
-        # simulated time held: the newest delay-chain message again, for a follower
-        # whose subscription matched after it went out
-        repeat_while_held(self, self._repeat_delay)
+        # simulated time held: the newest step's outputs again (delay chain and telemetry,
+        # not the command), for a subscriber that matched after they went out: a follower,
+        # or a lock-step clock and monitor that wait for this step before the next one
+        repeat_while_held(self, self._repeat_step)
         self._estop_topic = cp["estop_topic"]
         self._estop_required = bool(cp["estop_required"])
         self.create_timer(self.control_period, self._tick)
@@ -426,9 +427,12 @@ class RobotNode(Node):
         eps = 1e-4
         return self.pred.t >= t - eps and self._upstream_t >= t - eps
 
-    def _repeat_delay(self) -> None:
+    def _repeat_step(self) -> None:
         if self.counts["steps"]:
             self.delay_pub.publish(self._delay_msg)
+            self.est_pub.publish(self._est)
+            self.des_pub.publish(self._des)
+            self.err_pub.publish(self._err)
 
     def _estop_unheard(self) -> bool:
         """An e-stop publisher is in the graph but nothing has come from it yet: its

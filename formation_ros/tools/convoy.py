@@ -498,6 +498,11 @@ class Monitor:
             from formation_ros.nodes.common import RELIABLE_QOS
             self._progress = Header()
             self.progress_pub = node.create_publisher(Header, PROGRESS_TOPIC, RELIABLE_QOS)
+            from formation_ros.nodes.common import repeat_while_held
+
+            # the clock's subscription may match after a progress message went out, and
+            # the clock then waits for it: while time is held, the newest again
+            repeat_while_held(node, self._repeat_progress)
 
         def sub(typ, topic, cb, qos):
             if cost > 0:
@@ -510,24 +515,35 @@ class Monitor:
             return m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
 
         for j, name in enumerate(robots):
+            # While simulated time is held the simulators and robots repeat their newest
+            # message (same stamp) for late subscribers: kept once.
             def on_mocap(m, j=j):
+                t, ser = st(m), self.mocap[j]
+                if ser and ser[-1][0] == t:
+                    return
                 p, q = m.pose.position, m.pose.orientation
-                self.mocap[j].append((st(m), p.x, p.y, q.x, q.y, q.z, q.w))
+                ser.append((t, p.x, p.y, q.x, q.y, q.z, q.w))
 
             def on_desired(m, j=j):
+                t, ser = st(m), self.desired[j]
+                if ser and ser[-1][0] == t:
+                    return
                 p, q = m.pose.position, m.pose.orientation
-                self.desired[j].append((st(m), p.x, p.y, 2.0 * math.atan2(q.z, q.w)))
+                ser.append((t, p.x, p.y, 2.0 * math.atan2(q.z, q.w)))
 
             def on_est(m, j=j):
+                t, ser = st(m), self.estimated[j]
+                if ser and ser[-1][0] == t:
+                    return
                 q = m.pose.orientation
-                self.estimated[j].append((st(m), 2.0 * math.atan2(q.z, q.w)))
+                ser.append((t, 2.0 * math.atan2(q.z, q.w)))
 
             def on_cmd(m, j=j):
                 tw = m.twist if stamped else m
                 self.cmd[j].append((self.clock.now().nanoseconds * 1e-9, tw.linear.x, tw.angular.z))
 
             def on_delay(m, j=j):
-                if m.position:
+                if m.position and not (self.delay[j] and self.delay[j][-1][0] == st(m)):
                     self.delay[j].append((st(m), m.position[0]))
                     self.tau[j] = m.position[0]
 
@@ -583,6 +599,10 @@ class Monitor:
             if self.progress_pub is not None:
                 self._progress.stamp = stamp if t == low else _stamp_msg(low)
                 self.progress_pub.publish(self._progress)
+
+    def _repeat_progress(self) -> None:
+        if self.progress_t > -math.inf:
+            self.progress_pub.publish(self._progress)
 
     def data_time(self) -> float:
         """The newest instant every robot's steps have reached this monitor."""
