@@ -11,7 +11,10 @@ Two modes, over real Fast DDS on loopback, wall clock (no /clock), 20 ms control
   phase with its sample instants (the stock executable emits a sample up to one mocap
   period after its stamp, which would be counted as lateness of the robot);
 * **single-process**: every robot node, every simulator and the trajectory in one
-  ``host`` process with one executor.
+  ``host`` process with one executor;
+* **split**: every robot node and the trajectory in one ``host`` process with one
+  executor, every simulator in a second one (in a lab the mocap driver and the robots'
+  drivers are other processes too): the "many robot nodes in one process" of the issue.
 
 Tick lateness, per command a robot publishes in response to its own mocap sample:
 ``L = t_after − t_stamp``, ``t_stamp`` the header stamp of that mocap sample (its capture
@@ -226,18 +229,23 @@ def run_once(mode: str, n: int, motion: float, work: Path, domain: int,
     load0 = machine_busy()
     t_wall0 = time.monotonic()
     try:
-        if mode == "single":
-            wait = 3.0
+        if mode in ("single", "split"):
+            wait = 3.0 if mode == "single" else 5.0
             meter = logdir / "meter.npz"
-            g.start("host", host_cmd(n, "--with-sim", "--wait-start", str(wait),
+            if mode == "split":
+                g.start("sims", host_cmd(n, "--sims-only", "--no-with-trajectory", *opts))
+                if g.wait_ready(["sims"], time.monotonic() + 120 + 1.0 * n):
+                    raise RuntimeError(f"simulators not up: {g.log('sims')[-2000:]}")
+            g.start("host", host_cmd(n, *(["--with-sim"] if mode == "single" else []),
+                                     "--wait-start", str(wait),
                                      "--duration", str(wait + motion + 1.0),
                                      "--meter", str(meter), *opts))
             missing = g.wait_ready(["host"], time.monotonic() + 120 + 1.0 * n)
             if missing:
                 raise RuntimeError(f"host not up: {g.log('host')[-2000:]}")
             t_ready = time.time()
-            pids = {"host": g.procs["host"].pid}
-            robots_pids, sims_pids = ["host"], []
+            pids = {k: p.pid for k, p in g.procs.items()}
+            robots_pids, sims_pids = ["host"], (["sims"] if mode == "split" else [])
             meters = [meter]
             start_at = t_ready + wait
         else:
@@ -285,8 +293,10 @@ def run_once(mode: str, n: int, motion: float, work: Path, domain: int,
         w1 = time.time()
         for k in rss:
             rss[k].append(rss_kib(pids[k]))
-        if mode == "single":
+        if mode in ("single", "split"):
             codes = {"host": g.procs["host"].wait(timeout=60 + 0.5 * n)}
+            if mode == "split":
+                codes.update(g.stop(["sims"], timeout=30))
         else:
             codes = g.stop(robots_pids, timeout=30 + n)
             codes.update(g.stop(sims_pids + ["trajectory"], timeout=30))
@@ -308,7 +318,7 @@ def run_once(mode: str, n: int, motion: float, work: Path, domain: int,
            "cpu_pct_total": robot_cpu + sim_cpu,
            "rss_mib_per_robot": (robot_rss + sim_rss) / 1024 / n,
            "rss_mib_total": (robot_rss + sim_rss) / 1024}
-    if mode == "multi":
+    if mode in ("multi", "split"):
         out.update({"cpu_pct_robot_process": robot_cpu / n, "cpu_pct_sim_process": sim_cpu / n,
                     "rss_mib_robot_process": robot_rss / 1024 / n,
                     "rss_mib_sim_process": sim_rss / 1024 / n})
@@ -376,7 +386,8 @@ def main(argv: list[str] | None = None) -> int:
     for ex, lean in (("single", False), ("single", True), ("events", False), ("events", True)):
         baseline.append(run_once("single", 10, motion, work, a.domain, executor=ex, lean=lean))
     results = {}
-    for mode, start, cap, target, budget in (("single", 16, 128, 100, 200),
+    for mode, start, cap, target, budget in (("single", 16, 128, 100, 150),
+                                             ("split", 16, 256, 100, 240),
                                              ("multi", 8, 64, 30, 240)):
         best, runs = search(mode, start, cap, motion, work, a.domain, budget)
         confirm = None
@@ -388,7 +399,7 @@ def main(argv: list[str] | None = None) -> int:
             if confirm["pass_lateness"] and confirm["formed"]:
                 break
             n = int(n * 0.8)
-            if time.monotonic() - t0 > 13 * 60:
+            if time.monotonic() - t0 > 20 * 60:
                 break
         ok = confirm is not None and confirm["pass_lateness"] and confirm["formed"]
         results[mode] = {"largest": n if ok else 0, "target": target, "met": ok and n >= target,
@@ -400,6 +411,11 @@ def main(argv: list[str] | None = None) -> int:
                    "definition": __doc__, "late_ms": LATE_MS, "period_s": PERIOD,
                    "baseline": baseline, "results": results, "wall_s": wall, "markdown": md})
     return 0
+
+
+MODE_LABEL = {"single": "all in one process (nodes and simulators)",
+              "split": "robot nodes in one process, simulators in another",
+              "multi": "one process per node"}
 
 
 def markdown(results: dict, baseline: list[dict], wall: float) -> list[str]:
@@ -417,8 +433,9 @@ def markdown(results: dict, baseline: list[dict], wall: float) -> list[str]:
          "(one sample per control period), guard_ahead 1 (proximity guard on the predecessor "
          "only: two pose subscriptions fewer per follower), reference publish_rate 10 Hz "
          "(Hermite-interpolated by each robot), no parameter/type-description services on the "
-         "nodes; executor: rclpy's EventsExecutor. Baseline in the same run, 10 robots in one "
-         "process:", "",
+         "nodes, telemetry_rate 10 Hz (estimated/desired pose and tracking error every 5th "
+         "step; command and delay chain every step); executor: rclpy's EventsExecutor. "
+         "Baseline in the same run, 10 robots in one process (nodes and simulators):", "",
          "| executor | settings | late % | median ms | p99 ms | CPU %/robot | RSS MiB/robot | load |",
          "|---|---|---|---|---|---|---|---|"]
     for r in baseline:
@@ -429,11 +446,16 @@ def markdown(results: dict, baseline: list[dict], wall: float) -> list[str]:
           "CPU % of a core per robot | RSS MiB per robot |", "|---|---|---|---|---|---|---|---|---|---|"]
     for mode, r in results.items():
         c = r["confirm"] or {}
-        L.append(f"| {'one process per node' if mode == 'multi' else 'all in one process'} | "
+        L.append(f"| {MODE_LABEL[mode]} | "
                  f"{r['largest']} | ≥ {r['target']} | {'met' if r['met'] else '**missed**'} | "
                  f"{c.get('late_pct', math.nan):.2f} | {c.get('median_ms', math.nan):.2f} | "
                  f"{c.get('p99_ms', math.nan):.2f} | {c.get('max_final_rms_err', math.nan) * 100:.2f} | "
                  f"{c.get('cpu_pct_per_robot', math.nan):.1f} | {c.get('rss_mib_per_robot', math.nan):.1f} |")
+    sp = results.get("split", {}).get("confirm") or {}
+    if sp:
+        L += ["", f"Robot nodes in one process, at N = {sp['n']}: that process "
+              f"{sp['cpu_pct_robot_process']:.1f} % of a core per robot, the simulators' "
+              f"process {sp['cpu_pct_sim_process']:.1f} % per robot."]
     m = results.get("multi", {}).get("confirm") or {}
     if m:
         L += ["", f"One process per node, at N = {m['n']}: robot process {m['cpu_pct_robot_process']:.1f} % "
@@ -472,6 +494,21 @@ def why_missed(results: dict) -> list[str]:
                 f"thread handles each mocap burst robot by robot: a least-squares fit over these "
                 f"runs gives a median of {icpt:.2f} ms + {slope:.3f} ms per robot, "
                 f"{icpt + slope * t:.1f} ms at N = {t} against the 5 ms bound."]
+    split = results.get("split")
+    if split and not split["met"]:
+        runs = [x for x in split["runs"] if math.isfinite(x["median_ms"])]
+        ns = np.array([x["n"] for x in runs], float)
+        med = np.array([x["median_ms"] for x in runs], float)
+        cpu = float(np.median([x["cpu_pct_robot_process"] for x in runs]))
+        slope, icpt = np.polyfit(ns, med, 1) if len(set(ns)) > 1 else (math.nan, math.nan)
+        t = split["target"]
+        out += ["", f"Why {t} robot nodes in one process are missed: the robot nodes' process "
+                f"(one GIL, at most 100 % of one core) spends {cpu:.2f} % of a core per robot "
+                f"here (median over the runs), so {t} robots would need about {cpu * t:.0f} % "
+                f"of one core; and the median lateness, fitted over these runs, is "
+                f"{icpt:.2f} ms + {slope:.3f} ms per robot: {icpt + slope * t:.1f} ms at N = {t} "
+                f"against the 5 ms bound, since one executor thread answers the robots of a "
+                f"mocap burst one after another."]
     multi = results.get("multi")
     if multi and not multi["met"]:
         runs = multi["runs"]

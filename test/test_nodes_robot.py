@@ -324,3 +324,34 @@ def test_stamped_commands_carry_the_node_clock_and_end_with_zero(rig):
     assert p.wait(timeout=10) == 0
     assert wait_for(lambda: w.cmds[-1][1:] == (0.0, 0.0), 2)
     assert_clean_log(p)
+
+
+# ---------------------------------------------------------------- telemetry rate
+
+def test_telemetry_rate_thins_the_visualisation_topics_not_the_command_or_delay(rig):
+    """telemetry_rate:=10 at a 20 ms period: estimated_pose, desired_pose and
+    tracking_error go out at every 5th step (stamped with that step), while the command
+    and the delay chain still go out at every step."""
+    from geometry_msgs.msg import PoseStamped, Vector3Stamped
+    from sensor_msgs.msg import JointState
+
+    from formation_ros.nodes.common import RELIABLE_QOS, stamp_to_sec
+
+    w, p = rig("leader", 0, "telemetry_rate:=10.0")
+    got = {"delay": [], "desired_pose": [], "estimated_pose": [], "tracking_error": []}
+    types = {"delay": JointState, "desired_pose": PoseStamped, "estimated_pose": PoseStamped,
+             "tracking_error": Vector3Stamped}
+    for topic, typ in types.items():
+        w.node.create_subscription(
+            typ, f"/{w.name}/{topic}",
+            lambda m, k=topic: got[k].append(round(stamp_to_sec(m.header.stamp), 6)),
+            RELIABLE_QOS)
+    assert wait_for(lambda: len(got["desired_pose"]) >= 12, 20), p.output()
+    steps = sorted(set(got["delay"]))
+    for topic in ("desired_pose", "estimated_pose", "tracking_error"):
+        # the subscriptions match at slightly different times: compare where both ran
+        thin = [t for t in got[topic] if steps[0] <= t <= steps[-1]]
+        assert len(thin) >= 8, (topic, got[topic])
+        idx = [steps.index(t) for t in thin]          # every one is a step's stamp
+        assert all(b - a == 5 for a, b in zip(idx, idx[1:])), (topic, idx)
+    assert_clean_log(p)

@@ -140,6 +140,9 @@ def control_params(body_diameter: float) -> list[Param]:
               "end the node, as SIGTERM does"),
         Param("guard_ahead", 3, "robots ahead the proximity guard watches (1 = predecessor)",
               int_at_least(1), lo=1, hi=1000, read_only=True),
+        Param("telemetry_rate", 0.0, "rate of estimated_pose, desired_pose and "
+              "tracking_error [Hz]; 0 = every control step (the command and the delay chain "
+              "always go out every step)", non_negative, lo=0.0, hi=1000.0, read_only=True),
         # topics
         Param("cmd_vel_stamped", False, "publish geometry_msgs/TwistStamped, not Twist",
               read_only=True),
@@ -192,6 +195,11 @@ class RobotNode(Node):
 
         self.params = cp = ParameterSet(self, control_params(self.model.body_diameter))
         self.control_period = cp["control_period"]
+        rate = cp["telemetry_rate"]
+        #: telemetry every k-th step (1 = every step)
+        self._telemetry_every = (max(1, round(1.0 / (rate * self.control_period)))
+                                 if rate > 0 else 1)
+        self._telemetry_k = self._telemetry_every - 1     # the first step publishes
         self.world_frame = cp["world_frame"]
         self.agent = self._make_agent(cp.values, init_heading=cp["init_heading"],
                                       s0=cp["delay_s0"])
@@ -506,24 +514,27 @@ class RobotNode(Node):
         dm.velocity[0] = d.tau_dot
         dm.velocity[1] = d.s_dot
         self.delay_pub.publish(dm)
-        est = self._est
-        est.header.stamp = stamp
-        est.pose.position.x = self.agent.px
-        est.pose.position.y = self.agent.py
-        _quat_z(est.pose.orientation, out.theta_hat)
-        self.est_pub.publish(est)
-        des = self._des
-        des.header.stamp = stamp
-        des.pose.position.x = out.ref_x
-        des.pose.position.y = out.ref_y
-        _quat_z(des.pose.orientation, out.theta_d)
-        self.des_pub.publish(des)
         err = self._err
         err.header.stamp = stamp
         err.vector.x = out.err_x
         err.vector.y = out.err_y
         err.vector.z = math.hypot(out.err_x, out.err_y)
-        self.err_pub.publish(err)
+        self._telemetry_k += 1
+        if self._telemetry_k >= self._telemetry_every:
+            self._telemetry_k = 0
+            est = self._est
+            est.header.stamp = stamp
+            est.pose.position.x = self.agent.px
+            est.pose.position.y = self.agent.py
+            _quat_z(est.pose.orientation, out.theta_hat)
+            self.est_pub.publish(est)
+            des = self._des
+            des.header.stamp = stamp
+            des.pose.position.x = out.ref_x
+            des.pose.position.y = out.ref_y
+            _quat_z(des.pose.orientation, out.theta_d)
+            self.des_pub.publish(des)
+            self.err_pub.publish(err)
         self.counts["steps"] += 1
         self._control_error = False
         held = bool(out.held)       # the core reports it as 0/1 (bool or float)

@@ -204,7 +204,8 @@ def make_plan(a: argparse.Namespace, workdir: Path) -> Plan:
     else:
         robots = list(user.get("robots") or ["khepera0", "khepera1", "khepera2"])
     trajectory = a.trajectory or user.get("trajectory", "circle")
-    common: dict = {"robots": robots, "trajectory": trajectory}
+    # the monitor scores, and the clock paces on, every robot's telemetry of every step
+    common: dict = {"robots": robots, "trajectory": trajectory, "telemetry_rate": 0.0}
     if a.wall_clock:
         common["use_sim_time"] = False
         # the runner's latched e-stop holds the robots until the trajectory starts; a robot

@@ -48,9 +48,11 @@ NS = 1_000_000_000
 #: Settings that cut the per-robot message load without touching the node code (all are
 #: existing parameters): 50 Hz mocap (one sample per 20 ms control period), the proximity
 #: guard on the predecessor only (no extra pose subscriptions), the reference at 10 Hz
-#: (Hermite-interpolated in each robot's history), no per-node parameter services.
+#: (Hermite-interpolated in each robot's history), no per-node parameter services, and
+#: each robot's visualisation topics (estimated and desired pose, tracking error) at 10 Hz
+#: instead of every step (the command and the delay chain still go out every step).
 LEAN = {"mocap_rate": 50.0, "guard_ahead": 1, "publish_rate": 10.0,
-        "param_services": False}
+        "param_services": False, "telemetry_rate": 10.0}
 
 
 def circle_waypoints(path: str | Path, radius: float, speed: float, points: int = 72) -> Path:
@@ -401,6 +403,7 @@ def config_from_args(a: argparse.Namespace, workdir: Path) -> HostConfig:
     if a.lean:
         sim_p["mocap_rate"] = LEAN["mocap_rate"]
         robot_p["guard_ahead"] = LEAN["guard_ahead"]
+        robot_p["telemetry_rate"] = LEAN["telemetry_rate"]
         traj["publish_rate"] = LEAN["publish_rate"]
         services = services and LEAN["param_services"]
     common.update(_kv(a.set))
