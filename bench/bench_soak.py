@@ -189,15 +189,18 @@ def _take_quats(node, ex, robots, quats, att_err, t_sim) -> None:
         for m in msgs:
             q = m.pose.orientation
             quats[r].append((st(m), q.x, q.y, q.z, q.w))
-        if msgs and mocap[r]:
-            # the true heading of the mocap sample nearest in time (the simulator
-            # publishes the true orientation)
-            e = msgs[-1]
-            best = min(mocap[r], key=lambda m: abs(st(m) - st(e)))
-            if abs(st(best) - st(e)) <= 0.025:
+        # the true heading (the simulator publishes the true orientation) of the mocap
+        # sample the newest estimate was computed from: a step is stamped with its own
+        # sample's stamp. Only an exact pair: the nearest sample 10 ms off, on a loaded
+        # machine, put a turning robot's error 0.01-0.02 rad off (0.1005 once, against 0.1)
+        by_stamp = {round(st(m), 4): m for m in mocap[r]}
+        for e in reversed(msgs):
+            best = by_stamp.get(round(st(e), 4))
+            if best is not None:
                 q, p = e.pose.orientation, best.pose.orientation
                 att_err[r].append((t_sim, abs(_angle(2 * math.atan2(q.z, q.w)
                                                      - 2 * math.atan2(p.z, p.w)))))
+                break
 
 
 def summarise(duration, speed, history_duration, code, result, rss, hist_series, quats,
