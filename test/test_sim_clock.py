@@ -310,6 +310,7 @@ def test_clock_holds_for_a_lagging_pace_stream(ros):
         rc, err = stop(p)
     assert rc == 0 and "Traceback" not in err, err
     assert "held" in err
+    assert "(behind at a hold: /paced/pose " in err, err     # which stream held it
 
 
 def test_a_pace_stream_can_have_its_own_lag():

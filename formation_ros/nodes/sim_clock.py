@@ -316,6 +316,7 @@ class SimClock(Node):
         self.started_wall: int | None = None   # wall time the clock first ran
         self.held_wall_ns = 0  # wall time the pace streams held the clock
         self.holds = 0
+        self.held_by: dict[str, int] = {}    # pace topic -> holds it was behind at
         self.published = 0
         self.late_max_ns = 0
         self.run_wall_ns = 0   # wall time spent running (not paused)
@@ -352,7 +353,10 @@ class SimClock(Node):
             f"losing {sc.slipped_ns / NS:.3f} s simulated, latest wake-up "
             f"{self.late_max_ns / 1e6:.2f} ms late"
             + (f"; held {self.holds} time(s), {self.held_wall_ns / NS:.3f} s wall in all, "
-               f"waiting for {len(self.streams)} pace stream(s)" if self.streams else ""))
+               f"waiting for {len(self.streams)} pace stream(s)" if self.streams else "")
+            + (" (behind at a hold: " + ", ".join(
+                f"{t} {n}" for t, n in sorted(self.held_by.items(), key=lambda kv: -kv[1]))
+               + ")" if self.held_by else ""))
 
     def _pace_matched(self) -> bool:
         """With ``wait_for_first``: every pace subscription has matched its publisher
@@ -394,8 +398,9 @@ class SimClock(Node):
                 first = self.started_wall if self.wait_for_first else None
                 if running and self.streams and sched.last is not None \
                         and sched.last > sched.sim_ref_start:
-                    held = bool(behind(self.streams, sched.last, self.max_lag_ns,
-                                       self.silent_ns, now, first, self.first_wait_ns))
+                    waiting = behind(self.streams, sched.last, self.max_lag_ns,
+                                     self.silent_ns, now, first, self.first_wait_ns)
+                    held = bool(waiting)
                 if running and prev_wall is not None:
                     if sched.paused and was_held:
                         self.held_wall_ns += now - prev_wall
@@ -404,6 +409,8 @@ class SimClock(Node):
                 prev_wall = now
                 if held and not was_held:
                     self.holds += 1
+                    for st in waiting:
+                        self.held_by[st.topic] = self.held_by.get(st.topic, 0) + 1
                 if running and not held and was_held and sched.paused:
                     sched.resume(now)
                 was_held = held
