@@ -474,17 +474,24 @@ def markdown(results: dict, baseline: list[dict], wall: float) -> list[str]:
     return L
 
 
+def _cpu_and_fit(mode_result: dict, cpu_key: str) -> tuple[float, float, float]:
+    """Median CPU per robot (``cpu_key``) over a mode's runs, and the least-squares line
+    ``median lateness = icpt + slope × N``: (cpu, slope, icpt)."""
+    runs = [x for x in mode_result["runs"] if math.isfinite(x["median_ms"])]
+    ns = np.array([x["n"] for x in runs], float)
+    med = np.array([x["median_ms"] for x in runs], float)
+    cpu = float(np.median([x[cpu_key] for x in runs]))
+    slope, icpt = np.polyfit(ns, med, 1) if len(set(ns)) > 1 else (math.nan, math.nan)
+    return cpu, slope, icpt
+
+
 def why_missed(results: dict) -> list[str]:
     """The reason for each missed target, from this run's own figures: CPU per robot
     against what the mode can have, and how the median lateness grows with N."""
     out = []
     single = results.get("single")
     if single and not single["met"]:
-        runs = [x for x in single["runs"] if math.isfinite(x["median_ms"])]
-        ns = np.array([x["n"] for x in runs], float)
-        med = np.array([x["median_ms"] for x in runs], float)
-        cpu = float(np.median([x["cpu_pct_per_robot"] for x in runs]))
-        slope, icpt = np.polyfit(ns, med, 1) if len(set(ns)) > 1 else (math.nan, math.nan)
+        cpu, slope, icpt = _cpu_and_fit(single, "cpu_pct_per_robot")
         t = single["target"]
         out += ["", f"Why {t} in one process is missed: one process is one GIL, at most 100 % of "
                 f"one core, and each robot (its node and its simulator, both in that process here) "
@@ -496,11 +503,7 @@ def why_missed(results: dict) -> list[str]:
                 f"{icpt + slope * t:.1f} ms at N = {t} against the 5 ms bound."]
     split = results.get("split")
     if split and not split["met"]:
-        runs = [x for x in split["runs"] if math.isfinite(x["median_ms"])]
-        ns = np.array([x["n"] for x in runs], float)
-        med = np.array([x["median_ms"] for x in runs], float)
-        cpu = float(np.median([x["cpu_pct_robot_process"] for x in runs]))
-        slope, icpt = np.polyfit(ns, med, 1) if len(set(ns)) > 1 else (math.nan, math.nan)
+        cpu, slope, icpt = _cpu_and_fit(split, "cpu_pct_robot_process")
         t = split["target"]
         out += ["", f"Why {t} robot nodes in one process are missed: the robot nodes' process "
                 f"(one GIL, at most 100 % of one core) spends {cpu:.2f} % of a core per robot "
