@@ -344,3 +344,28 @@ def test_pace_types_start_with_a_header_or_are_one():
     h = Header(frame_id="x")
     h.stamp.sec, h.stamp.nanosec = 7, 250
     assert header_stamp_ns(serialize_message(h)) == 7 * NS + 250
+
+
+def test_a_repeated_stamp_does_not_keep_a_pace_stream_alive():
+    """Regression: the nodes repeat their newest message while the clock is held. A
+    repeat once kept a stuck robot's stream 'publishing', so silent_after never let the
+    clock go (an e2e run stopped at 2.3 s simulated for 150 s)."""
+    from std_msgs.msg import Header
+    from rclpy.serialization import serialize_message
+
+    def raw(ns):
+        h = Header()
+        h.stamp.sec, h.stamp.nanosec = divmod(ns, NS)
+        return serialize_message(h)
+
+    s = PaceStream("/robot")
+    s.on_raw(raw(20_000_000))
+    first = s.wall_ns
+    assert s.stamp_ns == 20_000_000 and first > 0
+    time.sleep(0.002)
+    s.on_raw(raw(20_000_000))                  # the same step again
+    assert s.wall_ns == first
+    # quiet for longer than silent_after since its last new stamp: not waited for
+    assert behind([s], 60_000_000, 1_000_000, 1_000_000, first + 2_000_000) == []
+    s.on_raw(raw(40_000_000))                  # a new step: publishing again
+    assert s.wall_ns > first and s.stamp_ns == 40_000_000

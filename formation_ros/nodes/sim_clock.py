@@ -247,9 +247,14 @@ class PaceStream:
         self.wake = wake
 
     def on_raw(self, raw: bytes) -> None:
+        """Only a newer stamp counts as the stream publishing: the nodes repeat their
+        newest message while the clock is held (for a subscriber that matched late), and
+        a stream that repeats without moving on must still go quiet after silent_after,
+        or a robot that has stopped stepping would hold the clock for ever."""
         st = header_stamp_ns(raw)
-        if st is not None and (self.stamp_ns is None or st > self.stamp_ns):
-            self.stamp_ns = st
+        if st is None or (self.stamp_ns is not None and st <= self.stamp_ns):
+            return
+        self.stamp_ns = st
         self.wall_ns = time.monotonic_ns()
         if self.wake is not None:
             self.wake.set()
