@@ -81,3 +81,26 @@ def test_zero_input_keeps_the_last_heading():
 def test_bad_gains_are_refused_naming_the_gain(name, value):
     with pytest.raises(FormationError, match="lambda" if name == "lam" else name):
         TrackingController(**{name: value})
+
+
+def test_a_residual_desired_speed_does_not_turn_the_robot():
+    """A robot parked on a reference at rest: the last 0.1 mm of error turns in every
+    direction (mocap noise), so u = −K_β β is a residue of well under 1 mm/s whose
+    direction is noise. Θ_d must stay where it was (no spin in place) and ν be 0; a
+    real desired speed (2 mm/s) still sets the heading."""
+    c = TrackingController()
+    heading = 0.3
+    c.reset(heading)
+    ch, sh = math.cos(heading), math.sin(heading)
+    worst = 0.0
+    for k in range(200):
+        a = 2.0 * math.pi * k / 7.0                     # the residue turns round and round
+        nu, om, tdx, tdy, _, _ = c.step(0.02 * k, 1e-4 * math.cos(a), 1e-4 * math.sin(a),
+                                        0.0, 0.0, 1.0, 0.0, 0.0, ch, sh)
+        assert nu == 0.0
+        worst = max(worst, abs(om))
+        assert math.atan2(tdy, tdx) == pytest.approx(heading, abs=1e-12)
+    assert worst < 1e-12
+    # a desired speed of 2 mm/s to the north is followed
+    nu, om, tdx, tdy, _, _ = c.step(4.0, 0.0, 0.0, 0.0, 0.002, 1.0, 0.0, 0.0, ch, sh)
+    assert nu > 1e-3 and tdy > 0.99

@@ -202,3 +202,34 @@ def test_steps_stay_on_the_control_grid_whatever_the_mocap_rate_and_phase(rate, 
     t = steps[-1] + 0.5 / rate
     ag.on_position(t, *ref.sample(t)[:2])
     assert ag.due(t)
+
+
+def test_a_held_start_does_not_send_a_parked_follower_off_the_path():
+    """Regression for MIN_DESIRED_SPEED: six robots, the path held at its first point for
+    5 s (as trajectory autostart:=false / the runner's wall-clock start do), delay_a = 1
+    as in bench_scale. The last follower, parked on the resting reference, used to spin
+    in place toward the residue of u and faced 2.8 rad from the path when its reference
+    moved: 1.12 m of error 6 s later. Now it stays on the path."""
+    import random
+    from dataclasses import replace
+
+    from formation_ros.core.sim import default_layout
+
+    base = Circle(radius=1.2, period=2.0 * math.pi * 1.2 / 0.188)
+    hold = 5.0
+
+    class Held:
+        def sample(self, t):
+            if t < hold:
+                x, y, _, _ = base.sample(0.0)
+                return x, y, 0.0, 0.0
+            return base.sample(t - hold)
+
+    init = default_layout(base, 6, 0.2, random.Random(0))
+    r = simulate(SimConfig(trajectory=Held(), followers=5, duration=30.0, mocap_rate=50.0,
+                           initial=init, gains=replace(Gains(), delay_a=1.0), guard_ahead=1))
+    last = r.robots[-1]
+    err = np.hypot(last.ref_x - last.x, last.ref_y - last.y)
+    moving = last.t > 9.0                     # its delayed reference moves from about 10 s
+    assert err[moving].max() < 0.3, float(err[moving].max())
+    assert err[-1] < 0.01

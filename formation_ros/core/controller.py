@@ -6,6 +6,18 @@ import math
 from .errors import finite, positive
 
 
+#: Below this desired speed ‖u‖ [m/s] the desired heading Θ_d is held and ν = 0. ``Θ_d =
+#: u/‖u‖`` is meaningless when ``u`` is a residue: a follower parked on a reference at rest
+#: (the path's first point before its delayed reference moves) has ``u = −K_β β`` of a few
+#: µm/s, whose direction turns with the last millimetre of error and mocap noise, and the
+#: k_o term then spun the robot in place toward it. Held at 1e-9 m/s, that spin left one
+#: follower of a six-robot convoy facing 2.8 rad from the path when its reference moved off
+#: (error 1.12 m, offline, after a 5 s held start), and raised the paper's lemniscate
+#: followers' RMS orientation to 0.37 and 0.23 rad; at 1 mm/s: 0.10 m, 0.12 and 0.13 rad. A
+#: Khepera cannot execute 1 mm/s, and a moving reference (the paper's 6 cm/s) is never near it.
+MIN_DESIRED_SPEED = 1e-3
+
+
 class TrackingController:
     """Position/attitude tracking without attitude measurement.
 
@@ -16,7 +28,8 @@ class TrackingController:
     - position law (22a) for the leader, (24a) for follower j:
       ``u = scale · ẋ_r − K_β β``, where ``scale = 1`` for the leader and ``1 − τ̇_j`` for a
       follower, ``ẋ_r`` the reference velocity at ``t − τ_j``;
-    - (17): ``Θ_d = u/‖u‖``, ``ν = ‖u‖`` (``Θ_d`` is held when ``‖u‖`` vanishes);
+    - (17): ``Θ_d = u/‖u‖``, ``ν = ‖u‖`` (``Θ_d`` is held, and ``ν = 0``, while ``‖u‖`` is
+      below ``nu_eps``, :data:`MIN_DESIRED_SPEED` by default);
     - ``Θ̇_d`` by the dirty derivative ``λ s/(s + λ)`` (the paper's low-pass filter), exactly
       discretised with ``Θ_d`` linear over the step (a zero-order hold would overstate
       ``ω_d`` by ``λΔt/2``, 10 % at the paper's 20 ms and λ = 10);
@@ -33,7 +46,7 @@ class TrackingController:
                  "tdx", "tdy", "t", "initialized", "_dt", "_decay_b", "_decay_l", "xp")
 
     def __init__(self, k_eta: float = 4.0, k_beta: float = 3.5, k_o: float = 3.0,
-                 lam: float = 10.0, nu_eps: float = 1e-9, xp=math):
+                 lam: float = 10.0, nu_eps: float = MIN_DESIRED_SPEED, xp=math):
         self.k_eta = positive("k_eta", k_eta)
         self.k_beta = positive("k_beta", k_beta)
         self.k_o = positive("k_o", k_o)
@@ -104,7 +117,7 @@ class TrackingController:
         ux = scale * rvx - kb * self.bx
         uy = scale * rvy - kb * self.by
         nu = self.xp.sqrt(ux * ux + uy * uy)
-        ok = 1.0 * (nu > self.nu_eps)                           # (17); Θ_d held if u ≈ 0
+        ok = 1.0 * (nu > self.nu_eps)                   # (17); Θ_d held while u is a residue
         inv = ok / (nu + (1.0 - ok))
         tdx = ux * inv + self.tdx * (1.0 - ok)
         tdy = uy * inv + self.tdy * (1.0 - ok)
