@@ -72,13 +72,6 @@ MONITOR_LAG = 0.5
 DRAIN_TIMEOUT = 5.0
 
 
-def _stamp_msg(t: float):
-    from builtin_interfaces.msg import Time
-
-    ns = int(round(t * 1e9))
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-
-
 def auto_clock_step(speed: float, control_period: float = 0.02) -> float:
     """The /clock step: the control period, at every speed. Each tick then carries one
     control instant (the simulators emit every mocap sample the tick spans, stamped with
@@ -496,10 +489,9 @@ class Monitor:
         if progress:
             from std_msgs.msg import Header
 
-            from formation_ros.nodes.common import RELIABLE_QOS
+            from formation_ros.nodes.common import RELIABLE_QOS, repeat_while_held
             self._progress = Header()
             self.progress_pub = node.create_publisher(Header, PROGRESS_TOPIC, RELIABLE_QOS)
-            from formation_ros.nodes.common import repeat_while_held
 
             # the clock's subscription may match after a progress message went out, and
             # the clock then waits for it: while time is held, the newest again
@@ -598,7 +590,11 @@ class Monitor:
         if low > self.progress_t:
             self.progress_t = low
             if self.progress_pub is not None:
-                self._progress.stamp = stamp if t == low else _stamp_msg(low)
+                if t == low:
+                    self._progress.stamp = stamp
+                else:
+                    from formation_ros.nodes.common import sec_to_stamp
+                    sec_to_stamp(low, self._progress.stamp)
                 self.progress_pub.publish(self._progress)
 
     def _repeat_progress(self) -> None:
