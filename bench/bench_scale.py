@@ -56,6 +56,8 @@ sys.path.insert(0, str(ROOT))
 
 from common import save  # noqa: E402
 
+from formation_ros.tools.dds import localhost_profile_env  # noqa: E402
+
 PERIOD = 0.02
 LATE_MS = 5.0
 LATE_FRACTION = 0.01
@@ -76,6 +78,7 @@ def _env(domain: int) -> dict:
     e = dict(os.environ)
     e["ROS_DOMAIN_ID"] = str(domain)
     e["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    localhost_profile_env(e)      # past 32 processes LOCALHOST discovery splits (tools/dds.py)
     e["PYTHONPATH"] = str(ROOT) + os.pathsep + e.get("PYTHONPATH", "")
     e["PYTHONUNBUFFERED"] = "1"
     e["RCUTILS_COLORIZED_OUTPUT"] = "0"

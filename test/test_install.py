@@ -96,6 +96,7 @@ def test_fresh_venv_with_wheel_installed(tmp_path: Path) -> None:
     assert not (venv / 'lib' / 'formation_ros').exists()
     share = venv / 'share' / 'formation_ros'
     assert (share / 'config' / 'convoy.yaml').is_file()
+    assert (share / 'config' / 'fastdds_localhost.xml').is_file()
     assert (share / 'launch' / 'convoy.launch.py').is_file()
     assert (venv / 'share' / 'ament_index' / 'resource_index' / 'packages'
             / 'formation_ros').is_file()

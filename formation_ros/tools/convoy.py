@@ -43,7 +43,7 @@ from formation_ros.core.agent import Gains
 from formation_ros.core.metrics import format_table, score
 from formation_ros.core.reference import make_trajectory
 from formation_ros.core.sim import default_layout
-from formation_ros.tools import domains
+from formation_ros.tools import dds, domains
 from formation_ros.tools.series import build_series, robot_label, yaw_from_quaternion
 
 NS = 1_000_000_000
@@ -775,6 +775,10 @@ class Runner:
         # (SUBNET) its /<name>/cmd_vel would reach real robots on the lab network.
         env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
         os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")  # this monitor
+        # On LOCALHOST only 32 participants of a domain discover each other unless Fast
+        # DDS is given a wider range of initial peers; this convoy has 2N + 3 (tools/dds.py)
+        self.dds_profile = dds.localhost_profile_env(env)
+        dds.localhost_profile_env(os.environ)
         env.setdefault("PYTHONUNBUFFERED", "1")
         env.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
         self.procs = Processes(self.log_dir, env)
@@ -831,6 +835,13 @@ class Runner:
                 if os.environ["ROS_DOMAIN_ID"].isdigit() else None
             if risk:
                 self.say(f"convoy: WARNING: {risk}")
+            participants = len(plan.children) + 1
+            if (self.dds_profile is None and participants > dds.LOCALHOST_PEERS
+                    and self.procs.env.get("ROS_AUTOMATIC_DISCOVERY_RANGE") == "LOCALHOST"):
+                self.say(f"convoy: WARNING: {participants} DDS participants on LOCALHOST "
+                         f"discovery and a Fast DDS profile of your own: past "
+                         f"{dds.LOCALHOST_PEERS} they only meet if its maxInitialPeersRange "
+                         f"covers them (config/{dds.PROFILE})")
             for c in plan.children:      # before rclpy starts its threads (fork safety)
                 self.check_children()
                 self.procs.start(c.name, child_argv(c, plan), c.group)
