@@ -33,6 +33,12 @@ So that N robots form in about N seconds rather than 3N, the path runs at 0.188 
 three times faster. The search (doubling, then bisection) uses short runs measuring
 lateness only, since the message load per tick is the same before and after forming; the
 largest passing size is then confirmed by a run long enough to form.
+
+**The floor**, in the same run (``floor_once``, ``bench/floor_relay.py``): each mode's
+processes and topics again, with a bare relay per robot node (pose in, ``Twist`` out, no
+computation) and a bare pose publisher per simulator, typed at the target size, and
+serialized (raw) messages searched for the largest passing size. What it cannot pass,
+no rclpy node with one pose topic and one command topic per robot can.
 """
 from __future__ import annotations
 
@@ -114,12 +120,16 @@ class Group:
         except OSError:
             return ""
 
-    def wait_ready(self, names, deadline: float) -> list[str]:
-        """Names whose log has the host's ready line, waiting until ``deadline``."""
+    def wait_ready(self, names, deadline: float, ready=None) -> list[str]:
+        """Names whose log does not have the ready line (the host's, or ``ready(log)``)
+        by ``deadline``."""
+        if ready is None:
+            def ready(log: str) -> bool:
+                return "host: " in log and " in pid " in log
         left = set(names)
         while left and time.monotonic() < deadline:
             for n in list(left):
-                if "host: " in self.log(n) and " in pid " in self.log(n):
+                if ready(self.log(n)):
                     left.discard(n)
                 elif self.procs[n].poll() is not None:
                     raise RuntimeError(f"{n} exited early:\n{self.log(n)[-2000:]}")
@@ -337,16 +347,109 @@ def run_once(mode: str, n: int, motion: float, work: Path, domain: int,
     return out
 
 
+# ------------------------------------------------------------------ the floor
+FLOOR = HERE / "floor_relay.py"
+
+
+def floor_once(mode: str, n: int, raw: bool, motion: float, work: Path, domain: int) -> dict:
+    """The same topology as :func:`run_once` in ``mode`` with bare relays for the robot
+    nodes and bare pose publishers for the simulators (``floor_relay.py``): what rclpy and
+    Fast DDS alone cost on this machine, with no computation and no other topic."""
+    kind = "raw" if raw else "typed"
+    logdir = work / f"floor_{mode}_{n}_{kind}_{int(time.time())}"
+    logdir.mkdir(parents=True)
+    g = Group(logdir, _env(domain))
+    go = logdir / "go"
+    relays, sims = [], []
+
+    def start(name: str, role: str, k: int, off: int) -> None:
+        g.start(name, [sys.executable, str(FLOOR), "--role", role, "--n", str(k),
+                       "--offset", str(off), "--go", str(go),
+                       "--out", str(logdir / f"{name}.json")] + (["--raw"] if raw else []))
+        (sims if role == "sims" else relays).append(name)
+
+    load0 = machine_busy()
+    t_wall0 = time.monotonic()
+    try:
+        if mode == "single":
+            start("both", "both", n, 0)
+        elif mode == "split":
+            start("sims", "sims", n, 0)
+            start("robots", "robots", n, 0)
+        else:
+            for j in range(n):
+                start(f"sim{j}", "sims", 1, j)
+                start(f"robot{j}", "robots", 1, j)
+        names = relays + sims
+        missing = g.wait_ready(names, time.monotonic() + 120 + 3.0 * len(names),
+                               ready=lambda log: "floor: " in log and " up" in log)
+        if missing:
+            raise RuntimeError(f"floor not up: {missing[:5]}")
+        t0 = time.time() + 3.0 + 0.1 * len(names)       # discovery, then measure
+        t1 = t0 + motion
+        tmp = go.with_suffix(".tmp")
+        tmp.write_text(f"{t0!r} {t1!r}")
+        tmp.rename(go)
+        codes = {}
+        for k in names:
+            try:
+                codes[k] = g.procs[k].wait(timeout=max(1.0, t1 - time.time()) + 30 + n)
+            except subprocess.TimeoutExpired:
+                codes[k] = None
+    finally:
+        g.kill_all()
+    bad = {k: c for k, c in codes.items() if c != 0}
+    res = {k: json.loads((logdir / f"{k}.json").read_text())
+           for k in names if (logdir / f"{k}.json").is_file()}
+    lat_l: list[float] = []
+    expected = late = missed = 0
+    for k in relays:
+        r = res.get(k, {})
+        if "expected" in r:
+            lat_l += r["lat_s"]
+            expected += r["expected"]
+            late += r["late"]
+            missed += r["missed"]
+        else:                       # no figures from it: every tick it owed is missed
+            owed = int((1 if mode == "multi" else n) * motion / PERIOD)
+            expected += owed
+            missed += owed
+    lat = np.array(lat_l) * 1e3
+    cpu_r = sum(res[k].get("cpu_pct", 0.0) for k in relays if k in res)
+    cpu_s = sum(res[k].get("cpu_pct", 0.0) for k in sims if k in res)
+    rss = sum(res[k]["rss_mib"] for k in res)
+    exp_all = max(1, expected)
+    out = {"mode": mode, "n": n, "kind": kind, "window_s": motion, "loadavg_before": load0,
+           "wall_s": round(time.monotonic() - t_wall0, 1), "exit_codes_nonzero": bad,
+           "expected_ticks": exp_all, "commands": int(lat.size), "late": late,
+           "missed": missed, "late_pct": 100.0 * (late + missed) / exp_all,
+           "median_ms": float(np.median(lat)) if lat.size else math.nan,
+           "p99_ms": float(np.percentile(lat, 99)) if lat.size else math.nan,
+           "cpu_pct_per_robot": (cpu_r + cpu_s) / n, "cpu_pct_relays_per_robot": cpu_r / n,
+           "cpu_pct_total": cpu_r + cpu_s, "rss_mib_per_robot": rss / n}
+    out["pass_lateness"] = out["late_pct"] < 100 * LATE_FRACTION and not bad
+    print(f"  floor {mode:6s} N={n:3d} {kind:5s}: late {out['late_pct']:6.2f} % (late {late}, "
+          f"missed {missed} of {exp_all}), median {out['median_ms']:.2f} ms, p99 "
+          f"{out['p99_ms']:.2f} ms; CPU {out['cpu_pct_per_robot']:.1f} %/robot "
+          f"({out['cpu_pct_total']:.0f} % in all); load before {load0:.2f}; "
+          f"{out['wall_s']:.0f} s wall" + (f"; nonzero exits {bad}" if bad else ""), flush=True)
+    return out
+
+
 def search(mode: str, start: int, cap: int, motion: float, work: Path, domain: int,
-           budget_s: float) -> tuple[int, list[dict]]:
+           budget_s: float, run=None) -> tuple[int, list[dict]]:
     """Largest N passing the lateness criterion: doubling from ``start``, then bisection
-    to within 10 %; stops early when ``budget_s`` wall seconds are spent."""
+    to within 10 %; stops early when ``budget_s`` wall seconds are spent. ``run(n)``
+    measures one size (default: :func:`run_once` of the nodes in ``mode``)."""
+    if run is None:
+        def run(k: int) -> dict:
+            return run_once(mode, k, motion, work, domain)
     runs = []
     t0 = time.monotonic()
     lo, hi = 0, None
     n = start
     while True:
-        r = run_once(mode, n, motion, work, domain)
+        r = run(n)
         runs.append(r)
         if r["pass_lateness"]:
             lo = n
@@ -407,6 +510,17 @@ def main(argv: list[str] | None = None) -> int:
         ok = confirm is not None and confirm["pass_lateness"] and confirm["formed"]
         results[mode] = {"largest": n if ok else 0, "target": target, "met": ok and n >= target,
                          "confirm": confirm, "runs": runs}
+    # the floor in the same run: bare relays and bare pose publishers in the same topology,
+    # typed messages at the target size, and the largest size at which even serialized
+    # (raw) messages pass
+    floor_motion = 10.0 if a.quick else 20.0
+    for mode, r in results.items():
+        typed = floor_once(mode, r["target"], False, floor_motion, work, a.domain)
+        best, runs = search(mode, r["target"], 4 * r["target"], floor_motion, work, a.domain,
+                            300, run=lambda k, m=mode: floor_once(m, k, True, floor_motion,
+                                                                  work, a.domain))
+        r["floor"] = {"typed_at_target": typed, "raw_runs": runs, "raw_largest": best,
+                      "raw_at_target": next((x for x in runs if x["n"] == r["target"]), None)}
     wall = time.monotonic() - t0
     md = markdown(results, baseline, wall)
     print("\n".join(md))
@@ -464,6 +578,7 @@ def markdown(results: dict, baseline: list[dict], wall: float) -> list[str]:
         L += ["", f"One process per node, at N = {m['n']}: robot process {m['cpu_pct_robot_process']:.1f} % "
               f"CPU and {m['rss_mib_robot_process']:.1f} MiB RSS, simulator process "
               f"{m['cpu_pct_sim_process']:.1f} % and {m['rss_mib_sim_process']:.1f} MiB."]
+    L += floor_lines(results)
     L += why_missed(results)
     L += ["", "Every run:", "", "| mode | N | window s | late % | late | missed | median ms | p99 ms | "
           "max final RMS ‖x̃‖ cm | CPU %/robot | RSS MiB/robot | load |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -474,6 +589,51 @@ def markdown(results: dict, baseline: list[dict], wall: float) -> list[str]:
                      f"{x['max_final_rms_err'] * 100:.2f} | {x['cpu_pct_per_robot']:.1f} | "
                      f"{x['rss_mib_per_robot']:.1f} | {x['loadavg_before']:.2f} |")
     L += ["", f"Whole benchmark: {wall / 60:.1f} min wall."]
+    return L
+
+
+def floor_lines(results: dict) -> list[str]:
+    """The floor table: what rclpy and Fast DDS alone allow in each mode (floor_once)."""
+    if not any("floor" in r for r in results.values()):
+        return []
+    L = ["", "The floor, in the same run: the same processes and topics with a bare relay for "
+         "each robot node (pose in, `Twist` out, no computation, no other topic) and a bare "
+         "pose publisher for each simulator (one burst of all poses every 20 ms, stamped at "
+         "its start, as a mocap frame), rclpy's EventsExecutor, the same lateness and the same "
+         "criterion (`bench/floor_relay.py`). Typed: rclpy's message objects, as every ROS "
+         "Python node; raw: serialized messages in and out, the least rclpy can do per "
+         "message.", "",
+         "| mode | target | typed at the target: late % | median ms | p99 ms | CPU %/robot | "
+         "raw at the target: late % | median ms | p99 ms | CPU %/robot | largest N the raw "
+         "floor passes | largest N the nodes pass |",
+         "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for mode, r in results.items():
+        f = r.get("floor")
+        if not f:
+            continue
+        t, w = f["typed_at_target"], f["raw_at_target"] or {}
+        L.append(f"| {MODE_LABEL[mode]} | {r['target']} | {t['late_pct']:.2f} | "
+                 f"{t['median_ms']:.2f} | {t['p99_ms']:.2f} | {t['cpu_pct_per_robot']:.2f} | "
+                 f"{w.get('late_pct', math.nan):.2f} | {w.get('median_ms', math.nan):.2f} | "
+                 f"{w.get('p99_ms', math.nan):.2f} | {w.get('cpu_pct_per_robot', math.nan):.2f} | "
+                 f"{f['raw_largest']} | {r['largest']} |")
+    L += ["", "Floor runs (raw, the search):", "",
+          "| mode | N | late % | late | missed | median ms | p99 ms | CPU %/robot | CPU % in all | load |",
+          "|---|---|---|---|---|---|---|---|---|---|"]
+    for mode, r in results.items():
+        for x in (r.get("floor") or {}).get("raw_runs", []):
+            L.append(f"| {mode} | {x['n']} | {x['late_pct']:.2f} | {x['late']} | {x['missed']} | "
+                     f"{x['median_ms']:.2f} | {x['p99_ms']:.2f} | {x['cpu_pct_per_robot']:.2f} | "
+                     f"{x['cpu_pct_total']:.0f} | {x['loadavg_before']:.2f} |")
+    for mode, r in results.items():
+        f = r.get("floor")
+        if f and not r["met"] and f["raw_largest"] < r["target"]:
+            L += ["", f"{MODE_LABEL[mode].capitalize()}: even the floor misses the target of "
+                  f"{r['target']}: bare relays with serialized messages pass up to N = "
+                  f"{f['raw_largest']} here, and typed ones are "
+                  f"{f['typed_at_target']['late_pct']:.1f} % late at N = {r['target']}. No "
+                  f"node that takes one pose topic and publishes one command topic per robot "
+                  f"through rclpy can do better on this machine, whatever it computes."]
     return L
 
 
