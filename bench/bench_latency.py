@@ -9,6 +9,10 @@ mocap (the trajectory node runs on its own timer). A Twist is matched to the las
 published before it arrived (poses are 10 ms apart, latencies well under that). The robot
 nodes are event-driven: a pose that finds a control step due is answered at once, so about
 every other pose (20 ms control period) gets a command.
+
+Two baselines: a relay run on its own before and after the nodes (the sequential rounds),
+and a relay run beside each node on the same pose topic (the paired rounds), which sees the
+machine's load at the same instants as the node; see :func:`measure`.
 """
 from __future__ import annotations
 
@@ -51,7 +55,7 @@ def _circle(t: float):
 
 
 class Harness(Node):
-    def __init__(self, robot: str, pred: str | None):
+    def __init__(self, robot: str, pred: str | None, relay_cmd: str | None = None):
         super().__init__("latency_harness")
         self.pose_pub = self.create_publisher(PoseStamped, f"/vrpn_mocap/{robot}/pose", 10)
         self.pred_pub = self.create_publisher(PoseStamped, f"/vrpn_mocap/{pred}/pose", 10) if pred else None
@@ -62,6 +66,15 @@ class Harness(Node):
         self.sent: list[int] = []        # perf_counter_ns at publish, in order
         self.got: list[int] = []
         self.nonzero = 0
+        #: paired runs: a bare relay on the same poses answers on ``relay_cmd``
+        self.got_relay: list[int] = []
+        if relay_cmd:
+            self.create_subscription(TwistMsg, relay_cmd, self.on_relay_cmd, 100)
+
+    def on_relay_cmd(self, msg: Twist) -> None:
+        now = time.perf_counter_ns()
+        with self.lock:
+            self.got_relay.append(now)
 
     def on_cmd(self, msg: Twist) -> None:
         now = time.perf_counter_ns()
@@ -153,6 +166,18 @@ def _play(h: Harness, follower: bool, n: int, record: bool, stop: threading.Even
                     h.sent.append(stamp)
 
 
+def _match_index(sent: list[int], got: list[int]) -> dict[int, float]:
+    """For each command, the index of the last pose published before it arrived, and the
+    µs since (the first command after a pose only)."""
+    out, i = {}, 0
+    for g in got:
+        while i + 1 < len(sent) and sent[i + 1] <= g:
+            i += 1
+        if sent and sent[i] <= g and g - sent[i] < 10_000_000 and i not in out:
+            out[i] = (g - sent[i]) / 1000.0
+    return out
+
+
 def _match(sent: list[int], got: list[int]) -> list[float]:
     """For each command, µs since the last pose published before it arrived."""
     out, i = [], 0
@@ -169,7 +194,14 @@ def _pct(v: list[float], q: float) -> float:
     return s[min(len(s) - 1, int(q * len(s)))]
 
 
-def measure(kind: str) -> dict:
+RELAY_CMD = "/latency_relay/cmd_vel"
+
+
+def measure(kind: str, paired: bool = False) -> dict:
+    """One process's latency over ``N_SAMPLES`` poses. ``paired``: a bare relay runs at the
+    same time on the same pose topic and answers on :data:`RELAY_CMD`; both latencies are
+    kept for the poses both answered, so node and relay see the same machine at the same
+    instants (the sequential relay runs see it seconds apart)."""
     if kind == "relay":
         cmd = [sys.executable, str(HERE / "relay.py")]
         robot, pred = "khepera0", None
@@ -179,7 +211,13 @@ def measure(kind: str) -> dict:
         idx = "0" if kind == "leader" else "1"
         cmd = [str(exe), "--ros-args", "-p", f"index:={idx}", "--log-level", "warn"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
-    h = Harness(robot, pred)
+    relay = None
+    if paired:
+        relay = subprocess.Popen([sys.executable, str(HERE / "relay.py"),
+                                  f"/vrpn_mocap/{robot}/pose", RELAY_CMD],
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                 start_new_session=True)
+    h = Harness(robot, pred, RELAY_CMD if paired else None)
     ex = rclpy.executors.SingleThreadedExecutor()
     ex.add_node(h)
     spin = threading.Thread(target=ex.spin, daemon=True)
@@ -190,7 +228,7 @@ def measure(kind: str) -> dict:
         warm = threading.Thread(target=_play, args=(h, pred is not None, 3000, False, stop), daemon=True)
         warm.start()
         deadline = time.monotonic() + 30.0
-        while time.monotonic() < deadline and h.nonzero < 50:
+        while time.monotonic() < deadline and (h.nonzero < 50 or (paired and len(h.got_relay) < 50)):
             time.sleep(0.05)
         stop.set()
         warm.join()
@@ -200,21 +238,34 @@ def measure(kind: str) -> dict:
         with h.lock:
             h.sent.clear()
             h.got.clear()
+            h.got_relay.clear()
         stop.clear()
         _play(h, pred is not None, N_SAMPLES, True, stop)
         time.sleep(0.2)
         with h.lock:
-            lat = _match(list(h.sent), list(h.got))
+            sent, got, got_relay = list(h.sent), list(h.got), list(h.got_relay)
     finally:
         ex.shutdown()
         h.destroy_node()
-        os.killpg(proc.pid, signal.SIGINT)
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-    return {"median_us": statistics.median(lat), "p99_us": _pct(lat, 0.99), "n": len(lat),
-            "poses": N_SAMPLES}
+        for p in (proc, relay):
+            if p is None:
+                continue
+            os.killpg(p.pid, signal.SIGINT)
+            try:
+                p.wait(10)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+    if not paired:
+        lat = _match(sent, got)
+        return {"median_us": statistics.median(lat), "p99_us": _pct(lat, 0.99), "n": len(lat),
+                "poses": N_SAMPLES}
+    node, base = _match_index(sent, got), _match_index(sent, got_relay)
+    both = sorted(set(node) & set(base))
+    a, b = [node[i] for i in both], [base[i] for i in both]
+    return {"median_us": statistics.median(a), "p99_us": _pct(a, 0.99),
+            "relay_median_us": statistics.median(b), "relay_p99_us": _pct(b, 0.99),
+            "median_ratio": statistics.median(a) / statistics.median(b),
+            "p99_ratio": _pct(a, 0.99) / _pct(b, 0.99), "n": len(both), "poses": N_SAMPLES}
 
 
 ROUNDS = int(os.environ.get("LATENCY_ROUNDS", "3"))
@@ -236,10 +287,24 @@ def main() -> dict:
                 r[k]["median_ratio"] = r[k]["median_us"] / base_m
                 r[k]["p99_ratio"] = r[k]["p99_us"] / base_p
             rounds.append(r)
+        # the control: node and relay at once on the same poses, ratio per pose set
+        paired = {k: [measure(k, paired=True) for _ in range(ROUNDS)] for k in ("leader", "follower")}
     finally:
         rclpy.try_shutdown()
     med = statistics.median
-    res = {"rounds": rounds}
+    res = {"rounds": rounds, "paired_rounds": paired}
+    res["paired"] = {k: {"median_us": med(x["median_us"] for x in v),
+                         "relay_median_us": med(x["relay_median_us"] for x in v),
+                         "p99_us": med(x["p99_us"] for x in v),
+                         "relay_p99_us": med(x["relay_p99_us"] for x in v),
+                         "median_ratio": med(x["median_ratio"] for x in v),
+                         "p99_ratio": med(x["p99_ratio"] for x in v),
+                         "n": sum(x["n"] for x in v),
+                         "ratios_per_round": [(round(x["median_ratio"], 2), round(x["p99_ratio"], 2))
+                                              for x in v]}
+                     for k, v in paired.items()}
+    for x in res["paired"].values():
+        x["meets_target"] = x["median_ratio"] <= 1.3 and x["p99_ratio"] <= 2.0
     for k in ("relay_before", "relay_after", "leader", "follower"):
         res[k] = {"median_us": med(r[k]["median_us"] for r in rounds),
                   "p99_us": med(r[k]["p99_us"] for r in rounds),
@@ -260,6 +325,11 @@ def main() -> dict:
             f"   median {r['median_ratio']:.2f}x relay (target <= 1.3x), p99 {r['p99_ratio']:.2f}x "
             f"(target <= 2x): {'met' if r['meets_target'] else 'MISSED'}; per round {r['ratios_per_round']}")
         print(f"  {k:12s} median {r['median_us']:7.0f} us  p99 {r['p99_us']:7.0f} us  (n={r['n']}){extra}")
+    for k, r in res["paired"].items():
+        print(f"  {k:8s} paired with a relay on the same poses: median {r['median_us']:.0f} us vs "
+              f"{r['relay_median_us']:.0f} ({r['median_ratio']:.2f}x), p99 {r['p99_us']:.0f} vs "
+              f"{r['relay_p99_us']:.0f} ({r['p99_ratio']:.2f}x): "
+              f"{'met' if r['meets_target'] else 'MISSED'}; per round {r['ratios_per_round']} (n={r['n']})")
     save("latency", res)
     return res
 

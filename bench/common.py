@@ -30,11 +30,20 @@ def machine() -> dict:
 
 
 def _git_rev() -> str:
+    """HEAD, with ``+changes`` when tracked code differs from it (the results and
+    BENCHMARKS.md themselves do not count), so a figure never names a commit that does
+    not hold the code it was measured with."""
+    here = Path(__file__).parent
     try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                              text=True, cwd=Path(__file__).parent, check=True).stdout.strip()
+        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                             text=True, cwd=here, check=True).stdout.strip()
+        changed = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no", "--", ":/",
+             ":(exclude,top)bench/results", ":(exclude,top)BENCHMARKS.md"],
+            capture_output=True, text=True, cwd=here, check=True).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
+    return rev + ("+changes" if changed else "")
 
 
 def per_call_ns(fn, n: int, repeats: int = 7, warmup: int = 2000) -> list[float]:

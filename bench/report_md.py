@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import statistics
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
@@ -98,6 +99,37 @@ def latency(r: dict) -> list[str]:
                  "leader worse, follower better)." if missed else ""), ""]
     if r.get("note"):
         lines += [r["note"], ""]
+    if r.get("paired"):
+        lines += ["The control, in the same run: the node and a bare relay at once, both on the "
+                  "same pose topic (the relay answers on a topic of its own), so both see the "
+                  "machine at the same instants; ratios over the poses both answered (the "
+                  "sequential relay runs above see it a minute apart, and the machine drifts).", "",
+                  "| process | median µs | relay median µs | p99 µs | relay p99 µs | pairs | "
+                  "median vs relay | p99 vs relay | per round | |",
+                  "|---|---|---|---|---|---|---|---|---|---|"]
+        for k, x in r["paired"].items():
+            lines.append(f"| {k} | {x['median_us']:.0f} | {x['relay_median_us']:.0f} | "
+                         f"{x['p99_us']:.0f} | {x['relay_p99_us']:.0f} | {x['n']} | "
+                         f"{x['median_ratio']:.2f}× | {x['p99_ratio']:.2f}× | "
+                         f"{x['ratios_per_round']} | {_ok(x['meets_target'])} |")
+        pm = [k for k, x in r["paired"].items() if not x["meets_target"]]
+        seq = ", ".join(f"{k} {r[k]['median_ratio']:.2f}×" for k in ("leader", "follower"))
+        par = ", ".join(f"{k} {x['median_ratio']:.2f}×" for k, x in r["paired"].items())
+        alone = (r["relay_before"]["median_us"] + r["relay_after"]["median_us"]) / 2
+        shared = statistics.median(x["relay_median_us"] for x in r["paired"].values())
+        lines += ["", "How to read the two: the sequential ratios compare runs a minute apart "
+                  f"and swing from round to round (per round above; in this run {seq}); the "
+                  "relay's own median moved by "
+                  f"{abs(r['relay_before']['median_us'] - r['relay_after']['median_us']):.0f} µs "
+                  "between its runs before and after the nodes. In the paired runs relay and "
+                  "node see every instant of load together, and the ratios "
+                  f"({par}) are the node's own added cost. The price: the two share the cores "
+                  "and the harness's executor, so the relay answers slower than alone (median "
+                  f"{shared:.0f} µs against {alone:.0f} µs). Both are shown; neither target is "
+                  "lowered. "
+                  + ("Against the paired control both targets are met."
+                     if not pm else f"Against the paired control missed: {', '.join(pm)}.")]
+        lines.append("")
     return lines
 
 
