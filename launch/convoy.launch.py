@@ -7,9 +7,14 @@ and, with sim:=true (the default), one simulated Khepera per robot.
 
 The robots come from the `robots` parameter of the params file (robots[0] leads).
 Every node gets the params file, then its own overrides (index, use_sim_time).
+With ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST every node also gets the package's Fast DDS
+profile (formation_ros.tools.dds), unless a profile is already chosen: without it only the
+first 32 processes of a domain on one machine discover each other, and a simulated convoy
+of 16 robots has 33.
 """
 from __future__ import annotations
 
+import os
 from typing import Any
 
 import yaml
@@ -19,6 +24,7 @@ from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
 from formation_ros.paths import config_file
+from formation_ros.tools.dds import localhost_profile_env
 
 PACKAGE = 'formation_ros'
 
@@ -45,10 +51,14 @@ def _nodes(context: Any) -> list[Node]:
     sim = _is_true(LaunchConfiguration('sim').perform(context))
     common = {'use_sim_time': _is_true(LaunchConfiguration('use_sim_time').perform(context))}
     robots = robots_in(params_file)
+    env = dict(os.environ)
+    profile = localhost_profile_env(env)
+    extra_env = {k: v for k, v in env.items() if os.environ.get(k) != v} if profile else None
 
     def node(executable: str, name: str, **overrides: Any) -> Node:
         return Node(package=PACKAGE, executable=executable, name=name, output='screen',
-                    parameters=[params_file, {**common, **overrides}])
+                    parameters=[params_file, {**common, **overrides}],
+                    additional_env=extra_env)
 
     reference = {'trajectory': trajectory} if trajectory else {}
     nodes = [node('trajectory', 'trajectory', **reference), node('leader', 'leader', index=0)]

@@ -16,6 +16,7 @@ from typing import Any, Callable
 import pytest
 
 from formation_ros.paths import config_file
+from formation_ros.tools.dds import PROFILE, PROFILE_VARS
 
 LAUNCH_FILE = Path(__file__).resolve().parent.parent / 'launch' / 'convoy.launch.py'
 
@@ -51,9 +52,11 @@ class Node:
     def __init__(self, *, executable: str, package: str | None = None, name: str | None = None,
                  namespace: str | None = None, parameters: list[Any] | None = None,
                  remappings: list[Any] | None = None, ros_arguments: list[str] | None = None,
-                 arguments: list[str] | None = None, output: str = 'log') -> None:
+                 arguments: list[str] | None = None, output: str = 'log',
+                 additional_env: dict[str, str] | None = None) -> None:
         self.executable, self.package, self.name = executable, package, name
         self.parameters = parameters or []
+        self.additional_env = additional_env
 
     @property
     def overrides(self) -> dict[str, Any]:
@@ -157,3 +160,25 @@ def test_params_file_without_robots_is_refused(monkeypatch: pytest.MonkeyPatch,
     path.write_text('/**:\n  ros__parameters:\n    control_period: 0.02\n')
     with pytest.raises(ValueError, match='robots'):
         launch(monkeypatch, params_file=str(path))
+
+
+def test_localhost_discovery_gets_the_wide_peer_profile(monkeypatch: pytest.MonkeyPatch,
+                                                        tmp_path: Path) -> None:
+    """16 simulated robots are 33 processes: past the 32 that LOCALHOST discovery reaches
+    without the package's profile (test_dds_discovery.py), so every node gets it."""
+    for var in PROFILE_VARS:
+        monkeypatch.delenv(var, raising=False)
+    monkeypatch.delenv('RMW_IMPLEMENTATION', raising=False)
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    nodes = launch(monkeypatch)
+    assert nodes and all(n.additional_env == {PROFILE_VARS[0]: str(config_file(PROFILE))}
+                         for n in nodes)
+    assert Path(nodes[0].additional_env[PROFILE_VARS[0]]).is_file()
+
+    # a profile of the user's own wins; other discovery ranges need none
+    monkeypatch.setenv(PROFILE_VARS[0], str(tmp_path / 'mine.xml'))
+    assert all(n.additional_env is None for n in launch(monkeypatch))
+    monkeypatch.delenv(PROFILE_VARS[0])
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'SUBNET')
+    assert all(n.additional_env is None for n in launch(monkeypatch))
