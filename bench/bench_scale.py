@@ -559,15 +559,19 @@ def markdown(results: dict, baseline: list[dict], wall: float) -> list[str]:
         L.append(f"| {r['executor']} | {'lean' if r['lean'] else 'default'} | {r['late_pct']:.2f} | "
                  f"{r['median_ms']:.2f} | {r['p99_ms']:.2f} | {r['cpu_pct_per_robot']:.1f} | "
                  f"{r['rss_mib_per_robot']:.1f} | {r['loadavg_before']:.2f} |")
-    L += ["", "| mode | largest N passing | target | | late % | median ms | p99 ms | max final RMS ‖x̃‖ cm | "
-          "CPU % of a core per robot | RSS MiB per robot |", "|---|---|---|---|---|---|---|---|---|---|"]
+    L += ["", "| mode | largest N passing | target | | figures at N | late % | median ms | p99 ms | "
+          "max final RMS ‖x̃‖ cm | CPU % of a core per robot | RSS MiB per robot |",
+          "|---|---|---|---|---|---|---|---|---|---|---|"]
     for mode, r in results.items():
         c = r["confirm"] or {}
+        # no size passed: the figures are of the last (failing) confirmation run, say so
+        at = c.get("n", "–") if r["largest"] else f"{c['n']} (failed)" if c else "–"
         L.append(f"| {MODE_LABEL[mode]} | "
-                 f"{r['largest']} | ≥ {r['target']} | {'met' if r['met'] else '**missed**'} | "
-                 f"{c.get('late_pct', math.nan):.2f} | {c.get('median_ms', math.nan):.2f} | "
-                 f"{c.get('p99_ms', math.nan):.2f} | {c.get('max_final_rms_err', math.nan) * 100:.2f} | "
-                 f"{c.get('cpu_pct_per_robot', math.nan):.1f} | {c.get('rss_mib_per_robot', math.nan):.1f} |")
+                 f"{r['largest'] or 'none'} | ≥ {r['target']} | {'met' if r['met'] else '**missed**'} | {at} | "
+                 + " | ".join(_num(c.get(k, math.nan) * scale, spec) for k, scale, spec in (
+                     ("late_pct", 1, ".2f"), ("median_ms", 1, ".2f"), ("p99_ms", 1, ".2f"),
+                     ("max_final_rms_err", 100, ".2f"), ("cpu_pct_per_robot", 1, ".1f"),
+                     ("rss_mib_per_robot", 1, ".1f"))) + " |")
     sp = results.get("split", {}).get("confirm") or {}
     if sp:
         L += ["", f"Robot nodes in one process, at N = {sp['n']}: that process "
@@ -616,7 +620,7 @@ def floor_lines(results: dict) -> list[str]:
                  f"{t['median_ms']:.2f} | {t['p99_ms']:.2f} | {t['cpu_pct_per_robot']:.2f} | "
                  f"{w.get('late_pct', math.nan):.2f} | {w.get('median_ms', math.nan):.2f} | "
                  f"{w.get('p99_ms', math.nan):.2f} | {w.get('cpu_pct_per_robot', math.nan):.2f} | "
-                 f"{f['raw_largest']} | {r['largest']} |")
+                 f"{_passed(f['raw_largest'], f['raw_runs'])} | {r['largest'] or 'none'} |")
     L += ["", "Floor runs (raw, the search):", "",
           "| mode | N | late % | late | missed | median ms | p99 ms | CPU %/robot | CPU % in all | load |",
           "|---|---|---|---|---|---|---|---|---|---|"]
@@ -628,13 +632,27 @@ def floor_lines(results: dict) -> list[str]:
     for mode, r in results.items():
         f = r.get("floor")
         if f and not r["met"] and f["raw_largest"] < r["target"]:
+            raw = (f"pass up to N = {f['raw_largest']} here" if f["raw_largest"] else
+                   f"failed at every size tried (smallest N = {min(x['n'] for x in f['raw_runs'])}) "
+                   "within the search's time budget")
             L += ["", f"{MODE_LABEL[mode].capitalize()}: even the floor misses the target of "
-                  f"{r['target']}: bare relays with serialized messages pass up to N = "
-                  f"{f['raw_largest']} here, and typed ones are "
+                  f"{r['target']}: bare relays with serialized messages {raw}, and typed ones are "
                   f"{f['typed_at_target']['late_pct']:.1f} % late at N = {r['target']}. No "
                   f"node that takes one pose topic and publishes one command topic per robot "
                   f"through rclpy can do better on this machine, whatever it computes."]
     return L
+
+
+def _num(x: float, spec: str) -> str:
+    return format(x, spec) if math.isfinite(x) else "–"
+
+
+def _passed(largest: int, runs: list[dict]) -> str:
+    """A search's result for a table: the largest size that passed, or, if none did, the
+    smallest size tried (the search may have stopped on its time budget before going lower)."""
+    if largest:
+        return str(largest)
+    return f"none (smallest tried: {min(x['n'] for x in runs)})" if runs else "none"
 
 
 def _cpu_and_fit(mode_result: dict, cpu_key: str) -> tuple[float, float, float]:
