@@ -61,7 +61,32 @@ def offline(r: dict) -> list[str]:
         f"| 3 robots, 60 s | {a['median'] * 1000:.1f} ms | {a['realtime_factor']:.0f}× | ≤ 120 ms | {_ok(a['median'] <= 0.12)} |",
         f"| 50 robots, 60 s | {b['median']:.2f} s | {b['realtime_factor']:.0f}× | ≥ 20× | {_ok(b['realtime_factor'] >= 20)} |",
         f"| 1000 × 3 robots, 60 s, numpy batch | {c['median']:.2f} s | {60000 / c['median']:.0f}× | ≤ 30 s | {_ok(c['median'] <= 30)} |",
-        "", f"The batch is {c['speedup_vs_sequential']:.0f}× faster than 1000 single runs one after the other.", ""]
+        "", f"The batch is {c['speedup_vs_sequential']:.0f}× faster than 1000 single runs one after the other.", ""
+    ] + _offline_baselines(r)
+
+
+def _offline_baselines(r: dict) -> list[str]:
+    """The same-run baselines of bench_offline: the machine probe and ``--against``."""
+    out = []
+    q = r.get("probe")
+    if q:
+        out += [f"Machine probe in the same run (a fixed pure-Python loop of float arithmetic and "
+                f"`math` calls that no code here changes, timed before each 3-robot repeat): "
+                f"{q['median'] * 1000:.1f} ms; the 3-robot run is {q['three_robots_vs_probe']:.2f}× "
+                "the probe. A slower machine moves both; slower code moves the ratio.", ""]
+    x = r.get("against")
+    if x:
+        out += [f"Regression check, interleaved in the same run: the 3-robot run of revision "
+                f"`{x['rev']}` took {x['median'] * 1000:.1f} ms (median of {x['n']}); this code is "
+                f"{x['ratio']:.3f}× it.", ""]
+    a = r["three_robots_60s"]
+    if a["median"] > a["target_s"]:
+        why = (f" The code of `{x['rev']}` misses it by as much in this run, so the machine is "
+               "slower here, not the code." if x and x["ratio"] < 1.1 and x["median"] > a["target_s"]
+               else "")
+        out += [f"Missed: the 3-robot run took {a['median'] * 1000:.1f} ms against the target of "
+                f"{a['target_s'] * 1000:.0f} ms.{why}", ""]
+    return out
 
 
 def latency(r: dict) -> list[str]:
