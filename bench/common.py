@@ -32,14 +32,15 @@ def machine() -> dict:
 def _git_rev() -> str:
     """HEAD, with ``+changes`` when tracked code differs from it (the results and
     BENCHMARKS.md themselves do not count), so a figure never names a commit that does
-    not hold the code it was measured with."""
+    not hold the code it was measured with (Markdown files, BENCHMARKS.md and the README
+among them, do not count either)."""
     here = Path(__file__).parent
     try:
         rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
                              text=True, cwd=here, check=True).stdout.strip()
         changed = subprocess.run(
             ["git", "status", "--porcelain", "--untracked-files=no", "--", ":/",
-             ":(exclude,top)bench/results", ":(exclude,top)BENCHMARKS.md"],
+             ":(exclude,top)bench/results", ":(exclude,glob)**/*.md"],
             capture_output=True, text=True, cwd=here, check=True).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
