@@ -4,6 +4,7 @@ wall time of the 60 simulated seconds and the RMS figures of both."""
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -66,8 +67,18 @@ def main() -> dict:
               f"{'met' if slowest <= TARGET_WALL_S else '**missed**'}). Largest relative RMS "
               f"difference: {worst * 100:.0f} % (target within 10 %: "
               f"{'met' if worst <= 0.10 else '**missed**'})."]
-    res = {"speed1": {k: slow[k] for k in ("wall_run_s", "formed", "rows")},
-           "speed4_runs": [{k: f[k] for k in ("wall_run_s", "formed", "rows")} for f in fasts],
+    busy = [sum(f["cpu_s"].values()) / f["wall_total_s"] for f in fasts if f.get("cpu_s")]
+    cores = os.cpu_count() or 1
+    if slowest > TARGET_WALL_S and busy:
+        lines += ["", f"Why missed: the fast runs kept {min(busy):.2f}-{max(busy):.2f} of the "
+                  f"machine's {cores} cores busy over their whole wall time (CPU seconds of all "
+                  "processes, start-up included, over wall time in all); lock step paces the "
+                  "clock on the slowest robot, so on a machine this loaded a step waits for CPU"
+                  + (", not for the clock." if max(busy) > 0.7 * cores else
+                     "; the cores were not saturated, so part of the wait is not CPU.")]
+    keep = ("wall_run_s", "wall_total_s", "formed", "rows", "cpu_s")
+    res = {"speed1": {k: slow.get(k) for k in keep},
+           "speed4_runs": [{k: f.get(k) for k in keep} for f in fasts],
            "slowest_fast_wall_s": slowest,
            "worst_relative_rms_difference": worst, "markdown": lines,
            "command": "python bench/bench_fast.py"}
