@@ -166,27 +166,28 @@ def _play(h: Harness, follower: bool, n: int, record: bool, stop: threading.Even
                     h.sent.append(stamp)
 
 
-def _match_index(sent: list[int], got: list[int]) -> dict[int, float]:
-    """For each command, the index of the last pose published before it arrived, and the
-    µs since (the first command after a pose only)."""
-    out, i = {}, 0
+def _pairs(sent: list[int], got: list[int]):
+    """For each command, ``(i, µs)``: the index of the last pose published before it
+    arrived, and the µs since (none if that is over 10 ms: not an answer to that pose)."""
+    i = 0
     for g in got:
         while i + 1 < len(sent) and sent[i + 1] <= g:
             i += 1
-        if sent and sent[i] <= g and g - sent[i] < 10_000_000 and i not in out:
-            out[i] = (g - sent[i]) / 1000.0
+        if sent and sent[i] <= g and g - sent[i] < 10_000_000:
+            yield i, (g - sent[i]) / 1000.0
+
+
+def _match_index(sent: list[int], got: list[int]) -> dict[int, float]:
+    """Pose index → µs to the first command after it (for pairing two answerers)."""
+    out: dict[int, float] = {}
+    for i, us in _pairs(sent, got):
+        out.setdefault(i, us)
     return out
 
 
 def _match(sent: list[int], got: list[int]) -> list[float]:
     """For each command, µs since the last pose published before it arrived."""
-    out, i = [], 0
-    for g in got:
-        while i + 1 < len(sent) and sent[i + 1] <= g:
-            i += 1
-        if sent and sent[i] <= g and g - sent[i] < 10_000_000:
-            out.append((g - sent[i]) / 1000.0)
-    return out
+    return [us for _, us in _pairs(sent, got)]
 
 
 def _pct(v: list[float], q: float) -> float:
