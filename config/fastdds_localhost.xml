@@ -15,7 +15,8 @@
 
   This profile keeps Fast DDS's built-in transports (shared memory and UDPv4, as without
   it) and only widens the range of initial peers to 120, every participant id a domain's
-  250 ports hold. Used by the convoy runner and bench_scale unless you set
+  250 ports hold. Used by the convoy runner and convoy.launch.py when they start more than
+  32 processes, and by bench_scale, unless you set
   FASTRTPS_DEFAULT_PROFILES_FILE (or FASTDDS_DEFAULT_PROFILES_FILE) yourself; for
   `ros2 launch`/`ros2 run` on one machine:
     export FASTRTPS_DEFAULT_PROFILES_FILE=$(ros2 pkg prefix formation_ros)/share/formation_ros/config/fastdds_localhost.xml

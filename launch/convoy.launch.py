@@ -7,10 +7,10 @@ and, with sim:=true (the default), one simulated Khepera per robot.
 
 The robots come from the `robots` parameter of the params file (robots[0] leads).
 Every node gets the params file, then its own overrides (index, use_sim_time).
-With ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST every node also gets the package's Fast DDS
-profile (formation_ros.tools.dds), unless a profile is already chosen: without it only the
-first 32 processes of a domain on one machine discover each other, and a simulated convoy
-of 16 robots has 33.
+With ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and more than 32 processes (a simulated
+convoy of 16 robots has 33) every node also gets the package's Fast DDS profile
+(formation_ros.tools.dds), unless a profile is already chosen: without it only the first
+32 processes of a domain on one machine discover each other.
 """
 from __future__ import annotations
 
@@ -52,7 +52,8 @@ def _nodes(context: Any) -> list[Node]:
     common = {'use_sim_time': _is_true(LaunchConfiguration('use_sim_time').perform(context))}
     robots = robots_in(params_file)
     env = dict(os.environ)
-    profile = localhost_profile_env(env)
+    processes = 1 + len(robots) * (2 if sim else 1)
+    profile = localhost_profile_env(env, participants=processes)
     extra_env = {k: v for k, v in env.items() if os.environ.get(k) != v} if profile else None
 
     def node(executable: str, name: str, **overrides: Any) -> Node:

@@ -95,3 +95,9 @@ def test_profile_env_only_for_localhost_fast_dds_and_no_profile_of_ones_own(tmp_
     env = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "RMW_IMPLEMENTATION": "rmw_fastrtps_cpp"}
     assert dds.localhost_profile_env(env, cwd=tmp_path) is None
     assert dds.localhost_profile_env(env, cwd=tmp_path.parent) is not None
+    # a convoy that says how many processes it has keeps the stock settings up to 32
+    for n, wanted in ((dds.LOCALHOST_PEERS, False), (dds.LOCALHOST_PEERS + 1, True)):
+        env = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+        assert (dds.localhost_profile_env(env, cwd=tmp_path.parent, participants=n)
+                is not None) == wanted
+        assert ("FASTRTPS_DEFAULT_PROFILES_FILE" in env) == wanted

@@ -165,20 +165,28 @@ def test_params_file_without_robots_is_refused(monkeypatch: pytest.MonkeyPatch,
 def test_localhost_discovery_gets_the_wide_peer_profile(monkeypatch: pytest.MonkeyPatch,
                                                         tmp_path: Path) -> None:
     """16 simulated robots are 33 processes: past the 32 that LOCALHOST discovery reaches
-    without the package's profile (test_dds_discovery.py), so every node gets it."""
+    without the package's profile (test_dds_discovery.py), so every node gets it; the
+    default 3-robot convoy (7 processes) keeps Fast DDS's stock settings."""
     for var in PROFILE_VARS:
         monkeypatch.delenv(var, raising=False)
     monkeypatch.delenv('RMW_IMPLEMENTATION', raising=False)
     monkeypatch.chdir(tmp_path)
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    nodes = launch(monkeypatch)
-    assert nodes and all(n.additional_env == {PROFILE_VARS[0]: str(config_file(PROFILE))}
-                         for n in nodes)
+    sixteen = tmp_path / 'sixteen.yaml'
+    sixteen.write_text('/**:\n  ros__parameters:\n    robots: ['
+                       + ', '.join(f'r{i}' for i in range(16)) + ']\n')
+    nodes = launch(monkeypatch, params_file=str(sixteen))
+    assert len(nodes) == 33
+    assert all(n.additional_env == {PROFILE_VARS[0]: str(config_file(PROFILE))} for n in nodes)
     assert Path(nodes[0].additional_env[PROFILE_VARS[0]]).is_file()
+    assert all(n.additional_env is None for n in launch(monkeypatch))          # 7 processes
+    # without simulators the same 16 robots are 17 processes
+    assert all(n.additional_env is None
+               for n in launch(monkeypatch, params_file=str(sixteen), sim='false'))
 
     # a profile of the user's own wins; other discovery ranges need none
     monkeypatch.setenv(PROFILE_VARS[0], str(tmp_path / 'mine.xml'))
-    assert all(n.additional_env is None for n in launch(monkeypatch))
+    assert all(n.additional_env is None for n in launch(monkeypatch, params_file=str(sixteen)))
     monkeypatch.delenv(PROFILE_VARS[0])
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'SUBNET')
-    assert all(n.additional_env is None for n in launch(monkeypatch))
+    assert all(n.additional_env is None for n in launch(monkeypatch, params_file=str(sixteen)))

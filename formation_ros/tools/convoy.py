@@ -777,8 +777,9 @@ class Runner:
         os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")  # this monitor
         # On LOCALHOST only 32 participants of a domain discover each other unless Fast
         # DDS is given a wider range of initial peers; this convoy has 2N + 3 (tools/dds.py)
-        self.dds_profile = dds.localhost_profile_env(env)
-        dds.localhost_profile_env(os.environ)
+        n_part = len(self.plan.children) + 1
+        self.dds_profile = dds.localhost_profile_env(env, participants=n_part)
+        dds.localhost_profile_env(os.environ, participants=n_part)
         env.setdefault("PYTHONUNBUFFERED", "1")
         env.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
         self.procs = Processes(self.log_dir, env)

@@ -5,7 +5,8 @@ initial peers on 127.0.0.1, and only the first 32 participants of a domain on th
 reached that way: participants beyond them never discover each other (the profile's
 comment has the measurement). :func:`localhost_profile_env` points Fast DDS at the
 package's profile, which widens that range, for the processes the convoy runner and the
-benchmarks start, unless the user already chose a profile.
+launch file start when there are more than 32 of them (smaller convoys keep Fast DDS's
+stock settings) and for bench_scale's, unless the user already chose a profile.
 """
 from __future__ import annotations
 
@@ -24,12 +25,18 @@ CWD_PROFILE = "DEFAULT_FASTRTPS_PROFILES.xml"
 LOCALHOST_PEERS = 32
 
 
-def localhost_profile_env(env: MutableMapping[str, str], cwd: str | Path | None = None) -> str | None:
+def localhost_profile_env(env: MutableMapping[str, str], cwd: str | Path | None = None,
+                          participants: int | None = None) -> str | None:
     """Set ``FASTRTPS_DEFAULT_PROFILES_FILE`` in ``env`` to the package's profile when it
-    applies: discovery is LOCALHOST, the RMW is Fast DDS (the Jazzy default) and no
-    profile is chosen yet (neither variable set, no ``DEFAULT_FASTRTPS_PROFILES.xml`` in
-    ``cwd``). Returns the profile's path if set, else None (``env`` unchanged)."""
+    applies: discovery is LOCALHOST, the RMW is Fast DDS (the Jazzy default), no profile
+    is chosen yet (neither variable set, no ``DEFAULT_FASTRTPS_PROFILES.xml`` in ``cwd``)
+    and, if ``participants`` (the processes that will meet in the domain) is given, there
+    are more of them than :data:`LOCALHOST_PEERS`: below that Fast DDS's stock settings
+    already reach everyone, and a convoy keeps them. Returns the profile's path if set,
+    else None (``env`` unchanged)."""
     if env.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "").upper() != "LOCALHOST":
+        return None
+    if participants is not None and participants <= LOCALHOST_PEERS:
         return None
     rmw = env.get("RMW_IMPLEMENTATION", "")
     if rmw and not rmw.startswith("rmw_fastrtps"):
