@@ -1052,9 +1052,33 @@ class Runner:
                          f"and {len(unmatched)} topic(s) ({self.wall():.0f} s)")
             self._spin(ex, 0.1)
 
+    #: mocap samples of each robot a recording holds before the start (its initial posture)
+    RECORD_BEFORE_START = 3
+
+    def _wait_recorder_poses(self, ex, deadline: float) -> None:
+        """With --record on wall clock, the bag starts with every robot at rest: wait until
+        the recorder has each robot's first mocap samples (its subscriptions can match
+        after discovery has seen the nodes, and a slow machine then loses the start of the
+        run). On simulated time nothing moves before the clock starts, and the simulators
+        publish on the clock."""
+        if self.recorder is None or self.plan.sim_time:
+            return
+        from formation_ros.bag.topics import mocap_topic
+        topics = [mocap_topic(r) for r in self.plan.robots]
+        while True:
+            self.check_children()
+            short = [t for t in topics
+                     if self.recorder.received.get(t, 0) < self.RECORD_BEFORE_START]
+            if not short:
+                return
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"--record: no mocap samples recorded yet on {short}")
+            self._spin(ex, 0.05)
+
     def _start_motion(self, node, ex, mon: Monitor) -> None:
         """Unpause the clock (simulated time) or call the trajectory's ~/start (wall)."""
         deadline = time.monotonic() + 30.0
+        self._wait_recorder_poses(ex, deadline)
         if self.plan.sim_time:
             from rclpy.parameter import Parameter
             from rclpy.parameter_client import AsyncParameterClient
