@@ -24,7 +24,7 @@ from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
 from formation_ros.paths import config_file
-from formation_ros.tools.dds import localhost_profile_env
+from formation_ros.tools.dds import PROFILE_VARS, localhost_profile_env
 
 PACKAGE = 'formation_ros'
 
@@ -54,7 +54,7 @@ def _nodes(context: Any) -> list[Node]:
     env = dict(os.environ)
     processes = 1 + len(robots) * (2 if sim else 1)
     profile = localhost_profile_env(env, participants=processes)
-    extra_env = {k: v for k, v in env.items() if os.environ.get(k) != v} if profile else None
+    extra_env = {PROFILE_VARS[0]: profile} if profile else None
 
     def node(executable: str, name: str, **overrides: Any) -> Node:
         return Node(package=PACKAGE, executable=executable, name=name, output='screen',

@@ -777,9 +777,9 @@ class Runner:
         os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")  # this monitor
         # On LOCALHOST only 32 participants of a domain discover each other unless Fast
         # DDS is given a wider range of initial peers; this convoy has 2N + 3 (tools/dds.py)
-        n_part = len(self.plan.children) + 1
-        self.dds_profile = dds.localhost_profile_env(env, participants=n_part)
-        dds.localhost_profile_env(os.environ, participants=n_part)
+        self.participants = len(self.plan.children) + 1      # the children and this runner
+        self.dds_profile = dds.localhost_profile_env(env, participants=self.participants)
+        dds.localhost_profile_env(os.environ, participants=self.participants)
         env.setdefault("PYTHONUNBUFFERED", "1")
         env.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
         self.procs = Processes(self.log_dir, env)
@@ -836,7 +836,7 @@ class Runner:
                 if os.environ["ROS_DOMAIN_ID"].isdigit() else None
             if risk:
                 self.say(f"convoy: WARNING: {risk}")
-            participants = len(plan.children) + 1
+            participants = self.participants
             if (self.dds_profile is None and participants > dds.LOCALHOST_PEERS
                     and self.procs.env.get("ROS_AUTOMATIC_DISCOVERY_RANGE") == "LOCALHOST"):
                 self.say(f"convoy: WARNING: {participants} DDS participants on LOCALHOST "
@@ -1072,7 +1072,8 @@ class Runner:
             if not short:
                 return
             if time.monotonic() > deadline:
-                raise RuntimeError(f"--record: no mocap samples recorded yet on {short}")
+                raise RuntimeError(f"--record: fewer than {self.RECORD_BEFORE_START} mocap "
+                                   f"samples recorded yet on {short}")
             self._spin(ex, 0.05)
 
     def _start_motion(self, node, ex, mon: Monitor) -> None:
