@@ -39,6 +39,7 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityP
 from rclpy.signals import SignalHandlerOptions
 
 from ..core.errors import FormationError, ParameterError
+from .teardown import TEARDOWN_TIMEOUT, StopRequest, TeardownGuard  # noqa: F401 - re-exported
 
 SENSOR_QOS = qos_profile_sensor_data
 RELIABLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
@@ -287,37 +288,6 @@ class ParameterSet:
 
 # --------------------------------------------------------------------------- main loop
 
-class StopRequest:
-    """SIGINT/SIGTERM handler: the first signal asks the spin loop to stop; a second one
-    raises KeyboardInterrupt (the user insists), which :func:`run` handles the same way."""
-
-    SIGNALS = (signal.SIGINT, signal.SIGTERM)
-
-    def __init__(self) -> None:
-        self.signum: int | None = None
-        self._old: dict[int, Any] = {}
-
-    def __bool__(self) -> bool:
-        return self.signum is not None
-
-    def _handle(self, signum, frame) -> None:
-        if self.signum is not None:
-            raise KeyboardInterrupt
-        self.signum = signum
-
-    def install(self) -> None:
-        for s in self.SIGNALS:
-            self._old[s] = signal.signal(s, self._handle)
-
-    def restore(self) -> None:
-        for s, h in self._old.items():
-            try:
-                signal.signal(s, h)
-            except (TypeError, ValueError):
-                pass
-        self._old.clear()
-
-
 def repeat_while_held(node: Node, publish: Callable[[], None], period: float = 0.2) -> None:
     """On simulated time: while the node clock stands still (a convoy in lock step waiting
     for a robot), call ``publish`` every ``period`` s of wall time. It publishes the newest
@@ -391,94 +361,6 @@ def index_from_args(args: Sequence[str] | None = None) -> int | None:
     return value
 
 
-#: Wall seconds the DDS teardown of a node (destroy_node, rclpy shutdown) may take
-#: before the process leaves anyway; it normally takes well under 0.5 s.
-TEARDOWN_TIMEOUT = 4.0
-
-
-class TeardownGuard:
-    """Bounds the DDS teardown that follows a node's own shutdown work.
-
-    Fast DDS 2.14 (Jazzy's) can deadlock while it destroys a participant: the main thread
-    waits in ``DomainParticipant::set_listener`` for a discovery callback that waits for a
-    lock the main thread holds. It happens when other participants leave at the same
-    moment (a convoy stopped at once); seen here twice in about 290 exits of processes
-    stopped ten at a time, then spinning at 100 % CPU forever. The stuck thread holds the
-    GIL, so no Python thread can help. So this guard arms, in C: faulthandler prints every thread's stack at
-    ``timeout - 1`` s, and a POSIX timer whose expiry calls ``_exit(code)`` from a thread
-    of libc's own (``SIGEV_THREAD``) at ``timeout`` s, with the exit code the node had
-    earned (its zero command was already sent and acknowledged). :meth:`cancel` disarms
-    both. Where that timer is not available, faulthandler exits with status 1 instead.
-    """
-
-    def __init__(self, timeout: float, code: int):
-        self._timer = None
-        for f in (sys.stdout, sys.stderr):     # _exit does not flush Python's buffers
-            try:
-                f.flush()
-            except (OSError, ValueError, AttributeError):
-                pass
-        faulthandler.dump_traceback_later(max(timeout - 1.0, 0.5), exit=False)
-        try:
-            self._timer = _exit_timer(timeout, code)
-        except (OSError, AttributeError, ValueError):
-            faulthandler.cancel_dump_traceback_later()
-            faulthandler.dump_traceback_later(timeout, exit=True)
-
-    def cancel(self) -> None:
-        faulthandler.cancel_dump_traceback_later()
-        if self._timer is not None:
-            libc, tid = self._timer
-            libc.timer_delete(tid)
-            self._timer = None
-
-
-def _exit_timer(seconds: float, code: int):
-    """A POSIX timer (CLOCK_MONOTONIC, SIGEV_THREAD) that runs libc's ``_exit(code)``
-    after ``seconds``; returns (libc, timer id) for ``timer_delete``."""
-    import ctypes
-    import ctypes.util
-
-    class SigVal(ctypes.Union):
-        _fields_ = [("sival_int", ctypes.c_int), ("sival_ptr", ctypes.c_void_p)]
-
-    class ThreadNotify(ctypes.Structure):
-        _fields_ = [("function", ctypes.c_void_p), ("attribute", ctypes.c_void_p)]
-
-    class Un(ctypes.Union):
-        _fields_ = [("pad", ctypes.c_int * 12), ("tid", ctypes.c_int), ("thread", ThreadNotify)]
-
-    class SigEvent(ctypes.Structure):
-        _fields_ = [("value", SigVal), ("signo", ctypes.c_int), ("notify", ctypes.c_int),
-                    ("un", Un)]
-
-    class TimeSpec(ctypes.Structure):
-        _fields_ = [("sec", ctypes.c_long), ("nsec", ctypes.c_long)]
-
-    class ITimerSpec(ctypes.Structure):
-        _fields_ = [("interval", TimeSpec), ("value", TimeSpec)]
-
-    name = ctypes.util.find_library("c")
-    if not sys.platform.startswith("linux") or name is None:
-        raise OSError("POSIX timers with SIGEV_THREAD: Linux only here")
-    libc = ctypes.CDLL(name, use_errno=True)
-    ev = SigEvent()
-    ev.notify = 2                               # SIGEV_THREAD
-    ev.value.sival_int = int(code)
-    ev.un.thread.function = ctypes.cast(libc._exit, ctypes.c_void_p).value
-    tid = ctypes.c_void_p()
-    if libc.timer_create(1, ctypes.byref(ev), ctypes.byref(tid)) != 0:    # CLOCK_MONOTONIC
-        raise OSError(ctypes.get_errno(), "timer_create")
-    spec = ITimerSpec()
-    spec.value.sec = int(seconds)
-    spec.value.nsec = int((seconds - int(seconds)) * 1e9)
-    if libc.timer_settime(tid, 0, ctypes.byref(spec), None) != 0:
-        err = ctypes.get_errno()
-        libc.timer_delete(tid)
-        raise OSError(err, "timer_settime")
-    return libc, tid
-
-
 def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None,
         prog: str | None = None) -> int:
     """Run one node until SIGINT, SIGTERM, an external shutdown or the node's own
@@ -520,6 +402,7 @@ def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None,
     except ExternalShutdownException:
         pass
     finally:
+        stop.shutting_down()      # a second Ctrl-C from here on is ignored, not raised
         if node is not None:
             code = _shutdown_hook(node, prog)
         guard = TeardownGuard(TEARDOWN_TIMEOUT, code)
@@ -529,8 +412,7 @@ def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None,
                     node.destroy_node()
                 except Exception:  # noqa: BLE001 - the context may be gone already
                     pass
-            stop.restore()
-            rclpy.try_shutdown()
+            rclpy.try_shutdown()      # signals stay ignored until the process has exited
         finally:
             guard.cancel()
     return code
