@@ -18,6 +18,8 @@
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>trajectory_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
@@ -27,10 +29,12 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <!-- The bag tools read and write bags with the pure-Python rosbags and mcap
-       libraries. Neither has a Debian/Ubuntu package; these are rosdep's pip keys
-       (rosdep installs them with pip), or run `pip install rosbags mcap` by hand. -->
+       libraries, which have no Debian/Ubuntu package. rosdep installs them with pip
+       through these rosdistro keys (test/test_package_xml.py names their source):
+       python3-rosbags-pip (rosbags), mcap-ros2-support (mcap-ros2-support, which pulls
+       in mcap). By hand: `pip install rosbags mcap mcap-ros2-support`. -->
   <exec_depend>python3-rosbags-pip</exec_depend>
-  <exec_depend>python3-mcap-pip</exec_depend>
+  <exec_depend>mcap-ros2-support</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
