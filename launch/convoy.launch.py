@@ -4,41 +4,29 @@ and, with sim:=true (the default), one simulated Khepera per robot.
     ros2 launch formation_ros convoy.launch.py                      # simulated convoy
     ros2 launch formation_ros convoy.launch.py sim:=false           # real robots + mocap
     ros2 launch formation_ros convoy.launch.py params_file:=my.yaml trajectory:=lemniscate
+    ros2 launch formation_ros convoy.launch.py trajectory:=waypoints waypoints_file:=path.yaml
+    ros2 launch formation_ros convoy.launch.py use_sim_time:=true clock_speed:=4.0
 
-The robots come from the `robots` parameter of the params file (robots[0] leads).
-Every node gets the params file, then its own overrides (index, use_sim_time).
-With ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and more than 32 processes (a simulated
-convoy of 16 robots has 33) every node also gets the package's Fast DDS profile
-(formation_ros.tools.dds), unless a profile is already chosen: without it only the first
-32 processes of a domain on one machine discover each other.
+The nodes and their parameters come from formation_ros.tools.plan.convoy_plan, the same
+plan the `convoy` runner runs: the robots from the params file's `robots` (robots[0]
+leads), every node the params file and then its own overrides (index, use_sim_time, the
+trajectory's defaults such as the lemniscate's delay_a). use_sim_time:=true also starts
+`sim_clock`, which publishes /clock at clock_speed x real time in lock step with the
+robots. With ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and more than 32 processes every node
+also gets the package's Fast DDS profile (formation_ros.tools.dds).
 """
 from __future__ import annotations
 
 import os
 from typing import Any
 
-import yaml
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
 from formation_ros.paths import config_file
-from formation_ros.tools.dds import PROFILE_VARS, localhost_profile_env
-
-PACKAGE = 'formation_ros'
-
-
-def robots_in(params_file: str) -> list[str]:
-    """The `robots` list of a ROS 2 params file (any node section, `/**` first)."""
-    with open(params_file, encoding='utf-8') as f:
-        sections: dict[str, Any] = yaml.safe_load(f) or {}
-    ordered = sorted(sections.items(), key=lambda item: item[0] != '/**')
-    for _, section in ordered:
-        robots = ((section or {}).get('ros__parameters') or {}).get('robots')
-        if robots:
-            return [str(name) for name in robots]
-    raise ValueError(f'{params_file}: no ros__parameters.robots list')
+from formation_ros.tools.plan import PACKAGE, ClockOptions, convoy_plan
 
 
 def _is_true(text: str) -> bool:
@@ -46,27 +34,20 @@ def _is_true(text: str) -> bool:
 
 
 def _nodes(context: Any) -> list[Node]:
-    params_file = LaunchConfiguration('params_file').perform(context)
-    trajectory = LaunchConfiguration('trajectory').perform(context)
-    sim = _is_true(LaunchConfiguration('sim').perform(context))
-    common = {'use_sim_time': _is_true(LaunchConfiguration('use_sim_time').perform(context))}
-    robots = robots_in(params_file)
-    env = dict(os.environ)
-    processes = 1 + len(robots) * (2 if sim else 1)
-    profile = localhost_profile_env(env, participants=processes)
-    extra_env = {PROFILE_VARS[0]: profile} if profile else None
+    def arg(name: str) -> str:
+        return LaunchConfiguration(name).perform(context)
 
-    def node(executable: str, name: str, **overrides: Any) -> Node:
-        return Node(package=PACKAGE, executable=executable, name=name, output='screen',
-                    parameters=[params_file, {**common, **overrides}],
-                    additional_env=extra_env)
-
-    reference = {'trajectory': trajectory} if trajectory else {}
-    nodes = [node('trajectory', 'trajectory', **reference), node('leader', 'leader', index=0)]
-    nodes += [node('follower', f'follower_{j}', index=j) for j in range(1, len(robots))]
-    if sim:
-        nodes += [node('khepera_sim', f'khepera_sim_{j}', index=j) for j in range(len(robots))]
-    return nodes
+    sim_time = _is_true(arg('use_sim_time'))
+    plan = convoy_plan(params_file=arg('params_file'), trajectory=arg('trajectory') or None,
+                       sim=_is_true(arg('sim')), use_sim_time=sim_time,
+                       clock=ClockOptions(speed=float(arg('clock_speed'))) if sim_time else None,
+                       waypoints_file=arg('waypoints_file') or None)
+    env = plan.extra_env(os.environ) or None
+    return [Node(package=PACKAGE, executable=n.exe, name=n.name, output='screen',
+                 parameters=([] if n.exe == 'sim_clock' else [plan.params_file])
+                 + [plan.parameters(n)],
+                 additional_env=env)
+            for n in plan.nodes]
 
 
 def generate_launch_description() -> LaunchDescription:
@@ -77,7 +58,12 @@ def generate_launch_description() -> LaunchDescription:
                               description='ROS 2 params file given to every node'),
         DeclareLaunchArgument('trajectory', default_value='',
                               description="circle | lemniscate | waypoints; '' = the params file's"),
+        DeclareLaunchArgument('waypoints_file', default_value='',
+                              description="waypoint file for trajectory:=waypoints; '' = the "
+                              "params file's, else the package's example"),
         DeclareLaunchArgument('use_sim_time', default_value='false', choices=['true', 'false'],
-                              description='run every node on /clock'),
+                              description='run every node on /clock, published by sim_clock'),
+        DeclareLaunchArgument('clock_speed', default_value='1.0',
+                              description='simulated seconds per wall second (use_sim_time)'),
         OpaqueFunction(function=_nodes),
     ])

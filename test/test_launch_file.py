@@ -16,7 +16,9 @@ from typing import Any, Callable
 import pytest
 
 from formation_ros.paths import config_file
+from formation_ros.tools import convoy
 from formation_ros.tools.dds import PROFILE, PROFILE_VARS
+from formation_ros.tools.plan import file_params
 
 LAUNCH_FILE = Path(__file__).resolve().parent.parent / 'launch' / 'convoy.launch.py'
 
@@ -94,7 +96,8 @@ def launch(monkeypatch: pytest.MonkeyPatch, **argv: str) -> list[Node]:
 
     description = module.generate_launch_description()
     declared = {e.name: e for e in description.entities if isinstance(e, DeclareLaunchArgument)}
-    assert set(declared) == {'sim', 'params_file', 'trajectory', 'use_sim_time'}
+    assert set(declared) == {'sim', 'params_file', 'trajectory', 'waypoints_file',
+                             'use_sim_time', 'clock_speed'}
     assert set(argv) <= set(declared), f'unknown launch arguments {set(argv) - set(declared)}'
     context = types.SimpleNamespace(
         launch_configurations={n: argv.get(n, d.default_value) for n, d in declared.items()})
@@ -122,7 +125,8 @@ def test_default_is_the_simulated_three_robot_convoy(monkeypatch: pytest.MonkeyP
         assert n.package == 'formation_ros'
         assert n.parameters[0] == default_params
         assert n.overrides['use_sim_time'] is False
-    assert 'trajectory' not in nodes[0].overrides  # the params file decides
+    assert nodes[0].overrides['trajectory'] == 'circle'   # the params file's
+    assert 'delay_a' not in nodes[0].overrides              # the params file's 3
     assert len({n.name for n in nodes}) == len(nodes)
 
 
@@ -148,9 +152,10 @@ def test_five_robot_simulation_with_overrides(monkeypatch: pytest.MonkeyPatch,
                    use_sim_time='true')
     sims = [index for executable, index in started(nodes) if executable == 'khepera_sim']
     assert sims == [0, 1, 2, 3, 4]
-    assert nodes[0].executable == 'trajectory'
-    assert nodes[0].overrides['trajectory'] == 'lemniscate'
-    assert all(n.overrides['use_sim_time'] is True for n in nodes)
+    assert nodes[0].executable == 'sim_clock'         # use_sim_time:=true brings the clock
+    assert nodes[1].overrides['trajectory'] == 'lemniscate'
+    assert nodes[0].overrides['use_sim_time'] is False          # the clock runs on wall time
+    assert all(n.overrides['use_sim_time'] is True for n in nodes[1:])
     assert len({n.name for n in nodes}) == len(nodes)
 
 
@@ -177,6 +182,7 @@ def test_localhost_discovery_gets_the_wide_peer_profile(monkeypatch: pytest.Monk
                        + ', '.join(f'r{i}' for i in range(16)) + ']\n')
     nodes = launch(monkeypatch, params_file=str(sixteen))
     assert len(nodes) == 33
+    assert not any(n.executable == 'sim_clock' for n in nodes)
     assert all(n.additional_env == {PROFILE_VARS[0]: str(config_file(PROFILE))} for n in nodes)
     assert Path(nodes[0].additional_env[PROFILE_VARS[0]]).is_file()
     assert all(n.additional_env is None for n in launch(monkeypatch))          # 7 processes
@@ -190,3 +196,88 @@ def test_localhost_discovery_gets_the_wide_peer_profile(monkeypatch: pytest.Monk
     monkeypatch.delenv(PROFILE_VARS[0])
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'SUBNET')
     assert all(n.additional_env is None for n in launch(monkeypatch, params_file=str(sixteen)))
+
+
+# ---------------------------------------------------------------- the launch file = the runner
+def effective(parameters: list[Any]) -> dict[str, Any]:
+    """What a node ends up with: each params file's wildcard section, then each dict."""
+    out: dict[str, Any] = {}
+    for item in parameters:
+        out.update(file_params(item) if isinstance(item, str) else item)
+    return out
+
+
+def runner_nodes(tmp_path: Path, *argv: str) -> dict[str, tuple[str, dict[str, Any]]]:
+    plan = convoy.make_plan(convoy.parse_args(list(argv)), tmp_path)
+    files = [] if not plan.params_files else plan.params_files
+    return {c.name: (c.exe, c.params if c.exe == 'sim_clock' else effective([*files, c.params]))
+            for c in plan.children}
+
+
+#: what only the runner sets, and why: it scores every step (telemetry_rate), starts the
+#: paused clock itself after discovery, and its monitor is one more /clock subscriber and
+#: one more stream the clock paces on
+RUNNER_ONLY_COMMON = {'telemetry_rate': 0.0}
+
+
+@pytest.mark.parametrize('trajectory', ['circle', 'lemniscate', 'waypoints'])
+def test_the_launch_file_runs_the_runners_convoy(monkeypatch: pytest.MonkeyPatch,
+                                                 tmp_path: Path, trajectory: str) -> None:
+    """`ros2 launch ... trajectory:=T use_sim_time:=true` and `convoy --trajectory T` start
+    the same nodes with the same parameters, but for what only the runner adds."""
+    launched = {n.name: (n.executable, effective(n.parameters))
+                for n in launch(monkeypatch, trajectory=trajectory, use_sim_time='true')}
+    ran = runner_nodes(tmp_path, '--trajectory', trajectory)
+    assert list(launched) == list(ran)
+    assert [exe for exe, _ in launched.values()] == [exe for exe, _ in ran.values()]
+    for name, (exe, params) in ran.items():
+        mine = dict(launched[name][1])
+        if exe == 'sim_clock':
+            assert (params.pop('paused'), mine.pop('paused')) == (True, False)
+            assert params.pop('min_subscribers') == mine.pop('min_subscribers') + 1
+            assert params['pace_topics'].pop() == (
+                f'std_msgs/msg/Header:{convoy.PROGRESS_TOPIC}:{convoy.MONITOR_LAG:g}')
+        else:
+            for key, value in RUNNER_ONLY_COMMON.items():
+                assert params.pop(key) == value and key not in mine, name
+        assert mine == params, name
+    trajectory_params = launched['trajectory'][1]
+    assert trajectory_params['trajectory'] == trajectory
+    assert trajectory_params['delay_a'] == (5.0 if trajectory == 'lemniscate' else 3.0)
+    if trajectory == 'waypoints':
+        assert Path(trajectory_params['waypoints_file']).is_file()
+
+
+def test_the_lemniscate_keeps_a_params_files_own_delay_a(monkeypatch: pytest.MonkeyPatch,
+                                                         tmp_path: Path) -> None:
+    mine = tmp_path / 'mine.yaml'
+    mine.write_text('/**:\n  ros__parameters:\n    robots: [a, b]\n    delay_a: 4.0\n')
+    nodes = launch(monkeypatch, params_file=str(mine), trajectory='lemniscate')
+    assert all('delay_a' not in n.overrides for n in nodes)
+    assert effective(nodes[1].parameters)['delay_a'] == 4.0
+
+
+def test_waypoints_file_argument(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    path = tmp_path / 'square.yaml'
+    path.write_text('speed: 0.05\nclosed: true\nwaypoints:\n'
+                    '  - [0.0, 0.0]\n  - [0.4, 0.0]\n  - [0.4, 0.4]\n  - [0.0, 0.4]\n')
+    nodes = launch(monkeypatch, trajectory='waypoints', waypoints_file=str(path))
+    assert all(n.overrides['waypoints_file'] == str(path) for n in nodes)
+    sims = [n.overrides for n in nodes if n.executable == 'khepera_sim']
+    # the simulators start behind the first waypoint along the first leg, 0.2 m apart,
+    # each moved up to 4 cm at random (core.sim.default_layout)
+    assert (sims[0]['x'], sims[0]['y']) == (pytest.approx(0.0, abs=0.05),) * 2
+    assert (sims[1]['x'], sims[1]['y']) == (pytest.approx(-0.2, abs=0.05),
+                                            pytest.approx(0.0, abs=0.05))
+
+
+def test_sim_time_starts_the_clock_at_the_asked_speed(monkeypatch: pytest.MonkeyPatch) -> None:
+    nodes = launch(monkeypatch, use_sim_time='true', clock_speed='4.0')
+    clock = nodes[0]
+    assert clock.executable == 'sim_clock' and clock.name == 'sim_clock'
+    assert clock.parameters == [clock.overrides]       # no params file: not a convoy node
+    assert clock.overrides['speed'] == 4.0 and clock.overrides['use_sim_time'] is False
+    assert clock.overrides['paused'] is False
+    assert clock.overrides['min_subscribers'] == len(nodes) - 1   # every other node
+    assert all(n.overrides['use_sim_time'] is True for n in nodes[1:])
+    assert not any(n.executable == 'sim_clock' for n in launch(monkeypatch))

@@ -24,7 +24,6 @@ import ctypes
 import json
 import math
 import os
-import random
 import shlex
 import shutil
 import signal
@@ -42,12 +41,12 @@ import yaml
 from formation_ros.core.agent import Gains
 from formation_ros.core.metrics import format_table, score
 from formation_ros.core.reference import make_trajectory
-from formation_ros.core.sim import default_layout
 from formation_ros.tools import dds, domains
+from formation_ros.tools.plan import (DEFAULT_ROBOTS, PACKAGE_ROOT, ClockOptions, ConvoyPlan,
+                                      NodeSpec, convoy_plan, default_params_file)
 from formation_ros.tools.series import build_series, robot_label, yaw_from_quaternion
 
 NS = 1_000_000_000
-PACKAGE_ROOT = Path(__file__).resolve().parents[2]   # the folder holding formation_ros/
 
 #: console script -> the module fallback (``python -m <module> [argv...]``)
 EXECUTABLES = {
@@ -70,37 +69,6 @@ MONITOR_LAG = 0.5
 #: after simulated time has passed the end, wall seconds to wait for the monitor's data to
 #: catch up (a robot that has stopped stepping is not waited for longer than this)
 DRAIN_TIMEOUT = 5.0
-
-
-def auto_clock_step(speed: float, control_period: float = 0.02) -> float:
-    """The /clock step: the control period, at every speed. Each tick then carries one
-    control instant (the simulators emit every mocap sample the tick spans, stamped with
-    its instant), so the clock can go in lock step with the robots; a finer step would
-    cost every node a callback per message and buy nothing."""
-    return control_period
-
-
-def pace_lag(a: argparse.Namespace, control_period: float, reference_rate: float) -> float:
-    """The sim_clock's ``max_lag``: ``--pace-lag`` if given, else lock step.
-
-    Lock step: the clock does not publish the next tick until every robot has stepped at
-    the current control instant (and the trajectory has published its sample), so a busy
-    machine slows the run down instead of changing it: each robot steps at every control
-    instant (its due sample carries the instant), whatever the CPU load. That is a lag
-    of one control period less one clock tick (robots step every other tick at 10 ms),
-    plus what the simulated mocap delays its samples by; with dropouts a lost sample
-    would stall the clock, so three control periods are allowed instead.
-    """
-    if a.pace_lag is not None:
-        return a.pace_lag
-    period = max(control_period, 1.0 / reference_rate)
-    if a.dropout:
-        return 3.0 * period
-    step = a.clock_step
-    # a robot steps at its grid instant once the clock has got there; a sample delayed by
-    # --latency comes out at the first tick after its instant + latency
-    ticks_late = max(0, math.ceil(a.latency / step - 1e-9))
-    return max(0.001, period - step + 0.001 + ticks_late * step)
 
 
 def find_executable(name: str) -> list[str]:
@@ -138,12 +106,8 @@ def ros_value(v) -> str:
 
 
 # ------------------------------------------------------------------ the plan
-@dataclass
-class Child:
-    name: str            # also its node name
-    exe: str             # console-script name
-    params: dict = field(default_factory=dict)
-    group: str = "node"  # stop order: "node" first, then "sim", then "clock"
+#: a child process of the runner: one node of :func:`formation_ros.tools.plan.convoy_plan`
+Child = NodeSpec
 
 
 @dataclass
@@ -165,115 +129,63 @@ class Plan:
                    for item in c.params.get("pace_topics", []))
 
 
-def _yaml_params(path: str) -> dict:
-    """The ``ros__parameters`` that apply to every node in a params file (``/**`` and
-    the bare wildcard forms)."""
-    with open(path) as f:
-        data = yaml.safe_load(f) or {}
-    out = {}
-    for key, val in data.items():
-        if key in ("/**", "**") and isinstance(val, dict):
-            out.update(val.get("ros__parameters", {}) or {})
-    return out
-
-
-def default_params_file() -> str | None:
-    """The package's ``config/convoy.yaml`` if it can be found (colcon share, pip prefix or
-    the source tree), else None: the nodes' defaults are the same Table 1 values."""
-    try:
-        from formation_ros.paths import config_file  # packaging's helper, when present
-        return str(config_file("convoy.yaml"))
-    except Exception:  # noqa: BLE001 - ImportError or FileNotFoundError
-        p = PACKAGE_ROOT / "config" / "convoy.yaml"
-        return str(p) if p.is_file() else None
+def runner_plan(a: argparse.Namespace) -> ConvoyPlan:
+    """The shared convoy plan with what only this runner adds: every node on simulated
+    time with a paused clock that it starts, paced also on its monitor (or, with
+    ``--wall-clock``, a trajectory that it starts and a latched e-stop that holds the robots
+    until then), telemetry of every step, the simulators' noise options and ``--set``."""
+    extra: dict = {"telemetry_rate": 0.0}   # the monitor scores every robot's every step
+    if a.wall_clock:
+        # the runner's latched e-stop holds the robots until the trajectory starts; a robot
+        # whose inputs arrive before it has discovered the runner must not move meanwhile
+        extra["estop_required"] = True
+    for item in a.set or []:
+        key, _, val = item.partition(":=")
+        extra[key] = yaml.safe_load(val)
+    sim_options: dict = {}
+    if a.noise:
+        sim_options["mocap_noise"] = float(a.noise)
+    if a.random_orientation:
+        sim_options["random_orientation"] = True
+    if a.latency:
+        sim_options["latency"] = float(a.latency)
+    if a.dropout:
+        sim_options["dropout"] = float(a.dropout)
+    clock = None
+    if not a.wall_clock:
+        # ... nor ahead of this runner's monitor: on an overloaded machine a monitor that
+        # fell behind would otherwise score a run whose end it has not received
+        clock = ClockOptions(speed=float(a.speed), step=a.clock_step, paused=True,
+                             pace=not a.no_pace, pace_lag=a.pace_lag, latency=a.latency,
+                             dropout=a.dropout, extra_subscribers=1,
+                             extra_pace=[f"std_msgs/msg/Header:{PROGRESS_TOPIC}:{MONITOR_LAG:g}"])
+    plan = convoy_plan(params_file=a.params_file, trajectory=a.trajectory, robots=a.robots,
+                       sim=True, use_sim_time=not a.wall_clock, clock=clock,
+                       waypoints_file=a.waypoints, spacing=a.spacing, seed=a.seed,
+                       sim_options=sim_options, common=extra, observers=1,
+                       default_robots=DEFAULT_ROBOTS)
+    if a.wall_clock:
+        plan.nodes[0].params["autostart"] = False
+    return plan
 
 
 def make_plan(a: argparse.Namespace, workdir: Path) -> Plan:
-    base = a.params_file or default_params_file()
-    user = _yaml_params(base) if base else {}
-    if a.robots is not None:
-        names = list(user.get("robots") or [])
-        robots = names[:a.robots] if len(names) >= a.robots else [f"khepera{j}" for j in range(a.robots)]
-    else:
-        robots = list(user.get("robots") or ["khepera0", "khepera1", "khepera2"])
-    trajectory = a.trajectory or user.get("trajectory", "circle")
-    # the monitor scores, and the clock paces on, every robot's telemetry of every step
-    common: dict = {"robots": robots, "trajectory": trajectory, "telemetry_rate": 0.0}
-    if a.wall_clock:
-        common["use_sim_time"] = False
-        # the runner's latched e-stop holds the robots until the trajectory starts; a robot
-        # whose inputs arrive before it has discovered the runner must not move meanwhile
-        common["estop_required"] = True
-    else:
-        common["use_sim_time"] = True
-    given = _yaml_params(a.params_file) if a.params_file else {}
-    if trajectory == "lemniscate" and "delay_a" not in given:
-        # the paper's a_j for the lemniscate (config/convoy.yaml has the circle's 3)
-        common["delay_a"] = 5.0
-    if trajectory == "waypoints":
-        wp = a.waypoints or user.get("waypoints_file") or str(PACKAGE_ROOT / "config" / "waypoints_example.yaml")
-        common["waypoints_file"] = str(Path(wp).resolve())
-    for item in a.set or []:
-        key, sep, val = item.partition(":=")
-        common[key] = yaml.safe_load(val)
+    shared = runner_plan(a)
     overrides = workdir / "convoy_overrides.yaml"
-    overrides.write_text(yaml.safe_dump({"/**": {"ros__parameters": common}}))
-    files = ([base] if base else []) + [str(overrides)]
-    merged = dict(user)
-    merged.update(common)
-
-    if a.clock_step is None:
-        a.clock_step = auto_clock_step(a.speed, float(merged.get("control_period", 0.02)))
-    ref = make_trajectory(trajectory, common.get("waypoints_file", ""))
-    initial = default_layout(ref, len(robots), a.spacing, random.Random(a.seed))
-    children = []
-    if not a.wall_clock:
-        children.append(Child("sim_clock", "sim_clock", {
-            "use_sim_time": False, "speed": float(a.speed), "paused": True,
-            "step": float(a.clock_step), "max_rate": 10000.0},
-            group="clock"))
-        if not a.no_pace:
-            # the clock never runs more than max_lag ahead of any robot's control steps or
-            # of the reference: a busy machine slows simulated time down instead of making
-            # the convoy's inputs look stale to its watchdogs
-            # ... nor ahead of this runner's monitor: on an overloaded machine a monitor
-            # that fell behind would otherwise score a run whose end it has not received
-            children[0].params["pace_topics"] = (
-                [f"geometry_msgs/msg/PoseStamped:/{r}/desired_pose" for r in robots]
-                + ["trajectory_msgs/msg/MultiDOFJointTrajectory:/formation/reference",
-                   f"std_msgs/msg/Header:{PROGRESS_TOPIC}:{MONITOR_LAG:g}"])
-            children[0].params["wait_for_first"] = True      # every robot starts together
-            children[0].params["max_lag"] = pace_lag(
-                a, float(merged.get("control_period", 0.02)),
-                float(merged.get("publish_rate", 50.0)))
-    children.append(Child("trajectory", "trajectory",
-                          {} if not a.wall_clock else {"autostart": False}))
-    for j in range(len(robots)):
-        if j == 0:
-            children.append(Child("leader", "leader", {"index": 0}))
-        else:
-            children.append(Child(f"follower_{j}", "follower", {"index": j}))
-    for j, (x, y, th) in enumerate(initial):
-        p = {"index": j, "x": float(x), "y": float(y), "theta": float(th),
-             "seed": int(a.seed), "mocap_noise": float(a.noise)}
-        if a.random_orientation:
-            p["random_orientation"] = True
-        if a.latency:
-            p["latency"] = float(a.latency)
-        if a.dropout:
-            p["dropout"] = float(a.dropout)
-        children.append(Child(f"khepera_sim_{j}", "khepera_sim", p, group="sim"))
-    if not a.wall_clock:
-        # the clock also holds until its own publisher has matched every node's /clock
-        # subscription (each child but the clock, and the runner's monitor)
-        children[0].params["min_subscribers"] = len(children)
+    overrides.write_text(yaml.safe_dump({"/**": {"ros__parameters": shared.common}}))
+    files = ([shared.params_file] if shared.params_file else []) + [str(overrides)]
+    children = shared.nodes
+    if children[0].exe == "sim_clock":
+        a.clock_step = children[0].params["step"]
+    elif a.clock_step is None:
+        a.clock_step = float(shared.merged.get("control_period", 0.02))
     prefix = dict(getattr(a, "prefix", None) or {})
     unknown = sorted(set(prefix) - {c.name for c in children})
     if unknown:
         raise ValueError(f"--prefix for {unknown}: this convoy's processes are "
                          f"{[c.name for c in children]}")
-    return Plan(robots, trajectory, a.duration, a.speed, not a.wall_clock, children, files,
-                initial, merged, prefix)
+    return Plan(shared.robots, shared.trajectory, a.duration, a.speed, not a.wall_clock,
+                children, files, shared.initial, shared.merged, prefix)
 
 
 def expected_endpoints(plan: Plan) -> dict[str, tuple[set, set]]:
