@@ -39,6 +39,7 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityP
 from rclpy.signals import SignalHandlerOptions
 
 from ..core.errors import FormationError, ParameterError
+from .clock_watch import watch_clock
 from .teardown import TEARDOWN_TIMEOUT, StopRequest, TeardownGuard  # noqa: F401 - re-exported
 
 SENSOR_QOS = qos_profile_sensor_data
@@ -393,6 +394,7 @@ def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None,
         except (FormationError, ParameterException) as e:
             print(f"{prog}: refused: {e}", file=sys.stderr)
             return EXIT_REFUSED
+        watch_clock(node)         # on simulated time: one line saying whether /clock runs
         executor = make_executor(node)
         executor.add_node(node)
         while not stop and rclpy.ok() and not getattr(node, "shutdown_requested", False):
