@@ -50,6 +50,7 @@ from .common import (LATCHED_QOS, RELIABLE_QOS, REFERENCE_QOS, SENSOR_QOS, Param
                      ParameterSet, any_number, index_from_args, int_at_least, name_list,
                      non_negative, one_of, positive, repeat_while_held, run,
                      stamp_to_sec)
+from .source_watch import ABSENT, GONE, watch_source
 
 LEADER = "leader"
 FOLLOWER = "follower"
@@ -271,8 +272,8 @@ class RobotNode(Node):
         mocap = cp["mocap_topic"]
         self.create_subscription(PoseStamped, mocap.format(name=name), self._on_own_pose,
                                  SENSOR_QOS)
-        self.create_subscription(MultiDOFJointTrajectory, cp["reference_topic"],
-                                 self._on_reference, REFERENCE_QOS)
+        self._ref_sub = self.create_subscription(MultiDOFJointTrajectory, cp["reference_topic"],
+                                                 self._on_reference, REFERENCE_QOS)
         self.create_subscription(Bool, cp["estop_topic"], self._on_estop, LATCHED_QOS)
         if self.pred is not None:
             self.create_subscription(PoseStamped, mocap.format(name=self.pred_name),
@@ -311,6 +312,9 @@ class RobotNode(Node):
         self._estop_required = bool(cp["estop_required"])
         self.create_timer(self.control_period, self._tick)
         self.create_timer(1.0, self._publish_diagnostics)
+        self._source_note: str | None = None    # the reference never had a publisher
+        watch_source(self, self._ref_sub, self._on_source,
+                     heard=lambda: self.ref_dog.last is not None)
         model_desc = self.model.name + (f" with {', '.join(over)} from parameters" if over else "")
         self.get_logger().info(
             f"{role} robot {index} '{name}' ({model_desc}, max wheel speed "
@@ -650,6 +654,22 @@ class RobotNode(Node):
             self.sup.clear_flag("upstream")
         self._update_health(self._now())
 
+    def _on_source(self, kind: str | None, text: str | None) -> None:
+        """The reference's publisher went away (a fault: zero command, status ERROR, one
+        log line) or never came (zero command, a note on the waiting status, one warning);
+        see :mod:`.source_watch`. Called on wall time: simulated time may be held."""
+        self._source_note = text if kind == ABSENT else None
+        if kind == GONE:
+            self.sup.raise_flag("source", text)
+        else:
+            self.sup.clear_flag("source")
+            if kind == ABSENT:
+                self.get_logger().warning(f"{text}; robot held at zero")
+        self._update_health(self._now())
+        if self.state != RUNNING:
+            self.publish_zero()
+            self._publish_status()
+
     def _on_estop(self, msg: Bool) -> None:
         self._estop_heard = True
         if msg.data:
@@ -722,6 +742,8 @@ class RobotNode(Node):
         if h.state == RUNNING and self._held:
             level = DiagnosticStatus.WARN
             msg = "running: held by the proximity guard"
+        elif h.state == WAITING and self._source_note:
+            msg = f"{msg}; {self._source_note}"
         return DiagnosticStatus(level=level, name=self.get_fully_qualified_name(),
                                 message=msg, hardware_id=self.name_)
 
