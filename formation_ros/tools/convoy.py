@@ -43,7 +43,7 @@ from formation_ros.core.metrics import format_table, score
 from formation_ros.core.reference import make_trajectory
 from formation_ros.tools import dds, domains
 from formation_ros.tools.plan import (DEFAULT_ROBOTS, PACKAGE_ROOT, ClockOptions, ConvoyPlan,
-                                      NodeSpec, convoy_plan, default_params_file)
+                                      NodeSpec, convoy_plan)
 from formation_ros.tools.series import build_series, robot_label, yaw_from_quaternion
 
 NS = 1_000_000_000
