@@ -7,7 +7,8 @@ on simulated time: the test owns /clock and the leader's mocap and steps them in
   noticed;
 - a leader whose trajectory node never came (refused: trajectory:=waypoints without a
   valid waypoints_file, which exits 2 naming the parameter): a zero command, a WARN status
-  and one warning naming the cause, instead of waiting silently.
+  and one warning naming the cause, instead of waiting silently; it runs once a good
+  trajectory node comes.
 """
 from __future__ import annotations
 
@@ -179,6 +180,15 @@ def test_a_refused_trajectory_node_is_reported_by_the_leader(tmp_path):
         out = robot.output()
         lines = [ln for ln in out.splitlines() if "no trajectory" in ln]
         assert len(lines) == 1 and "WARN" in lines[0] and "/formation/reference" in lines[0], out
+        # a good trajectory node now: the leader says so and runs
+        traj = NodeProcess(node_cmd("trajectory", "use_sim_time:=true"), tmp_path, "trajectory")
+        try:
+            assert h.step_until(h.moving, 90), robot.output() + traj.output()
+            # the wall-time look comes within its 0.5 s period of the match
+            assert wait_for(lambda: "the reference has a publisher now" in robot.output(),
+                            30, 0.05), robot.output()
+        finally:
+            traj.stop()
     finally:
         robot.stop()
         h.close()

@@ -658,13 +658,15 @@ class RobotNode(Node):
         """The reference's publisher went away (a fault: zero command, status ERROR, one
         log line) or never came (zero command, a note on the waiting status, one warning);
         see :mod:`.source_watch`. Called on wall time: simulated time may be held."""
-        self._source_note = text if kind == ABSENT else None
+        was_absent, self._source_note = self._source_note, (text if kind == ABSENT else None)
         if kind == GONE:
             self.sup.raise_flag("source", text)
         else:
             self.sup.clear_flag("source")
             if kind == ABSENT:
                 self.get_logger().warning(f"{text}; robot held at zero")
+            elif was_absent:
+                self.get_logger().info("the reference has a publisher now")
         self._update_health(self._now())
         if self.state != RUNNING:
             self.publish_zero()
