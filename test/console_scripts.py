@@ -10,4 +10,5 @@ CONSOLE_SCRIPTS: dict[str, str] = {
     'replay': 'formation_ros.bag.replay:main',
     'report': 'formation_ros.bag.report:main',
     'formation_sim': 'formation_ros.core.cli:main',
+    'estop': 'formation_ros.tools.estop:main',
 }

@@ -24,6 +24,13 @@ PATH = 'nav_msgs/msg/Path'
 BOOL = 'std_msgs/msg/Bool'
 CLOCK = 'rosgraph_msgs/msg/Clock'
 
+#: The lab's e-stop command (std_msgs/Bool; nodes subscribe reliable + volatile, which
+#: matches volatile and transient-local publishers alike).
+ESTOP_TOPIC = '/formation/estop'
+#: The e-stop state every node passes on (DiagnosticStatus: level ERROR engaged / OK
+#: released, value ``generation``), transient local: a node started later learns it.
+ESTOP_STATE_TOPIC = '/formation/estop_state'
+
 POSE_TYPES = (POSE_STAMPED, POSE_2D, ODOMETRY)
 COMMAND_TYPES = (TWIST, TWIST_STAMPED)
 
@@ -63,13 +70,14 @@ def convoy_topics(
             TopicSpec(f'/{name}/estimated_pose', POSE_STAMPED),
             TopicSpec(f'/{name}/desired_pose', POSE_STAMPED),
             TopicSpec(f'/{name}/tracking_error', VECTOR3_STAMPED),
-            TopicSpec(f'/{name}/status', DIAGNOSTIC_STATUS),
+            TopicSpec(f'/{name}/status', DIAGNOSTIC_STATUS, 'latched', 1),
         ]
     specs += [
         TopicSpec('/diagnostics', DIAGNOSTIC_ARRAY),
         TopicSpec('/formation/reference', MULTI_DOF_TRAJECTORY, 'reliable', 50),
         TopicSpec('/formation/desired_path', PATH, 'latched', 1),
-        TopicSpec('/formation/estop', BOOL, 'latched', 1),
+        TopicSpec(ESTOP_TOPIC, BOOL, 'latched', 1),
+        TopicSpec(ESTOP_STATE_TOPIC, DIAGNOSTIC_STATUS, 'latched', 1),
     ]
     if include_clock:
         specs.append(TopicSpec('/clock', CLOCK, 'sensor', 10))

@@ -37,7 +37,6 @@ from geometry_msgs.msg import PoseStamped, Twist, TwistStamped, Vector3Stamped
 from rclpy.duration import Duration
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Bool
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from ..core.agent import Gains, RobotAgent
@@ -46,10 +45,12 @@ from ..core.errors import FormationError, NonFiniteError, ParameterError
 from ..core.reference import ReferenceHistory
 from ..core.robot import PRESETS, preset
 from ..core.safety import DUPLICATE, FAULT, REASONS, RUNNING, WAITING, PoseInput, Supervisor, Watchdog
+from ..bag.topics import ESTOP_STATE_TOPIC, ESTOP_TOPIC
 from .common import (LATCHED_QOS, RELIABLE_QOS, REFERENCE_QOS, SENSOR_QOS, Param,
                      ParameterSet, any_number, index_from_args, int_at_least, name_list,
                      non_negative, one_of, positive, repeat_while_held, run,
                      stamp_to_sec)
+from .estop import EstopRelay, status_values
 
 LEADER = "leader"
 FOLLOWER = "follower"
@@ -151,10 +152,12 @@ def control_params(body_diameter: float) -> list[Param]:
         Param("cmd_vel_topic", "/{name}/cmd_vel", "velocity command topic", read_only=True),
         Param("reference_topic", "/formation/reference", "leader's desired trajectory",
               read_only=True),
-        Param("estop_topic", "/formation/estop", "convoy e-stop (std_msgs/Bool, latched)",
-              read_only=True),
-        Param("estop_required", False, "never move before a message on the e-stop topic "
-              "has been heard (a latched false releases): for a convoy whose e-stop "
+        Param("estop_topic", ESTOP_TOPIC, "convoy e-stop command (std_msgs/Bool; "
+              "subscribed reliable + volatile: any publisher matches)", read_only=True),
+        Param("estop_state_topic", ESTOP_STATE_TOPIC, "e-stop state every node passes on "
+              "(latched; docs/interfaces.md)", read_only=True),
+        Param("estop_required", False, "never move before the e-stop state is known (a "
+              "command or a passed-on state, e.g. a release): for a convoy whose e-stop "
               "publisher always runs", read_only=True),
     ]
 
@@ -264,7 +267,8 @@ class RobotNode(Node):
         self.des_pub = self.create_publisher(PoseStamped, f"/{name}/desired_pose", RELIABLE_QOS)
         self.err_pub = self.create_publisher(Vector3Stamped, f"/{name}/tracking_error",
                                              RELIABLE_QOS)
-        self.status_pub = self.create_publisher(DiagnosticStatus, f"/{name}/status", RELIABLE_QOS)
+        # latched: a subscriber that comes later (a monitor, the e-stop service) gets it
+        self.status_pub = self.create_publisher(DiagnosticStatus, f"/{name}/status", LATCHED_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE_QOS)
 
         # ---- subscriptions
@@ -273,7 +277,8 @@ class RobotNode(Node):
                                  SENSOR_QOS)
         self.create_subscription(MultiDOFJointTrajectory, cp["reference_topic"],
                                  self._on_reference, REFERENCE_QOS)
-        self.create_subscription(Bool, cp["estop_topic"], self._on_estop, LATCHED_QOS)
+        self.estop = EstopRelay(self, cp["estop_topic"], cp["estop_state_topic"],
+                                self._on_estop)
         if self.pred is not None:
             self.create_subscription(PoseStamped, mocap.format(name=self.pred_name),
                                      self._on_pred_pose, SENSOR_QOS)
@@ -301,13 +306,11 @@ class RobotNode(Node):
         self._upstream_t = -math.inf        # stamp of the newest delay-chain message
         self._pred_running = False          # the predecessor's last status said running
         self._pending: tuple | None = None  # a due step waiting for the predecessor
-        self._estop_heard = False
         self._estop_wait_since: float | None = None
         # simulated time held: the newest step's outputs again (delay chain and telemetry,
         # not the command), for a subscriber that matched after they went out: a follower,
         # or a lock-step clock and monitor that wait for this step before the next one
         repeat_while_held(self, self._repeat_step)
-        self._estop_topic = cp["estop_topic"]
         self._estop_required = bool(cp["estop_required"])
         self.create_timer(self.control_period, self._tick)
         self.create_timer(1.0, self._publish_diagnostics)
@@ -443,17 +446,17 @@ class RobotNode(Node):
             self.err_pub.publish(self._err)
 
     def _estop_unheard(self) -> bool:
-        """An e-stop publisher is in the graph but nothing has come from it yet: its
-        latched state can reach a node after the poses and the reference, so a node
-        started after the e-stop waits for it, up to ESTOP_GRACE s of wall time (a
-        publisher that has never published sends nothing). With ``estop_required`` it
-        waits, without a time limit, until the e-stop topic has been heard at all. Asked
-        only while not running, never on the hot path."""
-        if self._estop_heard:
+        """Another node holds an e-stop state (it has a state publisher), or an e-stop
+        command publisher is in the graph, but no state has come yet: a latched state can
+        reach a node after the poses and the reference, so a node started after the
+        e-stop waits for it, up to ESTOP_GRACE s of wall time. With ``estop_required`` it
+        waits, without a time limit, until it knows a state. Asked only while not
+        running, never on the hot path."""
+        if self.estop.latch.known:
             return False
         if self._estop_required:
-            return True               # no grace: until the latched state has arrived
-        if self.count_publishers(self._estop_topic) == 0:
+            return True               # no grace: until a state has arrived
+        if not self.estop.others_hold_state() and self.estop.command_publishers() == 0:
             return False
         t = time.monotonic()
         if self._estop_wait_since is None:
@@ -650,15 +653,16 @@ class RobotNode(Node):
             self.sup.clear_flag("upstream")
         self._update_health(self._now())
 
-    def _on_estop(self, msg: Bool) -> None:
-        self._estop_heard = True
-        if msg.data:
+    def _on_estop(self, engaged: bool) -> None:
+        """The convoy e-stop state changed (:class:`~.estop.EstopRelay`): stop at once."""
+        if engaged:
             if "estop" not in self.sup.flags:
                 self.counts["estops"] += 1
             self.sup.raise_flag("estop", "e-stop engaged")
         else:
             self.sup.clear_flag("estop")
         self._update_health(self._now())
+        self._publish_status()          # the acknowledgement, even if the state is unchanged
 
     # ------------------------------------------------------------------ watchdogs
 
@@ -723,7 +727,8 @@ class RobotNode(Node):
             level = DiagnosticStatus.WARN
             msg = "running: held by the proximity guard"
         return DiagnosticStatus(level=level, name=self.get_fully_qualified_name(),
-                                message=msg, hardware_id=self.name_)
+                                message=msg, hardware_id=self.name_,
+                                values=status_values(self.estop.latch))
 
     def _publish_status(self) -> None:
         self.status_pub.publish(self._status())
@@ -732,6 +737,7 @@ class RobotNode(Node):
         now = self._now()
         v = {"state": self.sup.health.state, "faults": str(self.sup.faults),
              "estop": str("estop" in self.sup.flags).lower(),
+             "estop_generation": str(self.estop.latch.generation),
              "held": str(self._held).lower()}
         v.update({k: str(c) for k, c in self.counts.items()})
         for inp in self._pose_inputs():

@@ -10,6 +10,12 @@ Until it starts (``autostart`` false: call the ``~/start`` service, a ``std_srvs
 then ``start_delay`` seconds) it publishes the first point of the path at rest, so robots
 placed by hand hold still. With ``use_sim_time`` the clock of the run drives it; it starts
 at the first tick with a running clock.
+
+It takes part in the convoy e-stop like every robot (:mod:`.estop`: it hears
+``/formation/estop`` and holds and passes on the latched state) and hosts the
+``/formation/estop`` service (``std_srvs/SetBool``), which answers once every robot of
+``robots`` reports the state in its status, or after ``estop_timeout`` s naming those that
+did not.
 """
 from __future__ import annotations
 
@@ -23,11 +29,13 @@ from rclpy.node import Node
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
+from ..bag.topics import DEFAULT_ROBOTS, ESTOP_STATE_TOPIC, ESTOP_TOPIC
 from ..core.errors import FormationError, ParameterError
 from ..core.reference import make_trajectory
 from .common import (LATCHED_QOS, REFERENCE_QOS, RELIABLE_QOS, Param, ParameterSet,
-                     int_at_least, non_negative, one_of, positive, repeat_while_held, run,
-                     sec_to_stamp)
+                     int_at_least, name_list, non_negative, one_of, positive,
+                     repeat_while_held, run, sec_to_stamp)
+from .estop import EstopRelay, EstopService
 
 TRAJECTORIES = ("circle", "lemniscate", "waypoints")
 
@@ -54,6 +62,14 @@ def trajectory_params() -> list[Param]:
         Param("reference_topic", "/formation/reference", "reference stream topic",
               read_only=True),
         Param("path_topic", "/formation/desired_path", "desired path topic", read_only=True),
+        Param("robots", list(DEFAULT_ROBOTS), "the convoy's robots: the e-stop service "
+              "waits for each one's acknowledgement", name_list, read_only=True),
+        Param("estop_topic", ESTOP_TOPIC, "convoy e-stop command (std_msgs/Bool)",
+              read_only=True),
+        Param("estop_state_topic", ESTOP_STATE_TOPIC, "e-stop state every node passes on "
+              "(latched)", read_only=True),
+        Param("estop_timeout", 3.0, "wall seconds the /formation/estop service waits for "
+              "every robot's acknowledgement", positive, lo=0.01, hi=600.0, read_only=True),
     ]
 
 
@@ -99,6 +115,9 @@ class TrajectoryNode(Node):
         self.path_pub = self.create_publisher(Path, p["path_topic"], LATCHED_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE_QOS)
         self.create_service(Trigger, "~/start", self._on_start)
+        self.estop = EstopRelay(self, p["estop_topic"], p["estop_state_topic"])
+        self.estop_service = EstopService(self, p["robots"], p["estop_state_topic"],
+                                          p["estop_timeout"])
         self._clock = self.get_clock()
         self.create_timer(1.0 / p["publish_rate"], self._tick)
         self.create_timer(1.0, self._publish_diagnostics)
@@ -201,8 +220,13 @@ class TrajectoryNode(Node):
         st = DiagnosticStatus(level=level, name=self.get_fully_qualified_name(), message=text,
                               hardware_id="formation")
         st.values = [KeyValue(key="trajectory", value=self.name_),
-                     KeyValue(key="published", value=str(self.published))]
+                     KeyValue(key="published", value=str(self.published)),
+                     KeyValue(key="estop", value=str(self.estop.latch.engaged).lower())]
         return st
+
+    def destroy_node(self) -> None:
+        self.estop_service.close()
+        super().destroy_node()
 
     def _publish_diagnostics(self) -> None:
         arr = DiagnosticArray(status=[self.status()])

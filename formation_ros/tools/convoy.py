@@ -459,12 +459,15 @@ class Monitor:
         from sensor_msgs.msg import JointState
         from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
         # A deep reliable history on every subscription: this monitor must not lose
         # samples when it falls behind for a moment (each publisher is reliable, the mocap
         # one included), or the scores would have holes. Robot nodes use sensor-data QoS.
         deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        # statuses are latched: a monitor that matches late still gets each robot's last
+        deep_latched = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                                  durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
         self.node = node
         self.clock = node.get_clock()
@@ -559,7 +562,7 @@ class Monitor:
                 sub(TwistStamped if stamped else Twist, f"/{name}/cmd_vel", on_cmd, deep),
                 sub(JointState, f"/{name}/delay", on_delay, deep),
                 sub(Vector3Stamped, f"/{name}/tracking_error", on_err, deep),
-                sub(DiagnosticStatus, f"/{name}/status", on_status, deep),
+                sub(DiagnosticStatus, f"/{name}/status", on_status, deep_latched),
             ]
 
         # each robot node's own counters from its 1 Hz /diagnostics (its step count is the
@@ -919,9 +922,14 @@ class Runner:
         if not self.plan.sim_time:
             from std_msgs.msg import Bool
 
+            from formation_ros.bag.topics import ESTOP_STATE_TOPIC, ESTOP_TOPIC
             from formation_ros.nodes.common import LATCHED_QOS
-            self.estop_pub = node.create_publisher(Bool, "/formation/estop", LATCHED_QOS)
+            from formation_ros.nodes.estop import EstopRelay
+            self.estop_pub = node.create_publisher(Bool, ESTOP_TOPIC, LATCHED_QOS)
             self.estop_pub.publish(Bool(data=True))
+            # the nodes take the command topic volatile: the latched state reaches them
+            self.estop_state = EstopRelay(node, None, ESTOP_STATE_TOPIC)
+            self.estop_state.command(True, force=True)
         if self.a.record:
             self.recorder = self._start_recorder(node)
         try:
@@ -1121,6 +1129,7 @@ class Runner:
         if self.estop_pub is not None:
             from std_msgs.msg import Bool
             self.estop_pub.publish(Bool(data=False))     # release: the run begins
+            self.estop_state.command(False, force=True)
             mon.faults = [0] * len(mon.faults)           # the e-stop hold is not a fault
         self.t_motion_wall = time.monotonic()
         self.say(f"convoy: {what}: go ({self.wall():.1f} s)")
