@@ -34,7 +34,9 @@ from geometry_msgs.msg import Transform  # noqa: E402
 
 from formation_ros.core.reference import Circle  # noqa: E402
 from formation_ros.core.robot import KHEPERA_III, SimRobot  # noqa: E402
+from formation_ros.bag.topics import ESTOP_STATE_TOPIC  # noqa: E402
 from formation_ros.nodes.common import LATCHED_QOS, REFERENCE_QOS, RELIABLE_QOS  # noqa: E402
+from formation_ros.nodes.estop import EstopRelay  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 ROBOTS = ("khepera0", "khepera1", "khepera2")
@@ -180,6 +182,9 @@ class World:
         self.ref_pub = n.create_publisher(MultiDOFJointTrajectory, "/formation/reference",
                                           REFERENCE_QOS)
         self.estop_pub = n.create_publisher(Bool, "/formation/estop", LATCHED_QOS)
+        # the nodes take the command volatile; a node started later learns the state from
+        # the latched state topic, which this world holds as the convoy's other nodes would
+        self.estop_state = EstopRelay(n, None, ESTOP_STATE_TOPIC)
         # a second publisher on the own mocap topic, for scripted (bad) samples
         self.inject_pub = n.create_publisher(PoseStamped, f"/vrpn_mocap/{self.name}/pose",
                                              RELIABLE_QOS)
@@ -284,6 +289,7 @@ class World:
 
     def estop(self, on: bool) -> None:
         self.estop_pub.publish(Bool(data=on))
+        self.estop_state.command(on, force=True)
 
     # ------------------------------------------------------------ records
 
