@@ -205,7 +205,9 @@ class EstopService:
         self._pending: list = []
         group = MutuallyExclusiveCallbackGroup()        # not the poll timer's group
         self.node.create_service(SetBool, service, self._on_call, callback_group=group)
-        self.node.create_timer(self.POLL, self._poll)
+        # runs only while a call waits (the trajectory process is not woken for nothing)
+        self._timer = self.node.create_timer(self.POLL, self._poll)
+        self._timer.cancel()
         self._ex = SingleThreadedExecutor(context=ctx)
         self._ex.add_node(self.node)
         self._stop = False
@@ -228,6 +230,7 @@ class EstopService:
         cmd = self.commander.send(bool(request.data))
         done = Future()
         self._pending.append((cmd, time.monotonic() + self.timeout, done))
+        self._timer.reset()
         missing = await done
         response.success = not missing
         response.message = wait_text(cmd.engaged, missing, self.timeout)
@@ -247,6 +250,8 @@ class EstopService:
             else:
                 keep.append((cmd, deadline, fut))
         self._pending = keep
+        if not keep:
+            self._timer.cancel()
 
     def close(self) -> None:
         self._stop = True
