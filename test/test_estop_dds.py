@@ -6,6 +6,10 @@ it holds time while it sends an e-stop, waits (wall-clock deadline) until every 
 latched status acknowledges it, then steps time in control periods. So "stopped within one
 control period" is checked on command stamps: every command stamped after the e-stop
 instant is zero.
+
+The followers listen for the e-stop command on a topic nobody publishes
+(:data:`UNHEARD`): only the leader and the trajectory node hear the command itself, so
+every follower that stops was stopped by the state passed on to it.
 """
 from __future__ import annotations
 
@@ -41,6 +45,7 @@ PERIOD_NS = 20_000_000            # the control period (default 0.02 s)
 TICK_NS = 10_000_000              # one mocap period (khepera_sim's default 100 Hz)
 ACK_S = 20.0                      # wall deadline for every status to acknowledge
 STEP_S = 20.0                     # wall deadline for one clock step's commands to arrive
+UNHEARD = "/estop_test/unheard"   # the followers' e-stop command topic: nobody publishes it
 
 
 class Bench:
@@ -139,10 +144,11 @@ class Bench:
         return fut.result()
 
 
-def robot_cmd(j: int, *extra: str) -> list[str]:
-    role = "leader" if j == 0 else "follower"
-    return node_cmd(role, "use_sim_time:=true", "cmd_vel_stamped:=true", *extra,
-                    index=None if j == 0 else j)
+def robot_cmd(j: int) -> list[str]:
+    if j == 0:
+        return node_cmd("leader", "use_sim_time:=true", "cmd_vel_stamped:=true")
+    return node_cmd("follower", "use_sim_time:=true", "cmd_vel_stamped:=true",
+                    f"estop_topic:={UNHEARD}", index=j)
 
 
 @pytest.fixture(scope="module")
@@ -253,7 +259,7 @@ def test_missing_robot_is_named_and_a_robot_started_after_the_estop_comes_up_sto
     assert not res.success, res.message
     assert last in res.message and ROBOTS[0] not in res.message.split(":")[-1], res.message
     # the estop tool likewise: non-zero, naming it
-    p = _estop_exe("--timeout", "2")
+    p = _estop_exe("--timeout", "5")
     assert p.returncode == 1, (p.returncode, p.stdout, p.stderr)
     assert last in p.stderr and ROBOTS[1] not in p.stderr.split(":")[-1], p.stderr
     # the robot starts again, long after the CLI publisher is gone: it comes up stopped

@@ -3,8 +3,10 @@
 Publishes the command on the latched e-stop state topic (``/formation/estop_state``, see
 :mod:`formation_ros.nodes.estop`), so every node gets it, however late it matches, and
 passes it on; then waits until each robot of the convoy reports the state in its
-``/<robot>/status``. Exit 0 when all did, 1 naming the robots that did not within
-``--timeout`` s, 2 for bad arguments.
+``/<robot>/status``. Exit 0 when all did; 1 naming the robots that did not, once no further
+robot has acknowledged for ``--timeout`` s (a deadline that extends while robots answer:
+a new process first has to discover each robot, which takes seconds on a loaded
+machine); 2 for bad arguments.
 
 The robots: ``--robots a b c`` (or ``a,b,c``), else ``--ros-args -p robots:=[a,b,c]``,
 else the contract's default (``formation_ros.bag.topics.DEFAULT_ROBOTS``).
@@ -35,7 +37,8 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
                     help="the convoy's robots (default: -p robots:=[...] or "
                          + ",".join(DEFAULT_ROBOTS) + ")")
     ap.add_argument("--timeout", type=float, default=5.0,
-                    help="seconds to wait for every robot's acknowledgement (default 5)")
+                    help="give up when no further robot has acknowledged for this many "
+                         "seconds (default 5)")
     ap.add_argument("--state-topic", default=ESTOP_STATE_TOPIC, help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.robots is not None:
@@ -75,11 +78,14 @@ def main(argv: list[str] | None = None) -> int:
         ex = SingleThreadedExecutor()
         ex.add_node(node)
         cmd = cmdr.send(not a.release)
-        deadline = time.monotonic() + a.timeout
         missing = cmdr.missing(cmd)
+        deadline = time.monotonic() + a.timeout
         while missing and time.monotonic() < deadline:
             ex.spin_once(timeout_sec=0.05)
-            missing = cmdr.missing(cmd)
+            now_missing = cmdr.missing(cmd)
+            if len(now_missing) < len(missing):
+                deadline = time.monotonic() + a.timeout     # progress: wait on
+            missing = now_missing
         text = wait_text(cmd.engaged, missing, a.timeout)
         print(text, file=sys.stderr if missing else sys.stdout)
         return EXIT_MISSING if missing else EXIT_OK
