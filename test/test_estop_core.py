@@ -52,3 +52,13 @@ def test_acks_name_the_robots_that_do_not_report_the_state_of_the_command():
     acks.report("b", True, 12)     # a newer generation of the same state counts
     assert acks.missing(True, 10) == ["c"]
     assert acks.missing(False, 11) == ["a", "b"]
+
+
+def test_the_estop_tool_takes_robots_as_a_list_or_comma_separated_and_keeps_ros_args():
+    from formation_ros.tools.estop import main, parse_args
+
+    a, ros = parse_args(["--release", "--robots", "a,b", "c", "--ros-args", "-p", "x:=1"])
+    assert a.release and a.robots == ["a", "b", "c"] and ros == ["--ros-args", "-p", "x:=1"]
+    a, ros = parse_args([])
+    assert not a.release and a.robots is None and ros == [] and a.timeout == 5.0
+    assert main(["--timeout", "0"]) == 2 and main(["--bogus"]) == 2

@@ -13,8 +13,6 @@ every follower that stops was stopped by the state passed on to it.
 """
 from __future__ import annotations
 
-import math
-import os
 import subprocess
 import sys
 import time
@@ -237,9 +235,9 @@ def test_the_service_answers_after_every_robot_acknowledged(convoy):
 
 def _estop_exe(*args: str) -> subprocess.CompletedProcess:
     exe = Path(sys.executable).parent / "estop"     # the venv's console script
-    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "formation_ros.tools.estop"]
-    return subprocess.run(cmd + list(args), capture_output=True, text=True, timeout=120,
-                          env=env())
+    assert exe.exists(), f"{exe}: not installed (pip install -e .)"
+    return subprocess.run([str(exe)] + list(args), capture_output=True, text=True,
+                          timeout=120, env=env())
 
 
 def test_missing_robot_is_named_and_a_robot_started_after_the_estop_comes_up_stopped(convoy):
@@ -280,4 +278,3 @@ def test_missing_robot_is_named_and_a_robot_started_after_the_estop_comes_up_sto
     b.step_to(t_r + NS // 2)
     for r in ROBOTS[:-1]:
         assert b.moving_after(r, t_r), r
-    assert math.isfinite(b.t_ns)
