@@ -13,6 +13,10 @@ The decisions (which state is newest, who has acknowledged) are
   is in the graph" means "some node holds a state" (see :meth:`EstopRelay.others_hold_state`).
 - Each robot reports the state it holds in its ``/<robot>/status`` (values ``estop``,
   ``estop_generation``): that is the acknowledgement :class:`EstopCommander` waits for.
+
+The generation is the time a node heard the command, not the command's DDS source
+timestamp: Jazzy's EventsExecutor (the nodes' executor) cannot hand a callback the
+message info (a two-argument callback fails with ``SystemError``).
 """
 from __future__ import annotations
 
