@@ -10,6 +10,10 @@ measured), which is what a speed limit and a stamp order are about.
   duplicate stamps, and jumps no robot can make (``> max_speed·Δt + margin`` from the last
   accepted sample, Δt from the stamps). Every rejection is counted by reason.
 - :class:`Watchdog`: waiting (never fed) → ok → stale (``now − last > timeout``).
+- :class:`RunClock`: the node's own running time. Given to the watchdogs (wall time), it
+  makes "stale" mean "no sample arrived across ``timeout`` s in which the node itself was
+  running", so a node that was descheduled (SIGSTOP, a CPU hog) does not fault on inputs
+  whose samples wait in its queue, while a silent source is still caught at its timeout.
 - :class:`PoseInput`: a gate and a watchdog together. A stream that went stale is
   re-anchored: the next valid sample is taken as a fresh start, so a robot moved by hand, a
   mocap restart or a clock reset ends in a (stopped) restart rather than in rejections for
@@ -100,6 +104,56 @@ class PoseGate:
         return None
 
 
+class RunClock:
+    """The node's running time: its clock with the stretches it was not running left out.
+
+    A running node observes its clock at least every control period (its timer), so a gap
+    longer than ``max_gap`` between two observations (:meth:`observe`, called by every
+    watchdog query) means the node was descheduled: only ``max_gap`` of it counts. For
+    ``max_gap`` after such a gap the node takes in its backlog: :meth:`judge_time` stays at
+    the running time before the gap, so no input goes newly stale before the samples that
+    waited in the queue have been seen; samples that arrive meanwhile count as fresh. A
+    source silent across a starvation is caught ``timeout`` of running time after it, i.e.
+    at most ``timeout + max_gap`` after the node resumed. A clock that goes backwards
+    (an NTP step) counts as no gap.
+    """
+
+    __slots__ = ("max_gap", "seen", "run", "held_run", "hold_until", "starved", "starvations")
+
+    def __init__(self, max_gap: float):
+        self.max_gap = positive("max_gap", max_gap)
+        self.seen: float | None = None   # node time of the newest observation
+        self.run = 0.0                   # running time at ``seen``
+        self.held_run = 0.0              # running time before the last starvation
+        self.hold_until = -math.inf      # node time until which verdicts use ``held_run``
+        self.starved = 0.0               # node seconds left out, in all
+        self.starvations = 0
+
+    def observe(self, now: float) -> float:
+        """The running time at node time ``now`` (counting the gap since the last call)."""
+        seen = self.seen
+        self.seen = now
+        if seen is None:
+            return self.run
+        gap = now - seen
+        if gap < 0.0:
+            self.hold_until = -math.inf
+        elif gap > self.max_gap:
+            self.held_run = self.run
+            self.hold_until = now + self.max_gap
+            self.starved += gap - self.max_gap
+            self.starvations += 1
+            self.run += self.max_gap
+        else:
+            self.run += gap
+        return self.run
+
+    def judge_time(self, now: float) -> float:
+        """The running time a staleness verdict at ``now`` uses (held after a starvation)."""
+        run = self.observe(now)
+        return self.held_run if now < self.hold_until else run
+
+
 class Watchdog:
     """Freshness of one input on the receive clock.
 
@@ -107,30 +161,38 @@ class Watchdog:
     ``now − last > timeout``, else :data:`RUNNING`. If the clock goes backwards (a sim
     clock reset, an NTP step) the last feed is moved to ``now``, so the watchdog can never
     be blinded by a backward jump: it goes stale ``timeout`` after the jump unless fed.
+    With a :class:`RunClock` (``clock``), ``last`` and the ages are in its running time:
+    the time the node itself was not running does not count.
     """
 
-    __slots__ = ("name", "timeout", "last", "stale_count")
+    __slots__ = ("name", "timeout", "last", "stale_count", "clock")
 
-    def __init__(self, name: str, timeout: float):
+    def __init__(self, name: str, timeout: float, clock: RunClock | None = None):
         self.name = name
         self.timeout = positive(f"{name} timeout", timeout)
         self.last: float | None = None
         self.stale_count = 0
+        self.clock = clock
 
     def feed(self, now: float) -> None:
-        self.last = now
+        self.last = now if self.clock is None else self.clock.observe(now)
 
     def fresh(self, now: float) -> bool:
         last = self.last
         if last is None:
             return False
+        if self.clock is not None:
+            return self.clock.judge_time(now) - last <= self.timeout
         if now < last:
             self.last = now
             return True
         return now - last <= self.timeout
 
     def age(self, now: float) -> float:
-        return math.inf if self.last is None else max(0.0, now - self.last)
+        if self.last is None:
+            return math.inf
+        t = now if self.clock is None else self.clock.judge_time(now)
+        return max(0.0, t - self.last)
 
     def state(self, now: float) -> str:
         if self.last is None:
@@ -144,9 +206,9 @@ class PoseInput:
     __slots__ = ("gate", "watchdog", "x", "y", "t")
 
     def __init__(self, name: str, timeout: float, world_frame: str = "world",
-                 max_speed: float = 1.0, margin: float = 0.05):
+                 max_speed: float = 1.0, margin: float = 0.05, clock: RunClock | None = None):
         self.gate = PoseGate(world_frame, max_speed, margin)
-        self.watchdog = Watchdog(name, timeout)
+        self.watchdog = Watchdog(name, timeout, clock)
         self.x = self.y = self.t = math.nan
 
     @property
@@ -160,7 +222,7 @@ class PoseInput:
             self.gate.reset()
         if self.gate.check(t, x, y, frame_id) is not None:
             return False
-        wd.last = now
+        wd.feed(now)
         self.x, self.y, self.t = x, y, t
         return True
 

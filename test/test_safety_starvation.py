@@ -1,0 +1,181 @@
+"""core.safety.RunClock with injected time: a starved node is not a silent source (issue 11, 9).
+
+A node ticks every control period (0.02 s) and receives mocap at 100 Hz; "stopped" spans
+are times the node's process did not run (SIGSTOP): the samples published meanwhile are
+delivered when it resumes, after its first (late) tick, as an executor does.
+"""
+from __future__ import annotations
+
+import pytest
+
+from formation_ros.core.errors import ParameterError
+from formation_ros.core.safety import FAULT, RUNNING, PoseInput, RunClock, Supervisor, Watchdog
+
+PERIOD = 0.02
+MOCAP = 0.01
+TIMEOUT = 0.2       # pose_timeout's default
+REF_TIMEOUT = 0.25  # reference_timeout's default
+
+
+def _drive(clock, end, stopped=(), mocap_off=(), ref_off=(), queue=5):
+    """Run a node to ``end``; return (time of each tick, its health state) and the supervisor.
+
+    ``stopped``: (t0, t1) spans the node does not run; ``mocap_off``/``ref_off``: spans a
+    source publishes nothing. ``queue``: samples of each topic kept while stopped (depth).
+    """
+    own = PoseInput("own pose", TIMEOUT, clock=clock)
+    ref = Watchdog("reference", REF_TIMEOUT, clock)
+    sup = Supervisor([own.watchdog, ref])
+
+    def off(spans, t):
+        return any(a <= t < b for a, b in spans)
+
+    def running(t):
+        return not off(stopped, t)
+
+    events = []
+    n = round(end / MOCAP)
+    for k in range(n + 1):
+        t = round(k * MOCAP, 6)
+        if not off(mocap_off, t):
+            events.append((t, 1, "own", t))
+        if k % 2 == 0:
+            if not off(ref_off, t):
+                events.append((t, 1, "ref", t))
+            events.append((t, 2, "tick", t))
+    events.sort()
+    backlog: dict[str, list[float]] = {"own": [], "ref": []}
+    states = []
+    for t, _, kind, stamp in events:
+        if not running(t):
+            if kind != "tick":
+                backlog[kind] = (backlog[kind] + [stamp])[-queue:]
+            continue
+        if any(backlog.values()):
+            # the process resumed: its overdue tick runs first, then the queue
+            sup.update(t)
+            states.append((t, sup.health.state))
+            for s in backlog["own"]:
+                own.offer(t, s, 0.0, 0.0, "world")
+            for _ in backlog["ref"]:
+                ref.feed(t)
+            backlog = {"own": [], "ref": []}
+        if kind == "own":
+            own.offer(t, stamp, 0.0, 0.0, "world")
+        elif kind == "ref":
+            ref.feed(t)
+        else:
+            sup.update(t)
+            states.append((t, sup.health.state))
+    return states, sup
+
+
+def _first_fault(states):
+    return next((t for t, s in states if s == FAULT), None)
+
+
+def _clock():
+    return RunClock(2.0 * PERIOD)
+
+
+def test_plain_watchdog_faults_a_starved_node_on_its_own_queue():
+    # today's behaviour, the defect: 0.3 s stopped, mocap kept publishing
+    states, _ = _drive(None, 2.0, stopped=[(1.0, 1.3)])
+    assert _first_fault(states) == pytest.approx(1.3)
+
+
+@pytest.mark.parametrize("stop", [0.1, 0.3, 1.0, 5.0])
+def test_starved_node_with_a_backlog_is_not_stale(stop):
+    clock = _clock()
+    states, sup = _drive(clock, 2.0 + stop, stopped=[(1.0, 1.0 + stop)])
+    assert _first_fault(states) is None
+    assert all(s == RUNNING for t, s in states if t > 0.1)
+    assert sup.faults == 0
+    assert clock.starvations == 1
+    # the last observation before the stop was the 0.99 s sample
+    assert clock.starved == pytest.approx(stop + MOCAP - 2.0 * PERIOD, abs=1e-9)
+
+
+def test_queue_of_one_sample_is_enough():
+    # sensor QoS keeps few samples: the newest one alone must clear the input
+    states, _ = _drive(_clock(), 2.0, stopped=[(1.0, 1.3)], queue=1)
+    assert _first_fault(states) is None
+
+
+@pytest.mark.parametrize("clock", [None, _clock()], ids=["plain", "run clock"])
+def test_silent_source_is_stale_at_the_same_timeout_as_today(clock):
+    states, sup = _drive(clock, 2.0, mocap_off=[(1.0, 1.5)])
+    # last sample at 0.99 s: stale at the first tick more than 0.2 s later
+    assert _first_fault(states) == pytest.approx(1.20)
+    assert sup.faults == 1 and sup.watchdogs[0].stale_count == 1
+    # recovery once samples come back at 1.5 s
+    assert dict(states)[1.52] == RUNNING
+
+
+def test_reference_silence_is_caught_at_its_own_timeout():
+    states, sup = _drive(_clock(), 2.0, ref_off=[(1.0, 1.6)])
+    assert _first_fault(states) == pytest.approx(1.24)     # last at 0.98 s, timeout 0.25 s
+
+
+@pytest.mark.parametrize("blackout_start", [1.3, 1.32, 1.1])
+def test_blackout_right_after_or_during_a_starvation_is_still_caught(blackout_start):
+    # the node is stopped 1.0-1.3 s; the mocap goes silent at blackout_start for 0.3 s
+    # and more: caught at most timeout + 2 periods after the node resumed
+    states, _ = _drive(_clock(), 2.5, stopped=[(1.0, 1.3)],
+                       mocap_off=[(blackout_start, 2.5)])
+    first = _first_fault(states)
+    assert first is not None
+    assert first <= 1.3 + TIMEOUT + 2.0 * PERIOD + 1e-9
+    # and never before the input had been silent, in running time, for its timeout
+    assert first >= max(blackout_start, 1.3) + TIMEOUT - 2.0 * PERIOD - 1e-9
+
+
+def test_blackout_of_0_3_s_after_a_starvation_is_caught_at_the_timeout():
+    states, _ = _drive(_clock(), 2.5, stopped=[(1.0, 1.3)], mocap_off=[(1.5, 1.8)])
+    assert _first_fault(states) == pytest.approx(1.70)
+    assert dict(states)[1.82] == RUNNING
+
+
+def test_an_input_stale_before_the_stop_stays_stale_through_the_hold():
+    states, sup = _drive(_clock(), 2.0, stopped=[(1.0, 1.3)], mocap_off=[(0.5, 2.0)])
+    assert _first_fault(states) == pytest.approx(0.70)
+    assert all(s == FAULT for t, s in states if 0.70 <= t < 2.0)
+    assert sup.faults == 1
+
+
+def test_repeated_short_starvations_only_delay_detection_by_the_time_not_run():
+    # a loaded machine: the node misses every other tick for 0.08 s, and the mocap is
+    # silent from 1.0 s: caught within timeout + 2 periods of node time
+    clock = _clock()
+    stops = [(round(1.0 + 0.1 * k, 3), round(1.08 + 0.1 * k, 3)) for k in range(10)]
+    states, _ = _drive(clock, 2.5, stopped=stops, mocap_off=[(1.0, 2.5)])
+    first = _first_fault(states)
+    assert first is not None
+    # running time counts 0.04 s of each 0.08 s stop: the 0.2 s timeout takes ~0.33 s
+    assert 1.2 < first <= 1.0 + TIMEOUT + 10 * 0.04 + 2 * PERIOD + 1e-9
+
+
+def test_run_clock_counts_gaps_and_holds_verdicts_after_one():
+    c = RunClock(0.04)
+    assert c.observe(10.0) == 0.0
+    assert c.observe(10.02) == pytest.approx(0.02)
+    assert c.observe(10.42) == pytest.approx(0.06)          # 0.4 s gap: 0.04 counted
+    assert c.starvations == 1 and c.starved == pytest.approx(0.36)
+    assert c.judge_time(10.43) == pytest.approx(0.02)       # held at the time before the gap
+    assert c.judge_time(10.465) == pytest.approx(0.105)     # hold over after max_gap
+    # a clock going backwards counts as no gap and ends a hold
+    assert c.observe(9.0) == pytest.approx(0.105)
+    assert c.judge_time(9.01) == pytest.approx(0.115)
+    with pytest.raises(ParameterError):
+        RunClock(0.0)
+
+
+def test_watchdog_on_a_run_clock_is_not_blinded_by_a_backward_clock():
+    c = RunClock(0.04)
+    w = Watchdog("reference", 0.2, c)
+    for k in range(11):
+        w.feed(100.0 + 0.02 * k)
+    assert w.fresh(50.0)                           # an NTP step back: no gap
+    for k in range(1, 12):
+        w.fresh(50.0 + 0.02 * k)                   # the node keeps ticking, no sample
+    assert not w.fresh(50.24) and w.age(50.24) > 0.2
