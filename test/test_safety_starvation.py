@@ -1,4 +1,4 @@
-"""core.safety.RunClock with injected time: a starved node is not a silent source (issue 11, 9).
+"""core.safety.StarvationGuard with injected time: a starved node is not a silent source (issue 11, 9).
 
 A node ticks every control period (0.02 s) and receives mocap at 100 Hz; "stopped" spans
 are times the node's process did not run (SIGSTOP): the samples published meanwhile are
@@ -9,7 +9,7 @@ from __future__ import annotations
 import pytest
 
 from formation_ros.core.errors import ParameterError
-from formation_ros.core.safety import FAULT, RUNNING, PoseInput, RunClock, Supervisor, Watchdog
+from formation_ros.core.safety import FAULT, RUNNING, PoseInput, StarvationGuard, Supervisor, Watchdog
 
 PERIOD = 0.02
 MOCAP = 0.01
@@ -23,7 +23,7 @@ def _drive(clock, end, stopped=(), mocap_off=(), ref_off=(), queue=5):
     ``stopped``: (t0, t1) spans the node does not run; ``mocap_off``/``ref_off``: spans a
     source publishes nothing. ``queue``: samples of each topic kept while stopped (depth).
     """
-    own = PoseInput("own pose", TIMEOUT, clock=clock)
+    own = PoseInput("own pose", TIMEOUT, guard=clock)
     ref = Watchdog("reference", REF_TIMEOUT, clock)
     sup = Supervisor([own.watchdog, ref])
 
@@ -75,7 +75,7 @@ def _first_fault(states):
 
 
 def _clock():
-    return RunClock(2.0 * PERIOD)
+    return StarvationGuard(2.0 * PERIOD)
 
 
 def test_plain_watchdog_faults_a_starved_node_on_its_own_queue():
@@ -143,39 +143,55 @@ def test_an_input_stale_before_the_stop_stays_stale_through_the_hold():
     assert sup.faults == 1
 
 
-def test_repeated_short_starvations_only_delay_detection_by_the_time_not_run():
-    # a loaded machine: the node misses every other tick for 0.08 s, and the mocap is
-    # silent from 1.0 s: caught within timeout + 2 periods of node time
-    clock = _clock()
+def test_repeated_short_starvations_delay_detection_by_at_most_a_hold():
+    # a loaded machine: the node is stopped 0.08 s of every 0.1 s, and the mocap is silent
+    # from 1.0 s: each stop found an empty queue, so it counts as silence
     stops = [(round(1.0 + 0.1 * k, 3), round(1.08 + 0.1 * k, 3)) for k in range(10)]
-    states, _ = _drive(clock, 2.5, stopped=stops, mocap_off=[(1.0, 2.5)])
+    states, _ = _drive(_clock(), 2.5, stopped=stops, mocap_off=[(1.0, 2.5)])
     first = _first_fault(states)
     assert first is not None
-    # running time counts 0.04 s of each 0.08 s stop: the 0.2 s timeout takes ~0.33 s
-    assert 1.2 < first <= 1.0 + TIMEOUT + 10 * 0.04 + 2 * PERIOD + 1e-9
+    # at most one stop later than on a running node: the verdict after a stop is held as of
+    # before it (0.1 s cycle), and the node acts at its next chance to run (another cycle)
+    assert 0.99 + TIMEOUT < first <= 0.99 + TIMEOUT + 2 * 0.1 + 1e-9
 
 
-def test_run_clock_counts_gaps_and_holds_verdicts_after_one():
-    c = RunClock(0.04)
-    assert c.observe(10.0) == 0.0
-    assert c.observe(10.02) == pytest.approx(0.02)
-    assert c.observe(10.42) == pytest.approx(0.06)          # 0.4 s gap: 0.04 counted
-    assert c.starvations == 1 and c.starved == pytest.approx(0.36)
-    assert c.judge_time(10.43) == pytest.approx(0.02)       # held at the time before the gap
-    assert c.judge_time(10.465) == pytest.approx(0.105)     # hold over after max_gap
-    # a clock going backwards counts as no gap and ends a hold
-    assert c.observe(9.0) == pytest.approx(0.105)
-    assert c.judge_time(9.01) == pytest.approx(0.115)
+def test_guard_holds_verdicts_for_max_gap_after_a_gap():
+    g = StarvationGuard(0.04)
+    assert g.held(10.0) is None
+    assert g.held(10.02) is None
+    assert g.held(10.42) == 10.02               # 0.4 s gap: judged as of before it
+    assert g.starvations == 1 and g.starved == pytest.approx(0.36)
+    assert g.held(10.43) == 10.02
+    assert g.held(10.465) is None               # the hold is over after max_gap
+    g.observe(11.0)                             # another stop: judged as of before it
+    assert g.held(11.01) == 10.465 and g.starvations == 2
+    # a clock going backwards is no gap and ends a hold
+    assert g.held(9.0) is None
     with pytest.raises(ParameterError):
-        RunClock(0.0)
+        StarvationGuard(0.0)
 
 
-def test_watchdog_on_a_run_clock_is_not_blinded_by_a_backward_clock():
-    c = RunClock(0.04)
-    w = Watchdog("reference", 0.2, c)
+def test_watchdog_with_a_guard_is_not_blinded_by_a_backward_clock():
+    g = StarvationGuard(0.04)
+    w = Watchdog("reference", 0.2, g)
     for k in range(11):
         w.feed(100.0 + 0.02 * k)
-    assert w.fresh(50.0)                           # an NTP step back: no gap
-    for k in range(1, 12):
-        w.fresh(50.0 + 0.02 * k)                   # the node keeps ticking, no sample
-    assert not w.fresh(50.24) and w.age(50.24) > 0.2
+    assert w.fresh(50.0)                           # an NTP step back
+    for k in range(1, 10):
+        assert w.fresh(50.0 + 0.02 * k)            # the node keeps ticking, no sample
+    assert not w.fresh(50.21) and w.age(50.21) > 0.2
+
+
+def test_sample_taken_in_during_the_hold_is_fresh_and_ages_on_the_node_clock():
+    g = StarvationGuard(0.04)
+    w = Watchdog("own pose", 0.2, g)
+    w.feed(1.0)
+    for k in range(1, 8):                          # the node ticks until 1.14 s
+        assert w.fresh(1.0 + 0.02 * k)
+    assert w.fresh(1.5)                            # stopped 0.36 s: judged as of 1.14 s
+    assert w.age(1.5) == pytest.approx(0.14)
+    w.feed(1.51)                                   # the queued sample
+    assert w.fresh(1.52) and w.age(1.52) == 0.0    # still taking in the queue
+    for k in range(1, 10):                         # the node ticks on, no sample
+        assert w.fresh(1.52 + 0.02 * k)
+    assert not w.fresh(1.72)

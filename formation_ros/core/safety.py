@@ -10,10 +10,10 @@ measured), which is what a speed limit and a stamp order are about.
   duplicate stamps, and jumps no robot can make (``> max_speed·Δt + margin`` from the last
   accepted sample, Δt from the stamps). Every rejection is counted by reason.
 - :class:`Watchdog`: waiting (never fed) → ok → stale (``now − last > timeout``).
-- :class:`RunClock`: the node's own running time. Given to the watchdogs (wall time), it
-  makes "stale" mean "no sample arrived across ``timeout`` s in which the node itself was
-  running", so a node that was descheduled (SIGSTOP, a CPU hog) does not fault on inputs
-  whose samples wait in its queue, while a silent source is still caught at its timeout.
+- :class:`StarvationGuard`: given to the watchdogs (wall time), a node that was itself not
+  running (descheduled, SIGSTOP) takes in its queue before any input may go newly stale,
+  so it does not fault on samples that wait there, while a silent source is still caught
+  at its timeout.
 - :class:`PoseInput`: a gate and a watchdog together. A stream that went stale is
   re-anchored: the next valid sample is taken as a fresh start, so a robot moved by hand, a
   mocap restart or a clock reset ends in a (stopped) restart rather than in rejections for
@@ -104,54 +104,50 @@ class PoseGate:
         return None
 
 
-class RunClock:
-    """The node's running time: its clock with the stretches it was not running left out.
+class StarvationGuard:
+    """Tells a starved node from a silent source: verdicts wait until the queue is in.
 
     A running node observes its clock at least every control period (its timer), so a gap
     longer than ``max_gap`` between two observations (:meth:`observe`, called by every
-    watchdog query) means the node was descheduled: only ``max_gap`` of it counts. For
-    ``max_gap`` after such a gap the node takes in its backlog: :meth:`judge_time` stays at
-    the running time before the gap, so no input goes newly stale before the samples that
-    waited in the queue have been seen; samples that arrive meanwhile count as fresh. A
-    source silent across a starvation is caught ``timeout`` of running time after it, i.e.
-    at most ``timeout + max_gap`` after the node resumed. A clock that goes backwards
-    (an NTP step) counts as no gap.
+    watchdog query) means the node itself was not running (descheduled, SIGSTOP), and the
+    samples sent meanwhile wait in its queue. For ``max_gap`` after such a gap the node
+    takes them in: :meth:`held` gives the node time of the last observation before the
+    gap, and the watchdogs judge as of then, so no input goes newly stale on a sample that
+    is still queued; a sample taken in meanwhile counts as fresh. After that, ages are on
+    the node clock again: a source that sent nothing across the stop (its queue was empty)
+    was silent all along and is caught at once. So a silence is caught at most one stop
+    plus ``max_gap`` after its timeout (at once on a node that keeps running). A clock
+    that goes backwards (an NTP step) is no gap.
     """
 
-    __slots__ = ("max_gap", "seen", "run", "held_run", "hold_until", "starved", "starvations")
+    __slots__ = ("max_gap", "seen", "before", "hold_until", "starved", "starvations")
 
     def __init__(self, max_gap: float):
         self.max_gap = positive("max_gap", max_gap)
         self.seen: float | None = None   # node time of the newest observation
-        self.run = 0.0                   # running time at ``seen``
-        self.held_run = 0.0              # running time before the last starvation
-        self.hold_until = -math.inf      # node time until which verdicts use ``held_run``
-        self.starved = 0.0               # node seconds left out, in all
+        self.before = 0.0                # the observation before the last gap
+        self.hold_until = -math.inf      # node time until which verdicts use ``before``
+        self.starved = 0.0               # seconds not running beyond ``max_gap``, in all
         self.starvations = 0
 
-    def observe(self, now: float) -> float:
-        """The running time at node time ``now`` (counting the gap since the last call)."""
+    def observe(self, now: float) -> None:
         seen = self.seen
         self.seen = now
         if seen is None:
-            return self.run
+            return
         gap = now - seen
         if gap < 0.0:
             self.hold_until = -math.inf
         elif gap > self.max_gap:
-            self.held_run = self.run
+            self.before = seen
             self.hold_until = now + self.max_gap
             self.starved += gap - self.max_gap
             self.starvations += 1
-            self.run += self.max_gap
-        else:
-            self.run += gap
-        return self.run
 
-    def judge_time(self, now: float) -> float:
-        """The running time a staleness verdict at ``now`` uses (held after a starvation)."""
-        run = self.observe(now)
-        return self.held_run if now < self.hold_until else run
+    def held(self, now: float) -> float | None:
+        """Observe ``now``; the node time verdicts use while taking in a backlog, else None."""
+        self.observe(now)
+        return self.before if now < self.hold_until else None
 
 
 class Watchdog:
@@ -161,38 +157,43 @@ class Watchdog:
     ``now − last > timeout``, else :data:`RUNNING`. If the clock goes backwards (a sim
     clock reset, an NTP step) the last feed is moved to ``now``, so the watchdog can never
     be blinded by a backward jump: it goes stale ``timeout`` after the jump unless fed.
-    With a :class:`RunClock` (``clock``), ``last`` and the ages are in its running time:
-    the time the node itself was not running does not count.
+    With a :class:`StarvationGuard` (``guard``), a node that was not running judges as of
+    the moment before it stopped until it has taken in its queue.
     """
 
-    __slots__ = ("name", "timeout", "last", "stale_count", "clock")
+    __slots__ = ("name", "timeout", "last", "stale_count", "guard")
 
-    def __init__(self, name: str, timeout: float, clock: RunClock | None = None):
+    def __init__(self, name: str, timeout: float, guard: StarvationGuard | None = None):
         self.name = name
         self.timeout = positive(f"{name} timeout", timeout)
         self.last: float | None = None
         self.stale_count = 0
-        self.clock = clock
+        self.guard = guard
 
     def feed(self, now: float) -> None:
-        self.last = now if self.clock is None else self.clock.observe(now)
+        if self.guard is not None:
+            self.guard.observe(now)
+        self.last = now
+
+    def _judged_at(self, now: float) -> float:
+        held = None if self.guard is None else self.guard.held(now)
+        return now if held is None else held
 
     def fresh(self, now: float) -> bool:
         last = self.last
         if last is None:
             return False
-        if self.clock is not None:
-            return self.clock.judge_time(now) - last <= self.timeout
-        if now < last:
-            self.last = now
+        t = self._judged_at(now)
+        if t < last:
+            if t == now:         # the clock went backwards
+                self.last = now
             return True
-        return now - last <= self.timeout
+        return t - last <= self.timeout
 
     def age(self, now: float) -> float:
         if self.last is None:
             return math.inf
-        t = now if self.clock is None else self.clock.judge_time(now)
-        return max(0.0, t - self.last)
+        return max(0.0, self._judged_at(now) - self.last)
 
     def state(self, now: float) -> str:
         if self.last is None:
@@ -206,9 +207,10 @@ class PoseInput:
     __slots__ = ("gate", "watchdog", "x", "y", "t")
 
     def __init__(self, name: str, timeout: float, world_frame: str = "world",
-                 max_speed: float = 1.0, margin: float = 0.05, clock: RunClock | None = None):
+                 max_speed: float = 1.0, margin: float = 0.05,
+                 guard: StarvationGuard | None = None):
         self.gate = PoseGate(world_frame, max_speed, margin)
-        self.watchdog = Watchdog(name, timeout, clock)
+        self.watchdog = Watchdog(name, timeout, guard)
         self.x = self.y = self.t = math.nan
 
     @property

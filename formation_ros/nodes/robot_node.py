@@ -45,8 +45,8 @@ from ..core.delay import DELAY_FORMS, DelayInfo
 from ..core.errors import FormationError, NonFiniteError, ParameterError
 from ..core.reference import ReferenceHistory
 from ..core.robot import PRESETS, preset
-from ..core.safety import (DUPLICATE, FAULT, REASONS, RUNNING, WAITING, PoseInput, RunClock,
-                           Supervisor, Watchdog)
+from ..core.safety import (DUPLICATE, FAULT, REASONS, RUNNING, WAITING, PoseInput,
+                           StarvationGuard, Supervisor, Watchdog)
 from .common import (LATCHED_QOS, RELIABLE_QOS, REFERENCE_QOS, SENSOR_QOS, Param,
                      ParameterSet, any_number, index_from_args, int_at_least, name_list,
                      non_negative, one_of, positive, repeat_while_held, run,
@@ -207,14 +207,14 @@ class RobotNode(Node):
         self.history = ReferenceHistory(cp["history_duration"])
 
         # ---- inputs and their watchdogs
-        # wall time: the watchdogs count only the time this node was running (a node
-        # that was descheduled must not fault on the samples waiting in its queue)
-        self.run_clock = (None if self.get_parameter("use_sim_time").value
-                          else RunClock(2.0 * self.control_period))
+        # wall time: a node that was descheduled takes in its queue before judging its
+        # inputs (it must not fault on the samples waiting there)
+        self.starving = (None if self.get_parameter("use_sim_time").value
+                         else StarvationGuard(2.0 * self.control_period))
         gate = dict(world_frame=self.world_frame, max_speed=cp["max_speed"],
-                    margin=cp["jump_margin"], clock=self.run_clock)
+                    margin=cp["jump_margin"], guard=self.starving)
         self.own = PoseInput("own pose", cp["pose_timeout"], **gate)
-        self.ref_dog = Watchdog("reference", cp["reference_timeout"], self.run_clock)
+        self.ref_dog = Watchdog("reference", cp["reference_timeout"], self.starving)
         dogs = [self.own.watchdog, self.ref_dog]
         self.pred = None
         self.delay_dog = None
@@ -224,7 +224,7 @@ class RobotNode(Node):
         if index > 0:
             self.pred_name = robots[index - 1]
             self.pred = PoseInput("predecessor pose", cp["predecessor_timeout"], **gate)
-            self.delay_dog = Watchdog("delay chain", cp["delay_timeout"], self.run_clock)
+            self.delay_dog = Watchdog("delay chain", cp["delay_timeout"], self.starving)
             dogs += [self.pred.watchdog, self.delay_dog]
             for k in range(2, min(cp["guard_ahead"], index) + 1):
                 self.others.append(PoseInput(f"pose of {robots[index - k]}",
@@ -752,9 +752,9 @@ class RobotNode(Node):
             v[f"{key}.age"] = f"{w.age(now):.3f}"
             v[f"{key}.stale_count"] = str(w.stale_count)
         v["own_pose.stamp_age"] = f"{self._last_own_age:.4f}"
-        if self.run_clock is not None:
-            v["starvations"] = str(self.run_clock.starvations)
-            v["starved_s"] = f"{self.run_clock.starved:.3f}"
+        if self.starving is not None:
+            v["starvations"] = str(self.starving.starvations)
+            v["starved_s"] = f"{self.starving.starved:.3f}"
         d = self.agent.delay
         v["tau"] = f"{d.tau:.4f}"
         v["s"] = f"{d.s:.4f}"

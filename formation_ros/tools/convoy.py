@@ -238,16 +238,14 @@ def make_plan(a: argparse.Namespace, workdir: Path) -> Plan:
             # the convoy's inputs look stale to its watchdogs
             # ... nor ahead of this runner's monitor: on an overloaded machine a monitor
             # that fell behind would otherwise score a run whose end it has not received
-            lag = pace_lag(a, float(merged.get("control_period", 0.02)),
-                           float(merged.get("publish_rate", 50.0)))
-            # a recording monitor in lock step too: its bag's receive times (its clock) are
-            # then each message's own instant, not up to MONITOR_LAG later
             children[0].params["pace_topics"] = (
                 [f"geometry_msgs/msg/PoseStamped:/{r}/desired_pose" for r in robots]
                 + ["trajectory_msgs/msg/MultiDOFJointTrajectory:/formation/reference",
-                   f"std_msgs/msg/Header:{PROGRESS_TOPIC}:{lag if a.record else MONITOR_LAG:g}"])
+                   f"std_msgs/msg/Header:{PROGRESS_TOPIC}:{MONITOR_LAG:g}"])
             children[0].params["wait_for_first"] = True      # every robot starts together
-            children[0].params["max_lag"] = lag
+            children[0].params["max_lag"] = pace_lag(
+                a, float(merged.get("control_period", 0.02)),
+                float(merged.get("publish_rate", 50.0)))
     children.append(Child("trajectory", "trajectory",
                           {} if not a.wall_clock else {"autostart": False}))
     for j in range(len(robots)):
