@@ -262,6 +262,13 @@ def test_record_writes_every_convoy_topic_to_a_bag(tmp_path):
     assert counts.get("/clock", 0) > 0 and counts.get("/formation/reference", 0) > 0
     result = json.loads(run.json.read_text())
     assert result["recorded_messages"] == meta["message_count"]
+    # the recorder is in the clock's lock step: every receive time (simulated) is the
+    # message's stamp within one control period (0.5 s late before, the monitor's lag)
+    from formation_ros.bag.counts import bag_counts
+    from formation_ros.bag.io import open_bag
+    with open_bag(bag) as b:
+        c = bag_counts(b)
+    assert c.worst_lag <= 0.02 + 1e-9, c.lag
     # a bag is never overwritten: refused before anything starts
     again = subprocess.run([sys.executable, "-m", "formation_ros.tools.convoy", "--record",
                             str(bag)], env=dict(os.environ, PYTHONPATH=ROOT),

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
+import struct
 import sys
 from typing import Any, Sequence
 
@@ -30,7 +31,7 @@ from rclpy.qos import (
 
 from .cli import split_ros_args
 from .errors import BagError
-from .topics import DEFAULT_ROBOTS, TopicSpec, convoy_topics
+from .topics import DEFAULT_ROBOTS, TopicSpec, convoy_topics, step_topics
 from .writer import DEFAULT_FLUSH_PERIOD_S, BagWriter
 
 
@@ -82,11 +83,14 @@ class Recorder:
 
     The caller owns ``node`` and ``writer``: spin the node, and ``writer.close()`` at the
     end (``close()`` here destroys the subscriptions and closes the writer too).
+    ``progress_topic``: publish there (``std_msgs/Header``) the newest instant every topic
+    of :func:`~.topics.step_topics` has reached the bag, so that a lock-step sim clock
+    can wait for the recorder too: its receive times (simulated) are then the stamps.
     """
 
     def __init__(self, node: Node, writer: BagWriter, robots: Sequence[str] = DEFAULT_ROBOTS, *,
                  cmd_vel_stamped: bool = False, include_clock: bool = True,
-                 extra_topics: Sequence[TopicSpec] = ()) -> None:
+                 extra_topics: Sequence[TopicSpec] = (), progress_topic: str = '') -> None:
         self.node = node
         self.writer = writer
         self.robots = list(robots)
@@ -96,6 +100,10 @@ class Recorder:
         self._subs = []
         self._sensor: dict[int, TopicSpec] = {}   # index in _subs -> spec, still reliable
         self.best_effort_topics: list[str] = []
+        self._paced: dict[str, int] = {}    # step topic -> newest header stamp [ns]
+        self._progress_pub = None
+        if progress_topic:
+            self._start_progress(progress_topic)
         for spec in self.specs:
             writer.add_topic(spec.name, spec.msgtype, qos=offered_qos(spec))
             self.received[spec.name] = 0
@@ -135,11 +143,44 @@ class Recorder:
 
     def _callback(self, topic: str) -> Any:
         writer, clock, received = self.writer, self.node.get_clock(), self.received
+        paced = self._progress_pub is not None and topic in self._paced
 
         def on_message(raw: bytes) -> None:
             writer.write(topic, clock.now().nanoseconds, raw)
             received[topic] += 1
+            if paced:
+                self._advance(topic, raw)
         return on_message
+
+    def _start_progress(self, topic: str) -> None:
+        from std_msgs.msg import Header
+
+        from ..nodes.common import RELIABLE_QOS, repeat_while_held
+        self._paced = {t: -1 for t in step_topics(self.robots)}
+        self._progress = Header()
+        self._progress_ns = -1
+        self._progress_pub = self.node.create_publisher(Header, topic, RELIABLE_QOS)
+        # the clock's subscription may match after a progress message went out, and the
+        # clock then waits for it: while time is held, the newest again
+        repeat_while_held(self.node, self._repeat_progress)
+
+    def _advance(self, topic: str, raw: bytes) -> None:
+        """A step topic's message written: its header stamp (the first field after the
+        4-byte CDR encapsulation) may move the progress on."""
+        sec, nanosec = struct.unpack_from('<iI' if raw[1] & 1 else '>iI', raw, 4)
+        st = sec * 1_000_000_000 + nanosec
+        if st <= self._paced[topic]:
+            return
+        self._paced[topic] = st
+        low = min(self._paced.values())
+        if low > self._progress_ns:
+            self._progress_ns = low
+            self._progress.stamp.sec, self._progress.stamp.nanosec = divmod(low, 1_000_000_000)
+            self._progress_pub.publish(self._progress)
+
+    def _repeat_progress(self) -> None:
+        if self._progress_ns >= 0:
+            self._progress_pub.publish(self._progress)
 
     def close(self) -> None:
         """Stop recording and close the bag (summary, footer, final metadata.yaml)."""

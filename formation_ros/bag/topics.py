@@ -47,6 +47,19 @@ def mocap_topic(robot: str) -> str:
     return f'/vrpn_mocap/{robot}/pose'
 
 
+#: the recorder's progress in the ``convoy`` runner (``std_msgs/Header``, reliable): the
+#: newest instant every per-step topic has reached the bag; the sim clock paces on it
+RECORD_PROGRESS_TOPIC = '/convoy_monitor/record_progress'
+
+
+def step_topics(robots: Sequence[str] = DEFAULT_ROBOTS) -> list[str]:
+    """The topics with one header-stamped message (or more) at every control instant."""
+    per_robot = [mocap_topic(r) for r in robots] + [
+        f'/{r}/{t}' for r in robots
+        for t in ('delay', 'estimated_pose', 'desired_pose', 'tracking_error')]
+    return per_robot + ['/formation/reference']
+
+
 def convoy_topics(
     robots: Sequence[str] = DEFAULT_ROBOTS,
     *,

@@ -44,6 +44,7 @@ from formation_ros.core.metrics import format_table, score
 from formation_ros.core.reference import make_trajectory
 from formation_ros.core.sim import default_layout
 from formation_ros.tools import dds, domains
+from formation_ros.bag.topics import RECORD_PROGRESS_TOPIC
 from formation_ros.tools.series import build_series, robot_label, yaw_from_quaternion
 
 NS = 1_000_000_000
@@ -241,7 +242,9 @@ def make_plan(a: argparse.Namespace, workdir: Path) -> Plan:
             children[0].params["pace_topics"] = (
                 [f"geometry_msgs/msg/PoseStamped:/{r}/desired_pose" for r in robots]
                 + ["trajectory_msgs/msg/MultiDOFJointTrajectory:/formation/reference",
-                   f"std_msgs/msg/Header:{PROGRESS_TOPIC}:{MONITOR_LAG:g}"])
+                   f"std_msgs/msg/Header:{PROGRESS_TOPIC}:{MONITOR_LAG:g}"]
+                # ... and a recorder in lock step: its receive times are then the stamps
+                + ([f"std_msgs/msg/Header:{RECORD_PROGRESS_TOPIC}"] if a.record else []))
             children[0].params["wait_for_first"] = True      # every robot starts together
             children[0].params["max_lag"] = pace_lag(
                 a, float(merged.get("control_period", 0.02)),
@@ -946,8 +949,11 @@ class Runner:
         except Exception as e:  # noqa: BLE001 - BagError: exists, no parent folder
             raise RuntimeError(f"--record: {e}") from None
         self.say(f"convoy: recording to {out}")
+        paced = any(RECORD_PROGRESS_TOPIC in item for c in self.plan.children
+                    for item in c.params.get("pace_topics", []))
         return Recorder(node, writer, self.plan.robots, cmd_vel_stamped=stamped,
-                        include_clock=self.plan.sim_time)
+                        include_clock=self.plan.sim_time,
+                        progress_topic=RECORD_PROGRESS_TOPIC if paced else "")
 
     def _close_recorder(self) -> None:
         if self.recorder is not None:
