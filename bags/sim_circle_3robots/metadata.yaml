@@ -1,17 +1,18 @@
 rosbag2_bagfile_information:
   compression_format: ''
   compression_mode: ''
-  custom_data: null
+  custom_data:
+    formation_ros.robots: khepera0,khepera1,khepera2
   duration:
-    nanoseconds: 60300000000
+    nanoseconds: 60400000000
   files:
   - duration:
-      nanoseconds: 60300000000
-    message_count: 56916
+      nanoseconds: 60400000000
+    message_count: 74755
     path: sim_circle_3robots.mcap
     starting_time:
       nanoseconds_since_epoch: 0
-  message_count: 56916
+  message_count: 74755
   relative_file_paths:
   - sim_circle_3robots.mcap
   ros_distro: rosbags
@@ -19,7 +20,7 @@ rosbag2_bagfile_information:
     nanoseconds_since_epoch: 0
   storage_identifier: mcap
   topics_with_message_count:
-  - message_count: 5973
+  - message_count: 6098
     topic_metadata:
       name: /vrpn_mocap/khepera0/pose
       offered_qos_profiles:
@@ -42,7 +43,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/PoseStamped
       type_description_hash: 
         RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8
-  - message_count: 2179
+  - message_count: 3020
     topic_metadata:
       name: /khepera0/cmd_vel
       offered_qos_profiles:
@@ -65,7 +66,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/Twist
       type_description_hash: 
         RIHS01_9c45bf16fe0983d80e3cfe750d6835843d265a9a6c46bd2e609fcddde6fb8d2a
-  - message_count: 2178
+  - message_count: 3085
     topic_metadata:
       name: /khepera0/delay
       offered_qos_profiles:
@@ -88,7 +89,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/JointState
       type_description_hash: 
         RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e
-  - message_count: 2178
+  - message_count: 3085
     topic_metadata:
       name: /khepera0/estimated_pose
       offered_qos_profiles:
@@ -111,7 +112,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/PoseStamped
       type_description_hash: 
         RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8
-  - message_count: 2178
+  - message_count: 3085
     topic_metadata:
       name: /khepera0/desired_pose
       offered_qos_profiles:
@@ -134,7 +135,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/PoseStamped
       type_description_hash: 
         RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8
-  - message_count: 2178
+  - message_count: 3085
     topic_metadata:
       name: /khepera0/tracking_error
       offered_qos_profiles:
@@ -180,7 +181,7 @@ rosbag2_bagfile_information:
       type: diagnostic_msgs/msg/DiagnosticStatus
       type_description_hash: 
         RIHS01_b0e3e692ea2d54a8af2f4ef1930e81556a2db55216b771f8a7d2724ed47bf0e4
-  - message_count: 5972
+  - message_count: 6098
     topic_metadata:
       name: /vrpn_mocap/khepera1/pose
       offered_qos_profiles:
@@ -203,7 +204,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/PoseStamped
       type_description_hash: 
         RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8
-  - message_count: 2201
+  - message_count: 3020
     topic_metadata:
       name: /khepera1/cmd_vel
       offered_qos_profiles:
@@ -226,7 +227,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/Twist
       type_description_hash: 
         RIHS01_9c45bf16fe0983d80e3cfe750d6835843d265a9a6c46bd2e609fcddde6fb8d2a
-  - message_count: 2201
+  - message_count: 3079
     topic_metadata:
       name: /khepera1/delay
       offered_qos_profiles:
@@ -249,7 +250,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/JointState
       type_description_hash: 
         RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e
-  - message_count: 2201
+  - message_count: 3079
     topic_metadata:
       name: /khepera1/estimated_pose
       offered_qos_profiles:
@@ -272,7 +273,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/PoseStamped
       type_description_hash: 
         RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8
-  - message_count: 2201
+  - message_count: 3079
     topic_metadata:
       name: /khepera1/desired_pose
       offered_qos_profiles:
@@ -295,7 +296,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/PoseStamped
       type_description_hash: 
         RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8
-  - message_count: 2201
+  - message_count: 3079
     topic_metadata:
       name: /khepera1/tracking_error
       offered_qos_profiles:
@@ -318,7 +319,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/Vector3Stamped
       type_description_hash: 
         RIHS01_d4829622288cbb443886e7ea94ea5671a3b1be6bab4ad04224432a65f7d7887a
-  - message_count: 67
+  - message_count: 68
     topic_metadata:
       name: /khepera1/status
       offered_qos_profiles:
@@ -341,7 +342,7 @@ rosbag2_bagfile_information:
       type: diagnostic_msgs/msg/DiagnosticStatus
       type_description_hash: 
         RIHS01_b0e3e692ea2d54a8af2f4ef1930e81556a2db55216b771f8a7d2724ed47bf0e4
-  - message_count: 5968
+  - message_count: 6104
     topic_metadata:
       name: /vrpn_mocap/khepera2/pose
       offered_qos_profiles:
@@ -364,7 +365,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/PoseStamped
       type_description_hash: 
         RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8
-  - message_count: 2168
+  - message_count: 3020
     topic_metadata:
       name: /khepera2/cmd_vel
       offered_qos_profiles:
@@ -387,7 +388,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/Twist
       type_description_hash: 
         RIHS01_9c45bf16fe0983d80e3cfe750d6835843d265a9a6c46bd2e609fcddde6fb8d2a
-  - message_count: 2166
+  - message_count: 3079
     topic_metadata:
       name: /khepera2/delay
       offered_qos_profiles:
@@ -410,7 +411,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/JointState
       type_description_hash: 
         RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e
-  - message_count: 2167
+  - message_count: 3079
     topic_metadata:
       name: /khepera2/estimated_pose
       offered_qos_profiles:
@@ -433,7 +434,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/PoseStamped
       type_description_hash: 
         RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8
-  - message_count: 2168
+  - message_count: 3079
     topic_metadata:
       name: /khepera2/desired_pose
       offered_qos_profiles:
@@ -456,7 +457,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/PoseStamped
       type_description_hash: 
         RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8
-  - message_count: 2167
+  - message_count: 3079
     topic_metadata:
       name: /khepera2/tracking_error
       offered_qos_profiles:
@@ -479,7 +480,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/Vector3Stamped
       type_description_hash: 
         RIHS01_d4829622288cbb443886e7ea94ea5671a3b1be6bab4ad04224432a65f7d7887a
-  - message_count: 74
+  - message_count: 79
     topic_metadata:
       name: /khepera2/status
       offered_qos_profiles:
@@ -525,7 +526,7 @@ rosbag2_bagfile_information:
       type: diagnostic_msgs/msg/DiagnosticArray
       type_description_hash: 
         RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
-  - message_count: 2601
+  - message_count: 3086
     topic_metadata:
       name: /formation/reference
       offered_qos_profiles:
@@ -594,7 +595,7 @@ rosbag2_bagfile_information:
       type: std_msgs/msg/Bool
       type_description_hash: 
         RIHS01_feb91e995ff9ebd09c0cb3d2aed18b11077585839fb5db80193b62d74528f6c9
-  - message_count: 3046
+  - message_count: 6707
     topic_metadata:
       name: /clock
       offered_qos_profiles:

@@ -4,15 +4,15 @@ rosbag2_bagfile_information:
   custom_data:
     formation_ros.robots: khepera0,khepera1,khepera2
   duration:
-    nanoseconds: 60340000000
+    nanoseconds: 60620000000
   files:
   - duration:
-      nanoseconds: 60340000000
-    message_count: 56925
+      nanoseconds: 60620000000
+    message_count: 73879
     path: sim_lemniscate_3robots.mcap
     starting_time:
       nanoseconds_since_epoch: 0
-  message_count: 56925
+  message_count: 73879
   relative_file_paths:
   - sim_lemniscate_3robots.mcap
   ros_distro: rosbags
@@ -20,7 +20,7 @@ rosbag2_bagfile_information:
     nanoseconds_since_epoch: 0
   storage_identifier: mcap
   topics_with_message_count:
-  - message_count: 6007
+  - message_count: 6101
     topic_metadata:
       name: /vrpn_mocap/khepera0/pose
       offered_qos_profiles:
@@ -43,7 +43,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/PoseStamped
       type_description_hash: 
         RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8
-  - message_count: 2252
+  - message_count: 3032
     topic_metadata:
       name: /khepera0/cmd_vel
       offered_qos_profiles:
@@ -66,7 +66,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/Twist
       type_description_hash: 
         RIHS01_9c45bf16fe0983d80e3cfe750d6835843d265a9a6c46bd2e609fcddde6fb8d2a
-  - message_count: 2250
+  - message_count: 3066
     topic_metadata:
       name: /khepera0/delay
       offered_qos_profiles:
@@ -89,7 +89,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/JointState
       type_description_hash: 
         RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e
-  - message_count: 2250
+  - message_count: 3066
     topic_metadata:
       name: /khepera0/estimated_pose
       offered_qos_profiles:
@@ -112,7 +112,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/PoseStamped
       type_description_hash: 
         RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8
-  - message_count: 2250
+  - message_count: 3066
     topic_metadata:
       name: /khepera0/desired_pose
       offered_qos_profiles:
@@ -135,7 +135,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/PoseStamped
       type_description_hash: 
         RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8
-  - message_count: 2250
+  - message_count: 3066
     topic_metadata:
       name: /khepera0/tracking_error
       offered_qos_profiles:
@@ -158,7 +158,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/Vector3Stamped
       type_description_hash: 
         RIHS01_d4829622288cbb443886e7ea94ea5671a3b1be6bab4ad04224432a65f7d7887a
-  - message_count: 62
+  - message_count: 61
     topic_metadata:
       name: /khepera0/status
       offered_qos_profiles:
@@ -181,7 +181,7 @@ rosbag2_bagfile_information:
       type: diagnostic_msgs/msg/DiagnosticStatus
       type_description_hash: 
         RIHS01_b0e3e692ea2d54a8af2f4ef1930e81556a2db55216b771f8a7d2724ed47bf0e4
-  - message_count: 6005
+  - message_count: 6105
     topic_metadata:
       name: /vrpn_mocap/khepera1/pose
       offered_qos_profiles:
@@ -204,7 +204,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/PoseStamped
       type_description_hash: 
         RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8
-  - message_count: 2041
+  - message_count: 3032
     topic_metadata:
       name: /khepera1/cmd_vel
       offered_qos_profiles:
@@ -227,7 +227,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/Twist
       type_description_hash: 
         RIHS01_9c45bf16fe0983d80e3cfe750d6835843d265a9a6c46bd2e609fcddde6fb8d2a
-  - message_count: 2039
+  - message_count: 3067
     topic_metadata:
       name: /khepera1/delay
       offered_qos_profiles:
@@ -250,7 +250,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/JointState
       type_description_hash: 
         RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e
-  - message_count: 2039
+  - message_count: 3067
     topic_metadata:
       name: /khepera1/estimated_pose
       offered_qos_profiles:
@@ -273,7 +273,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/PoseStamped
       type_description_hash: 
         RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8
-  - message_count: 2039
+  - message_count: 3067
     topic_metadata:
       name: /khepera1/desired_pose
       offered_qos_profiles:
@@ -296,7 +296,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/PoseStamped
       type_description_hash: 
         RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8
-  - message_count: 2039
+  - message_count: 3067
     topic_metadata:
       name: /khepera1/tracking_error
       offered_qos_profiles:
@@ -342,7 +342,7 @@ rosbag2_bagfile_information:
       type: diagnostic_msgs/msg/DiagnosticStatus
       type_description_hash: 
         RIHS01_b0e3e692ea2d54a8af2f4ef1930e81556a2db55216b771f8a7d2724ed47bf0e4
-  - message_count: 6007
+  - message_count: 6105
     topic_metadata:
       name: /vrpn_mocap/khepera2/pose
       offered_qos_profiles:
@@ -365,7 +365,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/PoseStamped
       type_description_hash: 
         RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8
-  - message_count: 2257
+  - message_count: 3031
     topic_metadata:
       name: /khepera2/cmd_vel
       offered_qos_profiles:
@@ -388,7 +388,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/Twist
       type_description_hash: 
         RIHS01_9c45bf16fe0983d80e3cfe750d6835843d265a9a6c46bd2e609fcddde6fb8d2a
-  - message_count: 2243
+  - message_count: 3068
     topic_metadata:
       name: /khepera2/delay
       offered_qos_profiles:
@@ -411,7 +411,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/JointState
       type_description_hash: 
         RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e
-  - message_count: 2243
+  - message_count: 3068
     topic_metadata:
       name: /khepera2/estimated_pose
       offered_qos_profiles:
@@ -434,7 +434,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/PoseStamped
       type_description_hash: 
         RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8
-  - message_count: 2243
+  - message_count: 3068
     topic_metadata:
       name: /khepera2/desired_pose
       offered_qos_profiles:
@@ -457,7 +457,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/PoseStamped
       type_description_hash: 
         RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8
-  - message_count: 2242
+  - message_count: 3068
     topic_metadata:
       name: /khepera2/tracking_error
       offered_qos_profiles:
@@ -480,7 +480,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/Vector3Stamped
       type_description_hash: 
         RIHS01_d4829622288cbb443886e7ea94ea5671a3b1be6bab4ad04224432a65f7d7887a
-  - message_count: 72
+  - message_count: 71
     topic_metadata:
       name: /khepera2/status
       offered_qos_profiles:
@@ -526,7 +526,7 @@ rosbag2_bagfile_information:
       type: diagnostic_msgs/msg/DiagnosticArray
       type_description_hash: 
         RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
-  - message_count: 2589
+  - message_count: 3077
     topic_metadata:
       name: /formation/reference
       offered_qos_profiles:
@@ -595,7 +595,7 @@ rosbag2_bagfile_information:
       type: std_msgs/msg/Bool
       type_description_hash: 
         RIHS01_feb91e995ff9ebd09c0cb3d2aed18b11077585839fb5db80193b62d74528f6c9
-  - message_count: 3018
+  - message_count: 5972
     topic_metadata:
       name: /clock
       offered_qos_profiles:
