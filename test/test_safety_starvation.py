@@ -155,20 +155,60 @@ def test_repeated_short_starvations_delay_detection_by_at_most_a_hold():
     assert 0.99 + TIMEOUT < first <= 0.99 + TIMEOUT + 2 * 0.1 + 1e-9
 
 
-def test_guard_holds_verdicts_for_max_gap_after_a_gap():
+def test_guard_notices_gaps_longer_than_max_gap():
     g = StarvationGuard(0.04)
-    assert g.held(10.0) is None
-    assert g.held(10.02) is None
-    assert g.held(10.42) == 10.02               # 0.4 s gap: judged as of before it
-    assert g.starvations == 1 and g.starved == pytest.approx(0.36)
-    assert g.held(10.43) == 10.02
-    assert g.held(10.465) is None               # the hold is over after max_gap
-    g.observe(11.0)                             # another stop: judged as of before it
-    assert g.held(11.01) == 10.465 and g.starvations == 2
-    # a clock going backwards is no gap and ends a hold
-    assert g.held(9.0) is None
+    for t in (10.0, 10.02, 10.05):
+        g.observe(t)
+    assert g.starvations == 0
+    g.observe(10.45)                            # 0.4 s gap
+    assert g.starvations == 1 and g.resumed == 10.45
+    assert g.gap == pytest.approx(0.4) and g.starved == pytest.approx(0.36)
+    g.observe(9.0)                              # a clock going backwards is no gap
+    g.observe(9.02)
+    assert g.starvations == 1
     with pytest.raises(ParameterError):
         StarvationGuard(0.0)
+
+
+def _ticks(w, t0, t1):
+    """The node's tick queries of ``w`` from t0 to t1 (every 0.02 s); their verdicts."""
+    n = round((t1 - t0) / PERIOD)
+    return [w.fresh(round(t0 + PERIOD * k, 6)) for k in range(n + 1)]
+
+
+def test_grace_after_a_stop_is_its_length_at_most_the_timeout():
+    g = StarvationGuard(0.04)
+    w = Watchdog("own pose", 0.2, g)
+    w.feed(1.0)
+    assert all(_ticks(w, 1.02, 1.14))
+    # stopped 0.06 s (1.14-1.20): no sample comes; fresh until 0.06 s after the resume,
+    # then judged on the node clock: 0.26 s since the sample
+    assert w.fresh(1.20) and all(_ticks(w, 1.22, 1.24))
+    w.fresh(1.26)                               # the grace ends here
+    assert not w.fresh(1.28)
+    # a long stop: the grace is the timeout
+    w2 = Watchdog("own pose", 0.2, StarvationGuard(0.04))
+    w2.feed(1.0)
+    _ticks(w2, 1.02, 1.10)
+    assert w2.fresh(1.5) and all(_ticks(w2, 1.52, 1.68))
+    assert not w2.fresh(1.70)                   # 0.2 s after the resume
+
+
+def test_further_stops_extend_the_grace_only_up_to_a_timeout_after_the_first():
+    g = StarvationGuard(0.04)
+    w = Watchdog("reference", 0.25, g)
+    w.feed(1.0)
+    _ticks(w, 1.02, 1.10)
+    t = 1.10
+    verdicts = []
+    for _ in range(10):                         # stopped 0.08 s of every 0.1 s
+        t = round(t + 0.08, 6)
+        verdicts.append((t, w.fresh(t)))
+        t = round(t + 0.02, 6)
+        verdicts.append((t, w.fresh(t)))
+    first_stale = next(t for t, ok in verdicts if not ok)
+    # the first query once a timeout has passed since the first resume (1.18 s)
+    assert first_stale == next(t for t, _ in verdicts if t >= 1.18 + 0.25) == 1.48
 
 
 def test_watchdog_with_a_guard_is_not_blinded_by_a_backward_clock():
@@ -182,16 +222,21 @@ def test_watchdog_with_a_guard_is_not_blinded_by_a_backward_clock():
     assert not w.fresh(50.21) and w.age(50.21) > 0.2
 
 
-def test_sample_taken_in_during_the_hold_is_fresh_and_ages_on_the_node_clock():
+def test_sample_taken_in_during_the_grace_is_fresh_and_ages_on_the_node_clock():
     g = StarvationGuard(0.04)
     w = Watchdog("own pose", 0.2, g)
     w.feed(1.0)
-    for k in range(1, 8):                          # the node ticks until 1.14 s
-        assert w.fresh(1.0 + 0.02 * k)
-    assert w.fresh(1.5)                            # stopped 0.36 s: judged as of 1.14 s
-    assert w.age(1.5) == pytest.approx(0.14)
-    w.feed(1.51)                                   # the queued sample
-    assert w.fresh(1.52) and w.age(1.52) == 0.0    # still taking in the queue
-    for k in range(1, 10):                         # the node ticks on, no sample
-        assert w.fresh(1.52 + 0.02 * k)
-    assert not w.fresh(1.72)
+    assert all(_ticks(w, 1.02, 1.14))
+    assert w.fresh(1.5)                            # stopped 0.36 s
+    w.feed(1.58)                                   # the queued sample, 80 ms after the resume
+    assert all(_ticks(w, 1.58, 1.78))
+    assert not w.fresh(1.80)
+
+
+def test_an_input_already_stale_before_a_stop_stays_stale_in_the_grace():
+    g = StarvationGuard(0.04)
+    w = Watchdog("own pose", 0.2, g)
+    w.feed(1.0)
+    _ticks(w, 1.02, 1.20)
+    assert not w.fresh(1.22)
+    assert not w.fresh(1.6) and not any(_ticks(w, 1.62, 1.9))

@@ -11,9 +11,9 @@ measured), which is what a speed limit and a stamp order are about.
   accepted sample, Δt from the stamps). Every rejection is counted by reason.
 - :class:`Watchdog`: waiting (never fed) → ok → stale (``now − last > timeout``).
 - :class:`StarvationGuard`: given to the watchdogs (wall time), a node that was itself not
-  running (descheduled, SIGSTOP) takes in its queue before any input may go newly stale,
-  so it does not fault on samples that wait there, while a silent source is still caught
-  at its timeout.
+  running (descheduled, SIGSTOP) gives each input a grace to deliver its queue before it
+  may go newly stale, so it does not fault on samples that wait there, while a silent
+  source is still caught at its timeout.
 - :class:`PoseInput`: a gate and a watchdog together. A stream that went stale is
   re-anchored: the next valid sample is taken as a fresh start, so a robot moved by hand, a
   mocap restart or a clock reset ends in a (stopped) restart rather than in rejections for
@@ -105,49 +105,34 @@ class PoseGate:
 
 
 class StarvationGuard:
-    """Tells a starved node from a silent source: verdicts wait until the queue is in.
+    """Notices that the node itself was not running, for its watchdogs (wall time).
 
     A running node observes its clock at least every control period (its timer), so a gap
     longer than ``max_gap`` between two observations (:meth:`observe`, called by every
-    watchdog query) means the node itself was not running (descheduled, SIGSTOP), and the
-    samples sent meanwhile wait in its queue. For ``max_gap`` after such a gap the node
-    takes them in: :meth:`held` gives the node time of the last observation before the
-    gap, and the watchdogs judge as of then, so no input goes newly stale on a sample that
-    is still queued; a sample taken in meanwhile counts as fresh. After that, ages are on
-    the node clock again: a source that sent nothing across the stop (its queue was empty)
-    was silent all along and is caught at once. So a silence is caught at most one stop
-    plus ``max_gap`` after its timeout (at once on a node that keeps running). A clock
-    that goes backwards (an NTP step) is no gap.
+    watchdog query) means the node was descheduled (a CPU hog, SIGSTOP) and the samples
+    sent meanwhile wait in its queue. The guard records the gap (:attr:`gap`, the node
+    time it ended, :attr:`resumed`); each :class:`Watchdog` then gives its input a grace
+    to deliver that backlog (see there). A clock that goes backwards is no gap.
     """
 
-    __slots__ = ("max_gap", "seen", "before", "hold_until", "starved", "starvations")
+    __slots__ = ("max_gap", "seen", "resumed", "gap", "starved", "starvations")
 
     def __init__(self, max_gap: float):
         self.max_gap = positive("max_gap", max_gap)
         self.seen: float | None = None   # node time of the newest observation
-        self.before = 0.0                # the observation before the last gap
-        self.hold_until = -math.inf      # node time until which verdicts use ``before``
+        self.resumed = -math.inf         # node time the last gap ended
+        self.gap = 0.0                   # its length [s]
         self.starved = 0.0               # seconds not running beyond ``max_gap``, in all
         self.starvations = 0
 
     def observe(self, now: float) -> None:
         seen = self.seen
         self.seen = now
-        if seen is None:
-            return
-        gap = now - seen
-        if gap < 0.0:
-            self.hold_until = -math.inf
-        elif gap > self.max_gap:
-            self.before = seen
-            self.hold_until = now + self.max_gap
-            self.starved += gap - self.max_gap
+        if seen is not None and now - seen > self.max_gap:
+            self.resumed = now
+            self.gap = now - seen
+            self.starved += self.gap - self.max_gap
             self.starvations += 1
-
-    def held(self, now: float) -> float | None:
-        """Observe ``now``; the node time verdicts use while taking in a backlog, else None."""
-        self.observe(now)
-        return self.before if now < self.hold_until else None
 
 
 class Watchdog:
@@ -157,11 +142,18 @@ class Watchdog:
     ``now − last > timeout``, else :data:`RUNNING`. If the clock goes backwards (a sim
     clock reset, an NTP step) the last feed is moved to ``now``, so the watchdog can never
     be blinded by a backward jump: it goes stale ``timeout`` after the jump unless fed.
-    With a :class:`StarvationGuard` (``guard``), a node that was not running judges as of
-    the moment before it stopped until it has taken in its queue.
+
+    With a :class:`StarvationGuard`, a node that was not running for ``d`` s takes in its
+    queue before judging: until the input's next sample, for ``min(d, timeout)`` after the
+    node resumed, the verdict stays the one from before the stop (further stops extend
+    it, up to ``timeout`` after the first). So a starved node does not fault on samples
+    that wait in its queue, and an input that sent nothing across the stop is caught at
+    the latest ``timeout`` after the node resumed; one that goes silent later, at its
+    timeout as without the guard.
     """
 
-    __slots__ = ("name", "timeout", "last", "stale_count", "guard")
+    __slots__ = ("name", "timeout", "last", "stale_count", "guard", "_gaps", "_grace_from",
+                 "_grace_until", "_verdict")
 
     def __init__(self, name: str, timeout: float, guard: StarvationGuard | None = None):
         self.name = name
@@ -169,31 +161,45 @@ class Watchdog:
         self.last: float | None = None
         self.stale_count = 0
         self.guard = guard
+        self._gaps = 0
+        self._grace_from = self._grace_until = -math.inf
+        self._verdict = True          # the last verdict before a stop
 
     def feed(self, now: float) -> None:
         if self.guard is not None:
             self.guard.observe(now)
         self.last = now
+        self._verdict = True
 
-    def _judged_at(self, now: float) -> float:
-        held = None if self.guard is None else self.guard.held(now)
-        return now if held is None else held
+    def _in_grace(self, now: float) -> bool:
+        g = self.guard
+        g.observe(now)
+        if g.starvations != self._gaps:
+            self._gaps = g.starvations
+            grace = g.resumed + min(g.gap, self.timeout)
+            if self._grace_from <= self.last:       # the first stop since the last sample
+                self._grace_from, self._grace_until = g.resumed, grace
+            else:
+                self._grace_until = min(max(self._grace_until, grace),
+                                        self._grace_from + self.timeout)
+        return self.last < self._grace_from and now < self._grace_until
 
     def fresh(self, now: float) -> bool:
         last = self.last
         if last is None:
             return False
-        t = self._judged_at(now)
-        if t < last:
-            if t == now:         # the clock went backwards
-                self.last = now
-            return True
-        return t - last <= self.timeout
+        if self.guard is not None and self._in_grace(now):
+            return self._verdict
+        if now < last:
+            self.last = now
+            ok = True
+        else:
+            ok = now - last <= self.timeout
+        self._verdict = ok
+        return ok
 
     def age(self, now: float) -> float:
-        if self.last is None:
-            return math.inf
-        return max(0.0, self._judged_at(now) - self.last)
+        return math.inf if self.last is None else max(0.0, now - self.last)
 
     def state(self, now: float) -> str:
         if self.last is None:
