@@ -10,6 +10,10 @@ measured), which is what a speed limit and a stamp order are about.
   duplicate stamps, and jumps no robot can make (``> max_speed·Δt + margin`` from the last
   accepted sample, Δt from the stamps). Every rejection is counted by reason.
 - :class:`Watchdog`: waiting (never fed) → ok → stale (``now − last > timeout``).
+- :class:`StarvationGuard`: given to the watchdogs (wall time), a node that was itself not
+  running (descheduled, SIGSTOP) gives each input a grace to deliver its queue before it
+  may go newly stale, so it does not fault on samples that wait there, while a silent
+  source is still caught at its timeout.
 - :class:`PoseInput`: a gate and a watchdog together. A stream that went stale is
   re-anchored: the next valid sample is taken as a fresh start, so a robot moved by hand, a
   mocap restart or a clock reset ends in a (stopped) restart rather than in rejections for
@@ -100,6 +104,37 @@ class PoseGate:
         return None
 
 
+class StarvationGuard:
+    """Notices that the node itself was not running, for its watchdogs (wall time).
+
+    A running node observes its clock at least every control period (its timer), so a gap
+    longer than ``max_gap`` between two observations (:meth:`observe`, called by every
+    watchdog query) means the node was descheduled (a CPU hog, SIGSTOP) and the samples
+    sent meanwhile wait in its queue. The guard records the gap (:attr:`gap`, the node
+    time it ended, :attr:`resumed`); each :class:`Watchdog` then gives its input a grace
+    to deliver that backlog (see there). A clock that goes backwards is no gap.
+    """
+
+    __slots__ = ("max_gap", "seen", "resumed", "gap", "starved", "starvations")
+
+    def __init__(self, max_gap: float):
+        self.max_gap = positive("max_gap", max_gap)
+        self.seen: float | None = None   # node time of the newest observation
+        self.resumed = -math.inf         # node time the last gap ended
+        self.gap = 0.0                   # its length [s]
+        self.starved = 0.0               # seconds not running beyond ``max_gap``, in all
+        self.starvations = 0
+
+    def observe(self, now: float) -> None:
+        seen = self.seen
+        self.seen = now
+        if seen is not None and now - seen > self.max_gap:
+            self.resumed = now
+            self.gap = now - seen
+            self.starved += self.gap - self.max_gap
+            self.starvations += 1
+
+
 class Watchdog:
     """Freshness of one input on the receive clock.
 
@@ -107,27 +142,61 @@ class Watchdog:
     ``now − last > timeout``, else :data:`RUNNING`. If the clock goes backwards (a sim
     clock reset, an NTP step) the last feed is moved to ``now``, so the watchdog can never
     be blinded by a backward jump: it goes stale ``timeout`` after the jump unless fed.
+
+    With a :class:`StarvationGuard`, a node that was not running for ``d`` s takes in its
+    queue before judging: until the input's next sample, for ``min(d, timeout)`` after the
+    node resumed, the verdict stays the one from before the stop (further stops extend
+    it, up to ``timeout`` after the first). So a starved node does not fault on samples
+    that wait in its queue, and an input that sent nothing across the stop is caught at
+    the latest ``timeout`` after the node resumed; one that goes silent later, at its
+    timeout as without the guard.
     """
 
-    __slots__ = ("name", "timeout", "last", "stale_count")
+    __slots__ = ("name", "timeout", "last", "stale_count", "guard", "_gaps", "_grace_from",
+                 "_grace_until", "_verdict")
 
-    def __init__(self, name: str, timeout: float):
+    def __init__(self, name: str, timeout: float, guard: StarvationGuard | None = None):
         self.name = name
         self.timeout = positive(f"{name} timeout", timeout)
         self.last: float | None = None
         self.stale_count = 0
+        self.guard = guard
+        self._gaps = 0
+        self._grace_from = self._grace_until = -math.inf
+        self._verdict = True          # the last verdict before a stop
 
     def feed(self, now: float) -> None:
+        if self.guard is not None:
+            self.guard.observe(now)
         self.last = now
+        self._verdict = True
+
+    def _in_grace(self, now: float) -> bool:
+        g = self.guard
+        g.observe(now)
+        if g.starvations != self._gaps:
+            self._gaps = g.starvations
+            grace = g.resumed + min(g.gap, self.timeout)
+            if self._grace_from <= self.last:       # the first stop since the last sample
+                self._grace_from, self._grace_until = g.resumed, grace
+            else:
+                self._grace_until = min(max(self._grace_until, grace),
+                                        self._grace_from + self.timeout)
+        return self.last < self._grace_from and now < self._grace_until
 
     def fresh(self, now: float) -> bool:
         last = self.last
         if last is None:
             return False
+        if self.guard is not None and self._in_grace(now):
+            return self._verdict
         if now < last:
             self.last = now
-            return True
-        return now - last <= self.timeout
+            ok = True
+        else:
+            ok = now - last <= self.timeout
+        self._verdict = ok
+        return ok
 
     def age(self, now: float) -> float:
         return math.inf if self.last is None else max(0.0, now - self.last)
@@ -144,9 +213,10 @@ class PoseInput:
     __slots__ = ("gate", "watchdog", "x", "y", "t")
 
     def __init__(self, name: str, timeout: float, world_frame: str = "world",
-                 max_speed: float = 1.0, margin: float = 0.05):
+                 max_speed: float = 1.0, margin: float = 0.05,
+                 guard: StarvationGuard | None = None):
         self.gate = PoseGate(world_frame, max_speed, margin)
-        self.watchdog = Watchdog(name, timeout)
+        self.watchdog = Watchdog(name, timeout, guard)
         self.x = self.y = self.t = math.nan
 
     @property
@@ -160,7 +230,7 @@ class PoseInput:
             self.gate.reset()
         if self.gate.check(t, x, y, frame_id) is not None:
             return False
-        wd.last = now
+        wd.feed(now)
         self.x, self.y, self.t = x, y, t
         return True
 

@@ -44,6 +44,7 @@ from formation_ros.core.reference import make_trajectory
 from formation_ros.tools import dds, domains
 from formation_ros.tools.plan import (DEFAULT_ROBOTS, PACKAGE_ROOT, ClockOptions, ConvoyPlan,
                                       NodeSpec, convoy_plan)
+from formation_ros.bag.topics import RECORD_PROGRESS_TOPIC
 from formation_ros.tools.series import build_series, robot_label, yaw_from_quaternion
 
 NS = 1_000_000_000
@@ -158,7 +159,11 @@ def runner_plan(a: argparse.Namespace) -> ConvoyPlan:
         clock = ClockOptions(speed=float(a.speed), step=a.clock_step, paused=True,
                              pace=not a.no_pace, pace_lag=a.pace_lag, latency=a.latency,
                              dropout=a.dropout, extra_subscribers=1,
-                             extra_pace=[f"std_msgs/msg/Header:{PROGRESS_TOPIC}:{MONITOR_LAG:g}"])
+                             extra_pace=[f"std_msgs/msg/Header:{PROGRESS_TOPIC}:{MONITOR_LAG:g}"]
+                             # ... and a recorder in lock step: its receive times are then
+                             # the stamps
+                             + ([f"std_msgs/msg/Header:{RECORD_PROGRESS_TOPIC}"]
+                                if a.record else []))
     plan = convoy_plan(params_file=a.params_file, trajectory=a.trajectory, robots=a.robots,
                        sim=True, use_sim_time=not a.wall_clock, clock=clock,
                        waypoints_file=a.waypoints, spacing=a.spacing, seed=a.seed,
@@ -866,8 +871,11 @@ class Runner:
         except Exception as e:  # noqa: BLE001 - BagError: exists, no parent folder
             raise RuntimeError(f"--record: {e}") from None
         self.say(f"convoy: recording to {out}")
+        paced = any(RECORD_PROGRESS_TOPIC in item for c in self.plan.children
+                    for item in c.params.get("pace_topics", []))
         return Recorder(node, writer, self.plan.robots, cmd_vel_stamped=stamped,
-                        include_clock=self.plan.sim_time)
+                        include_clock=self.plan.sim_time,
+                        progress_topic=RECORD_PROGRESS_TOPIC if paced else "")
 
     def _close_recorder(self) -> None:
         if self.recorder is not None:
