@@ -1,0 +1,293 @@
+"""Robust heading estimator for real mocap streams (``attitude_observer: robust``).
+
+Equations: ``docs/heading.md``. The paper's observers (8) and (28) stay in ``observers.py``
+(``attitude_observer: paper``); this one replaces them when streams are real: bursty
+receive times, a pivot off the axle, turns in place, reversing, an imperfect measured ω and
+single-sample glitches (``/work/shared/design/real_streams.md``).
+
+API (stable; the nodes and ``report`` build on it):
+
+- ``HeadingEstimator(heading=0.0, config=RobustConfig())``
+- ``position(t, x, y) -> bool``: one mocap position (the rigid body's pivot) at stamp ``t``
+  (capture or receive time, recorder's clock). False when rejected: non-finite (counted in
+  ``rejected["nonfinite"]``), older than the last (``"stale"``) or a single-sample jump
+  (``"jump"``).
+- ``omega(t, omega) -> bool``: a measured turn rate [rad/s] at stamp ``t`` *already on the
+  recorder's clock* (align a robot clock first: ``streams.clock_offset``). Held for at most
+  ``config.omega_hold`` s; its scale is estimated online. False (and counted) if non-finite.
+- ``command(t, nu, omega) -> None``: the commanded (or measured) ``(ν, ω)`` applied from
+  ``t`` on. The sign of ν tells forward from reverse; ω is the turn rate used while no
+  measured ω is valid.
+- ``advance(t) -> float``: propagate to ``t`` and return ``θ̂`` in (−π, π].
+- Outputs: ``heading`` (θ̂), ``c, s`` (``Θ̂``, kept on SO(2)), ``observable`` (True while a
+  translation chord has confirmed θ̂ within ``config.observable_window`` s and σ_θ is
+  small), ``sigma`` (σ_θ), ``scale`` (estimated true/measured ω), ``lever_arm`` (pivot in the
+  robot frame), ``rejected`` (counts by reason), ``updates`` (chords used).
+
+The filter is a small EKF on ``[θ, b, d_x, d_y]`` (heading, ω scale, lever arm), updated
+from position chords, not from velocities.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import positive
+from .so2 import rotate
+
+
+@dataclass(frozen=True)
+class RobustConfig:
+    """Tuning of :class:`HeadingEstimator`; defaults suit the ``lab`` stream preset."""
+
+    chord: float = 0.03             # m: a translation chord at least this long
+    rot_chord: float = 0.3          # rad: a rotation chord turns at least this much
+    chord_max_time: float = 3.0     # s: a chord older than this is dropped unused
+    nu_min: float = 0.01            # m/s: below this |ν| counts as standing/turning in place
+    position_noise: float = 0.0005  # m, std per axis
+    omega_hold: float = 0.5         # s a measured ω stays valid
+    q_theta_meas: float = 0.02      # rad/√s heading random walk with measured ω
+    q_theta_cmd: float = 0.06       # rad/√s with commanded ω only
+    q_scale: float = 0.002          # 1/√s drift of the ω scale
+    sigma_theta0: float = 1.5       # rad, initial uncertainty of θ̂
+    sigma_scale0: float = 0.3
+    sigma_lever0: float = 0.1       # m, per axis
+    gate: float = 16.0              # χ² gate on a chord's innovation
+    reopen_after: int = 4           # consecutive gated chords before P_θ is reopened
+    jump: float = 0.02              # m beyond v_max·Δt that makes a sample a jump
+    v_max: float = 1.0              # m/s
+    jump_accept: int = 3            # consecutive jumps that are a real move, not a glitch
+    observable_window: float = 5.0  # s
+    lever_arm: tuple[float, float] | None = None   # known pivot offset: not estimated
+
+    def __post_init__(self) -> None:
+        for name in ("chord", "rot_chord", "chord_max_time", "nu_min", "position_noise",
+                     "omega_hold", "q_theta_meas", "q_theta_cmd", "q_scale", "sigma_theta0",
+                     "sigma_scale0", "sigma_lever0", "gate", "jump", "v_max",
+                     "observable_window"):
+            positive(name, getattr(self, name))
+
+
+def _wrap(a: float) -> float:
+    return math.atan2(math.sin(a), math.cos(a))
+
+
+class HeadingEstimator:
+    """EKF on ``[θ, b, d_x, d_y]`` from position chords (see the module docstring)."""
+
+    def __init__(self, heading: float = 0.0, config: RobustConfig | None = None):
+        self.config = cfg = config or RobustConfig()
+        self.c, self.s = math.cos(heading), math.sin(heading)
+        self.b = 1.0
+        d = cfg.lever_arm or (0.0, 0.0)
+        self.d = [float(d[0]), float(d[1])]
+        s_d = 1e-6 if cfg.lever_arm is not None else cfg.sigma_lever0
+        self.P = np.diag([cfg.sigma_theta0 ** 2, cfg.sigma_scale0 ** 2, s_d ** 2, s_d ** 2])
+        self.t = None                  # time θ̂ refers to
+        self.nu_cmd = 0.0
+        self.omega_cmd = 0.0
+        self.omega_meas = 0.0
+        self.omega_t = -math.inf
+        self.has_measured = False
+        self.last_p = None             # (t, x, y) of the last accepted sample
+        self.jumps = 0
+        self.anchor = None             # (t, x, y) where the current chord starts
+        self._omega_int = 0.0          # ∫ω_meas dt since the anchor (measured units)
+        self._cmd_int = 0.0            # ∫ω_cmd dt since the anchor
+        self._nu_lo = self._nu_hi = 0.0
+        self.last_confirm = -math.inf
+        self.gated = 0
+        self.updates = 0
+        self.rejected = {"nonfinite": 0, "stale": 0, "jump": 0, "gate": 0}
+
+    # ---- outputs --------------------------------------------------------------------------
+    @property
+    def heading(self) -> float:
+        return math.atan2(self.s, self.c)
+
+    @property
+    def sigma(self) -> float:
+        return math.sqrt(self.P[0, 0])
+
+    @property
+    def scale(self) -> float:
+        return self.b
+
+    @property
+    def lever_arm(self) -> tuple[float, float]:
+        return self.d[0], self.d[1]
+
+    @property
+    def observable(self) -> bool:
+        if self.t is None:
+            return False
+        return (self.t - self.last_confirm <= self.config.observable_window
+                and self.sigma < 0.3)
+
+    # ---- inputs ---------------------------------------------------------------------------
+    def command(self, t: float, nu: float, omega: float) -> None:
+        if not (math.isfinite(t) and math.isfinite(nu) and math.isfinite(omega)):
+            self.rejected["nonfinite"] += 1
+            return
+        self.advance(t)
+        self.nu_cmd, self.omega_cmd = nu, omega
+        self._track_nu(nu)
+
+    def omega(self, t: float, omega: float) -> bool:
+        if not (math.isfinite(t) and math.isfinite(omega)):
+            self.rejected["nonfinite"] += 1
+            return False
+        self.advance(t)
+        self.omega_meas, self.omega_t = omega, t
+        self.has_measured = True
+        return True
+
+    def advance(self, t: float) -> float:
+        """Propagate θ̂ (and P) to ``t``; a ``t`` before the current one changes nothing."""
+        if not math.isfinite(t):
+            self.rejected["nonfinite"] += 1
+            return self.heading
+        if self.t is None:
+            self.t = t
+            return self.heading
+        dt = t - self.t
+        if dt <= 0.0:
+            return self.heading
+        cfg = self.config
+        measured = self.has_measured and t - self.omega_t <= cfg.omega_hold
+        P = self.P
+        if measured:
+            w = self.omega_meas
+            self._omega_int += w * dt
+            dth = self.b * w * dt
+            # θ += b ω dt: F = I + (ω dt) e_θ e_bᵀ
+            f = w * dt
+            P[0, :] += f * P[1, :]
+            P[:, 0] += f * P[:, 1]
+            P[0, 0] += cfg.q_theta_meas ** 2 * dt
+            P[1, 1] += cfg.q_scale ** 2 * dt
+        else:
+            dth = self.omega_cmd * dt
+            self._cmd_int += dth
+            P[0, 0] += cfg.q_theta_cmd ** 2 * dt
+        self.c, self.s = rotate(self.c, self.s, dth)
+        self.t = t
+        return self.heading
+
+    def position(self, t: float, x: float, y: float) -> bool:
+        if not (math.isfinite(t) and math.isfinite(x) and math.isfinite(y)):
+            self.rejected["nonfinite"] += 1
+            return False
+        cfg = self.config
+        if self.last_p is not None:
+            t0, x0, y0 = self.last_p
+            if t < t0:
+                self.rejected["stale"] += 1
+                return False
+            if math.hypot(x - x0, y - y0) > cfg.v_max * (t - t0) + cfg.jump:
+                self.jumps += 1
+                if self.jumps < cfg.jump_accept:
+                    self.rejected["jump"] += 1
+                    return False
+                self.anchor = None              # a real move: restart the chord here
+        self.jumps = 0
+        self.advance(t)
+        self.last_p = (t, x, y)
+        if self.anchor is None:
+            self._new_anchor(t, x, y)
+            return True
+        self._chord(t, x, y)
+        return True
+
+    # ---- chords ---------------------------------------------------------------------------
+    def _track_nu(self, nu: float) -> None:
+        self._nu_lo = min(self._nu_lo, nu)
+        self._nu_hi = max(self._nu_hi, nu)
+
+    def _new_anchor(self, t: float, x: float, y: float) -> None:
+        self.anchor = (t, x, y)
+        self._omega_int = self._cmd_int = 0.0
+        self._nu_lo = self._nu_hi = self.nu_cmd
+
+    def _chord(self, t: float, x: float, y: float) -> None:
+        cfg = self.config
+        t1, x1, y1 = self.anchor
+        dpx, dpy = x - x1, y - y1
+        turn = self.b * self._omega_int + self._cmd_int
+        lo, hi = self._nu_lo, self._nu_hi
+        forward, backward = lo >= cfg.nu_min, hi <= -cfg.nu_min
+        still = max(abs(lo), abs(hi)) < cfg.nu_min
+        if (forward or backward) and math.hypot(dpx, dpy) >= cfg.chord:
+            used = self._update(dpx, dpy, turn, 1.0 if forward else -1.0, t - t1)
+            if used:
+                self.last_confirm = t
+            self._new_anchor(t, x, y)
+        elif still and abs(turn) >= cfg.rot_chord:
+            self._update(dpx, dpy, turn, 0.0, t - t1)
+            self._new_anchor(t, x, y)
+        elif t - t1 > cfg.chord_max_time or not (forward or backward or still):
+            self._new_anchor(t, x, y)
+
+    def _residual(self, z, dpx, dpy, turn_meas, turn_cmd, sign):
+        """Residual of one chord for the state ``z = (θ2, b, d_x, d_y)``.
+
+        Axle chord ``Δx = Δp − (R(θ2) − R(θ1)) d``, ``θ1 = θ2 − Δθ``, ``θ_m = θ2 − Δθ/2``.
+        Translation (sign ±1): ``ℓ·wrap(∠Δx + π[sign<0] − θ_m)``, ``ℓ = |Δx|``.
+        Rotation in place (sign 0): ``R(θ_m)ᵀ Δx`` (both components are zero).
+        """
+        th2, b, dx, dy = z
+        dth = b * turn_meas + turn_cmd
+        th1, thm = th2 - dth, th2 - 0.5 * dth
+        c1, s1, c2, s2 = math.cos(th1), math.sin(th1), math.cos(th2), math.sin(th2)
+        ax = dpx - ((c2 - c1) * dx - (s2 - s1) * dy)
+        ay = dpy - ((s2 - s1) * dx + (c2 - c1) * dy)
+        if sign == 0.0:
+            cm, sm = math.cos(thm), math.sin(thm)
+            return np.array([cm * ax + sm * ay, -sm * ax + cm * ay])
+        ang = math.atan2(ay, ax) + (math.pi if sign < 0 else 0.0)
+        return np.array([math.hypot(ax, ay) * _wrap(ang - thm)])
+
+    def _update(self, dpx, dpy, turn, sign, duration) -> bool:
+        cfg = self.config
+        turn_meas = self._omega_int
+        turn_cmd = self._cmd_int
+        th2 = self.heading
+        z0 = np.array([th2, self.b, self.d[0], self.d[1]])
+        r0 = self._residual(z0, dpx, dpy, turn_meas, turn_cmd, sign)
+        H = np.empty((r0.size, 4))
+        for i, eps in enumerate((1e-6, 1e-6, 1e-7, 1e-7)):
+            z = z0.copy()
+            z[i] += eps
+            H[:, i] = (self._residual(z, dpx, dpy, turn_meas, turn_cmd, sign) - r0) / eps
+        ell = math.hypot(dpx, dpy)
+        q = cfg.q_theta_meas if self.has_measured else cfg.q_theta_cmd
+        sig = (2.0 * cfg.position_noise + 0.0005) ** 2 + (0.02 * ell) ** 2 \
+            + 0.25 * q * q * duration * ell * ell
+        if sign == 0.0:
+            sig += 0.002 ** 2        # a turn in place still creeps a little (lag, slip)
+        P = self.P
+        S = H @ P @ H.T + sig * np.eye(r0.size)
+        innov = -r0                       # the measurement is zero residual
+        d2 = float(innov @ np.linalg.solve(S, innov))
+        if d2 > cfg.gate * r0.size:
+            self.rejected["gate"] += 1
+            self.gated += 1
+            if self.gated >= cfg.reopen_after:
+                self.P[0, 0] += cfg.sigma_theta0 ** 2
+                self.gated = 0
+            return False
+        self.gated = 0
+        K = P @ H.T @ np.linalg.inv(S)
+        dz = K @ innov
+        if cfg.lever_arm is not None:
+            dz[2:] = 0.0
+        self.c, self.s = rotate(self.c, self.s, float(dz[0]))
+        self.b = min(max(self.b + float(dz[1]), 0.5), 2.0)
+        self.d[0] += float(dz[2])
+        self.d[1] += float(dz[3])
+        IKH = np.eye(4) - K @ H
+        self.P = IKH @ P @ IKH.T + K @ (sig * np.eye(r0.size)) @ K.T
+        self.updates += 1
+        return True
