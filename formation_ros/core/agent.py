@@ -13,6 +13,7 @@ from typing import NamedTuple, Sequence
 from .controller import TrackingController
 from .delay import DELAY_FORMS, LEADER_DELAY, DelayDynamics, DelayInfo, combine_delay
 from .errors import ParameterError, finite, non_negative, positive
+from .heading import HeadingEstimator, RobustConfig
 from .observers import AttitudeObserver, VelocityObserver
 from .reference import Reference
 from .robot import RobotModel
@@ -74,6 +75,12 @@ class ControlOutput(NamedTuple):
     vel_x: float          # velocity observer (28)
     vel_y: float
     held: float = 0.0     # 1 while the proximity guard holds this follower at zero
+    observable: float = 1.0   # robust estimator: 1 while θ̂ is confirmed by recent travel
+
+
+ATTITUDE_OBSERVERS = ("paper", "robust")
+OMEGA_HOLD = 0.5
+"""Seconds a measured turn rate stays valid (it comes at ~10 Hz)."""
 
 
 class RobotAgent:
@@ -83,24 +90,41 @@ class RobotAgent:
     is due (the nodes and the offline simulation run the same rule); ``step`` computes the
     command. ``pause`` is called while a fault holds the robot at zero: the next step
     restarts the observers and β without jump or windup, keeping θ̂ and s.
+
+    ``attitude_observer``: ``"paper"`` runs (28) and (8) as published (ω: the commanded
+    rate, or a measured one given to :meth:`on_omega`); ``"robust"`` runs
+    :class:`~formation_ros.core.heading.HeadingEstimator` (real streams: see
+    docs/heading.md), configured by ``robust``. The robust estimator is scalar only.
     """
 
     def __init__(self, index: int, gains: Gains | None = None, robot: RobotModel | None = None,
                  delay_form: str = "chain", control_period: float = 0.02,
                  init_heading=0.0, safety_distance: float = 0.0,
-                 clearance: float = 0.02, xp=math):
+                 clearance: float = 0.02, xp=math, attitude_observer: str = "paper",
+                 robust: RobustConfig | None = None):
         if int(index) != index or index < 0:
             raise ParameterError(f"index must be an integer >= 0, got {index!r}")
         if delay_form not in DELAY_FORMS:
             raise ParameterError(f"delay_form must be one of {DELAY_FORMS}, got {delay_form!r}")
+        if attitude_observer not in ATTITUDE_OBSERVERS:
+            raise ParameterError(f"attitude_observer must be one of {ATTITUDE_OBSERVERS}, "
+                                 f"got {attitude_observer!r}")
+        if attitude_observer == "robust" and xp is not math:
+            raise ParameterError("the robust heading estimator runs one robot at a time (xp=math)")
         self.index = int(index)
         self.gains = g = gains or Gains()
+        self.attitude_observer = attitude_observer
         self.robot = robot
         self.delay_form = delay_form
         self.control_period = positive("control_period", control_period)
         self.xp = xp
         self.velocity = VelocityObserver(g.kappa, g.zeta, g.max_gap, xp)
         self.attitude = AttitudeObserver(g.k_a, g.min_speed, init_heading, xp)
+        self.heading_est = HeadingEstimator(init_heading, robust) \
+            if attitude_observer == "robust" else None
+        self.omega_measured = 0.0
+        self.omega_t = -math.inf
+        self.omega_rejected = 0
         self.controller = TrackingController(g.k_eta, g.k_beta, g.k_o, g.lambda_c, xp=xp)
         self.delay_dyn = DelayDynamics(g.delay_a, g.delay_b, g.delay_gamma, g.delay_s0, xp) \
             if self.index > 0 else None
@@ -124,10 +148,23 @@ class RobotAgent:
     def on_position(self, t: float, x: float, y: float) -> bool:
         """One mocap position at stamp ``t``. False if skipped (stamp not after the last)."""
         ok = self.velocity.update(t, x, y)
+        if self.heading_est is not None:
+            self.heading_est.position(t, x, y)
         if ok:
             self.px, self.py, self.pt = x, y, t
             self.has_position = True
         return ok
+
+    def on_omega(self, t: float, omega: float) -> bool:
+        """A measured turn rate at stamp ``t`` on the poses' clock (align a robot clock
+        first: ``streams.ClockAligner``). NaN/Inf is rejected and counted; False then."""
+        if not (math.isfinite(t) and math.isfinite(omega)):
+            self.omega_rejected += 1
+            return False
+        if self.heading_est is not None:
+            return self.heading_est.omega(t, omega)
+        self.omega_measured, self.omega_t = float(omega), float(t)
+        return True
 
     def due(self, t: float) -> bool:
         """A step is due at the first sample of each control period: periods are a fixed
@@ -163,7 +200,14 @@ class RobotAgent:
         xp = self.xp
         vx, vy = self.velocity.velocity
         att = self.attitude
-        att.update(t, self.omega_applied, vx, vy, 1.0)
+        est = self.heading_est
+        if est is None:
+            w = self.omega_measured if t - self.omega_t <= OMEGA_HOLD else self.omega_applied
+            att.update(t, w, vx, vy, 1.0)
+            ch, sh = att.c, att.s
+        else:
+            est.advance(t)
+            ch, sh = est.c, est.s
         x, y = self.px, self.py
         if self.delay_dyn is None:
             d = LEADER_DELAY
@@ -185,7 +229,6 @@ class RobotAgent:
                 self.held = close + (1.0 - close) * self.held * (near <= sd + self.clearance)
         self.delay = d
         rx, ry, rvx, rvy = reference.sample(t - d.tau)
-        ch, sh = att.c, att.s
         nu, omega, tdx, tdy, ex, ey = self.controller.step(
             t, rx, ry, rvx, rvy, 1.0 - d.tau_dot, x, y, ch, sh)
         held = self.held
@@ -196,11 +239,14 @@ class RobotAgent:
             nu = nu * (1.0 - held)
             omega = omega * (1.0 - held)
         self.omega_applied = omega
+        if est is not None:
+            est.command(t, nu, omega)
         self.last_step = t
         self._schedule_next(t)
         self.steps += 1
         return ControlOutput(t, nu, omega, rx, ry, xp.atan2(tdy, tdx), xp.atan2(sh, ch),
-                             ex, ey, d, vx, vy, held)
+                             ex, ey, d, vx, vy, held,
+                             1.0 if est is None else float(est.observable))
 
     def set_gains(self, gains: Gains) -> None:
         """New gains at run time, keeping every state (x̂, μ, θ̂, β, the dirty derivative, s):
@@ -228,6 +274,9 @@ class RobotAgent:
         self.has_position = False
         h = self.attitude.heading
         self.attitude.reset(None, None)
+        if self.heading_est is not None:
+            h = self.heading_est.heading
+            self.heading_est.pause()
         self.controller.reset(h)
         if self.delay_dyn is not None:
             self.delay_dyn.pause()

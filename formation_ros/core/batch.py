@@ -19,6 +19,7 @@ from .errors import ParameterError
 from .reference import FrozenHistory, ReferenceHistory, make_trajectory
 from .robot import unicycle_step
 from .sim import SimConfig
+from .timeline import Timeline, step_agent
 
 
 @dataclass
@@ -54,6 +55,9 @@ def simulate_batch(cfg: SimConfig, runs: int = 1000, seed: int = 0,
     cfg.validate()
     if cfg.mocap_dropout:
         raise ParameterError("mocap_dropout is not offered in a batch (it makes the timing differ per run)")
+    if cfg.stream_model is not None or cfg.attitude_observer != "paper":
+        raise ParameterError("a batch runs today's ideal stream and the paper's observers only "
+                             "(bursts, gaps and the robust estimator differ per run)")
     t_start = time.perf_counter()
     ref = make_trajectory(cfg.trajectory) if isinstance(cfg.trajectory, str) else cfg.trajectory
     n = cfg.followers + 1
@@ -71,24 +75,26 @@ def simulate_batch(cfg: SimConfig, runs: int = 1000, seed: int = 0,
                          TH[j].copy() if cfg.heading_guess is None else cfg.heading_guess,
                          guard, xp=np) for j in range(n)]
     # the reference is published every control period from t = 0, as in simulate()
-    h = 1.0 / cfg.mocap_rate
-    steps = int(round(cfg.duration / h))
+    tl = Timeline(cfg.duration, cfg.mocap_rate, cfg.control_period, cfg.latency, n)
     history = ReferenceHistory(max(300.0, 2.0 * cfg.duration))
-    ref_k = 0
-    while ref_k * cfg.control_period <= steps * h + 1e-9:
-        history.add(ref_k * cfg.control_period, *ref.sample(ref_k * cfg.control_period))
-        ref_k += 1
+    tl.publish(history, ref, tl.steps * tl.h)
     frozen = FrozenHistory(history)
     sat = cfg.robot.saturate
     noise = cfg.mocap_noise
-    pending: list[list] = [[] for _ in range(n)]
     err_d, sq_o, sq_b, times, spacing = [[] for _ in range(n)], np.zeros((n, runs)), \
         np.zeros((n, runs)), [[] for _ in range(n)], []
     counts = np.zeros(n)
     meas: list = [None] * n
     delays: list = [None] * n
-    for k in range(steps + 1):
-        t = k * h
+
+    def apply(j, nu, om):
+        NU[j], OM[j] = sat(nu, om)
+
+    def move(j, dt):
+        X[j], Y[j], TH[j] = unicycle_step(X[j], Y[j], TH[j], NU[j], OM[j], dt, np)
+
+    h = tl.h
+    for k, t in tl.instants():
         stepped = False
         for j in range(n):
             if noise:
@@ -97,21 +103,10 @@ def simulate_batch(cfg: SimConfig, runs: int = 1000, seed: int = 0,
             else:
                 mx, my = X[j], Y[j]
             meas[j] = (mx, my)
-            ag = agents[j]
-            ag.on_position(t, mx, my)
-            if j > 0 and delays[j - 1] is None:
-                continue
-            if ag.due(t):
-                if j:
-                    ahead = meas[max(0, j - cfg.guard_ahead):j - 1]
-                    out = ag.step(t, frozen, meas[j - 1], delays[j - 1], ahead)
-                else:
-                    out = ag.step(t, frozen)
-                delays[j] = out.delay
-                if cfg.latency:
-                    pending[j].append((t + cfg.latency, out.nu, out.omega))
-                else:
-                    NU[j], OM[j] = sat(out.nu, out.omega)
+            agents[j].on_position(t, mx, my)
+            out = step_agent(agents[j], j, t, frozen, meas, delays, cfg.guard_ahead)
+            if out is not None:
+                tl.send(j, t, out.nu, out.omega, apply)
                 err_d[j].append(np.hypot(out.ref_x - X[j], out.ref_y - Y[j]))
                 sq_o[j] += np.arctan2(np.sin(out.theta_d - TH[j]), np.cos(out.theta_d - TH[j])) ** 2
                 sq_b[j] += np.arctan2(np.sin(TH[j] - out.theta_hat), np.cos(TH[j] - out.theta_hat)) ** 2
@@ -124,17 +119,8 @@ def simulate_batch(cfg: SimConfig, runs: int = 1000, seed: int = 0,
                 for b in range(a + 1, n):
                     d = np.minimum(d, np.hypot(X[a] - X[b], Y[a] - Y[b]))
             spacing.append((t, d))
-        t_end = t + h
         for j in range(n):
-            q = pending[j]
-            tc = t
-            while q and q[0][0] < t_end:
-                ta, nu, om = q.pop(0)
-                if ta > tc:
-                    X[j], Y[j], TH[j] = unicycle_step(X[j], Y[j], TH[j], NU[j], OM[j], ta - tc, np)
-                    tc = ta
-                NU[j], OM[j] = sat(nu, om)
-            X[j], Y[j], TH[j] = unicycle_step(X[j], Y[j], TH[j], NU[j], OM[j], t_end - tc, np)
+            tl.advance(j, t, t + h, apply, move)
     E = [np.array(e) for e in err_d]                  # (steps, runs) per robot
     rms_d = np.array([np.sqrt(np.mean(e * e, axis=0)) for e in E])
     conv = np.array([_converge(np.array(times[j]), E[j], threshold) for j in range(n)])

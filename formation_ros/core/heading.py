@@ -19,6 +19,7 @@ API (stable; the nodes and ``report`` build on it):
   ``t`` on. The sign of ν tells forward from reverse; ω is the turn rate used while no
   measured ω is valid.
 - ``advance(t) -> float``: propagate to ``t`` and return ``θ̂`` in (−π, π].
+- ``pause()``: the robot is held; keep θ̂, drop the open chord.
 - Outputs: ``heading`` (θ̂), ``c, s`` (``Θ̂``, kept on SO(2)), ``observable`` (True while a
   translation chord has confirmed θ̂ within ``config.observable_window`` s and σ_θ is
   small), ``sigma`` (σ_θ), ``scale`` (estimated true/measured ω), ``lever_arm`` (pivot in the
@@ -44,6 +45,7 @@ class RobustConfig:
 
     chord: float = 0.03             # m: a translation chord at least this long
     rot_chord: float = 0.3          # rad: a rotation chord turns at least this much
+    rot_sigma: float = 0.15         # rad: rotation chords are used once σ_θ is below this
     chord_max_time: float = 3.0     # s: a chord older than this is dropped unused
     nu_min: float = 0.01            # m/s: below this |ν| counts as standing/turning in place
     position_noise: float = 0.0005  # m, std per axis
@@ -63,7 +65,7 @@ class RobustConfig:
     lever_arm: tuple[float, float] | None = None   # known pivot offset: not estimated
 
     def __post_init__(self) -> None:
-        for name in ("chord", "rot_chord", "chord_max_time", "nu_min", "position_noise",
+        for name in ("chord", "rot_chord", "rot_sigma", "chord_max_time", "nu_min", "position_noise",
                      "omega_hold", "q_theta_meas", "q_theta_cmd", "q_scale", "sigma_theta0",
                      "sigma_scale0", "sigma_lever0", "gate", "jump", "v_max",
                      "observable_window"):
@@ -143,6 +145,12 @@ class HeadingEstimator:
         self.omega_meas, self.omega_t = omega, t
         self.has_measured = True
         return True
+
+    def pause(self) -> None:
+        """The robot is held at zero: keep θ̂, forget the command and the open chord."""
+        self.nu_cmd = self.omega_cmd = 0.0
+        self.anchor = None
+        self.last_p = None
 
     def advance(self, t: float) -> float:
         """Propagate θ̂ (and P) to ``t``; a ``t`` before the current one changes nothing."""
@@ -225,7 +233,10 @@ class HeadingEstimator:
                 self.last_confirm = t
             self._new_anchor(t, x, y)
         elif still and abs(turn) >= cfg.rot_chord:
-            self._update(dpx, dpy, turn, 0.0, t - t1)
+            # a turn in place tells the lever arm's direction only relative to θ: no use
+            # (and a wrong linearisation) until a translation has fixed θ
+            if self.sigma < cfg.rot_sigma:
+                self._update(dpx, dpy, turn, 0.0, t - t1)
             self._new_anchor(t, x, y)
         elif t - t1 > cfg.chord_max_time or not (forward or backward or still):
             self._new_anchor(t, x, y)

@@ -1,7 +1,8 @@
 """Offline convoy simulation, without DDS: the same agents and robot model as the nodes.
 
 Timing mirrors the nodes: mocap samples arrive every ``1/mocap_rate`` s (noisy, possibly
-dropped); a robot steps when its own sample arrives and a control step is due
+dropped), or as a :class:`~formation_ros.core.streams.StreamModel` delivers them (``stream``:
+bursts, gaps, a pivot off the axle, glitches, a robot with motor lag and slip); a robot steps when its own sample arrives and a control step is due
 (:meth:`RobotAgent.due`); its command reaches the robot ``latency`` s later; the trajectory
 is published into a :class:`ReferenceHistory` every control period, as the trajectory node
 does.
@@ -21,6 +22,8 @@ from .errors import ParameterError, non_negative, positive
 from .metrics import RobotSeries
 from .reference import Reference, ReferenceHistory, make_trajectory
 from .robot import KHEPERA_III, RobotModel, SimRobot
+from .streams import IDEAL, ClockAligner, LabRobot, MocapChannel, OmegaSensor, StreamModel, stream_preset
+from .timeline import Timeline, step_agent
 
 Pose = tuple[float, float, float]
 
@@ -45,6 +48,17 @@ class SimConfig:
     spacing: float = 0.2                # default layout: metres between robots along the start
     safety_distance: float | None = None    # proximity guard; None = body diameter + 3 cm, 0 = off
     guard_ahead: int = 3                # robots ahead the guard watches (1 = the predecessor only)
+    stream: str | StreamModel | None = None     # None or "ideal": the fields above; "lab" or a model
+    attitude_observer: str = "paper"    # "paper" (8), (28) or "robust" (core.heading)
+    measured_omega: bool = False        # feed the robots' measured ω (stream model) to the agents
+
+    @property
+    def stream_model(self) -> StreamModel | None:
+        """The stream model, None for today's (rate, noise and dropout from the fields above)."""
+        if self.stream is None:
+            return None
+        m = stream_preset(self.stream) if isinstance(self.stream, str) else self.stream
+        return None if m == IDEAL else m
 
     def validate(self) -> None:
         if int(self.followers) != self.followers or not 0 <= self.followers <= 500:
@@ -56,6 +70,7 @@ class SimConfig:
         non_negative("latency", self.latency)
         if not 0.0 <= self.mocap_dropout < 1.0:
             raise ParameterError(f"mocap_dropout must be in [0, 1), got {self.mocap_dropout!r}")
+        self.stream_model
         if self.initial is not None and len(self.initial) != self.followers + 1:
             raise ParameterError(f"initial needs {self.followers + 1} postures, got {len(self.initial)}")
 
@@ -97,70 +112,87 @@ def simulate(cfg: SimConfig) -> SimResult:
     rng = random.Random(cfg.seed)
     poses = list(cfg.initial) if cfg.initial is not None else default_layout(
         ref, n, cfg.spacing, rng if cfg.random_initial else None)
-    robots = [SimRobot(cfg.robot, *p) for p in poses]
+    model = cfg.stream_model
     guard = cfg.robot.body_diameter + 0.03 if cfg.safety_distance is None else cfg.safety_distance
     agents = [RobotAgent(j, cfg.gains, cfg.robot, cfg.delay_form, cfg.control_period,
-                         p[2] if cfg.heading_guess is None else cfg.heading_guess, guard)
+                         p[2] if cfg.heading_guess is None else cfg.heading_guess, guard,
+                         attitude_observer=cfg.attitude_observer)
               for j, p in enumerate(poses)]
     history = ReferenceHistory(max(300.0, 2.0 * cfg.duration))
-    h = 1.0 / cfg.mocap_rate
-    steps = int(round(cfg.duration / h))
+    if model is None:                      # today's stream: cfg's rate, noise and dropout
+        robots = [SimRobot(cfg.robot, *p) for p in poses]
+        tl = Timeline(cfg.duration, cfg.mocap_rate, cfg.control_period, cfg.latency, n)
+        channels = gyros = None
+    else:
+        srng = [random.Random(cfg.seed * 7919 + 3 * j + 1) for j in range(n)]
+        robots = [LabRobot(cfg.robot, model, srng[j], *p) for j, p in enumerate(poses)]
+        tl = Timeline(cfg.duration, model.capture_rate, cfg.control_period, cfg.latency, n)
+        channels = [MocapChannel(model, random.Random(srng[j].random())) for j in range(n)]
+        gyros = [OmegaSensor(model, random.Random(srng[j].random())) for j in range(n)] \
+            if cfg.measured_omega else None
+        clocks = [ClockAligner() for _ in range(n)]
+    h = tl.h
     noise = cfg.mocap_noise
     drop = cfg.mocap_dropout
     latency = cfg.latency
     gauss = rng.gauss
     rand = rng.random
-    period = cfg.control_period
-    ref_k = 0
     meas: list[tuple[float, float] | None] = [None] * n
     delays: list[DelayInfo | None] = [None] * n
-    pending: list[list[tuple[float, float, float]]] = [[] for _ in range(n)]
     records: list[list[tuple]] = [[] for _ in range(n)]
     dropped = 0
-    for k in range(steps + 1):
-        t = k * h
-        while ref_k * period <= t + 1e-9:          # no accumulated rounding in the stamps
-            history.add(ref_k * period, *ref.sample(ref_k * period))
-            ref_k += 1
+
+    def apply(j, nu, om):
+        robots[j].command(nu, om)
+
+    def move(j, dt):
+        robots[j].advance(dt)
+
+    for k, t in tl.instants():
+        tl.publish(history, ref, t)
         for j in range(n):
             rb = robots[j]
             ag = agents[j]
-            if drop and rand() < drop:
-                dropped += 1
-                continue
-            if noise:
-                mx, my = rb.x + gauss(0.0, noise), rb.y + gauss(0.0, noise)
-            else:
-                mx, my = rb.x, rb.y
-            meas[j] = (mx, my)
-            ag.on_position(t, mx, my)
-            if j > 0 and (meas[j - 1] is None or delays[j - 1] is None):
-                continue
-            if ag.due(t):
-                if j:
-                    ahead = [m for m in meas[max(0, j - cfg.guard_ahead):j - 1] if m is not None]
-                    out = ag.step(t, history, meas[j - 1], delays[j - 1], ahead)
+            if channels is None:
+                if drop and rand() < drop:
+                    dropped += 1
+                    continue
+                if noise:
+                    mx, my = rb.x + gauss(0.0, noise), rb.y + gauss(0.0, noise)
                 else:
-                    out = ag.step(t, history)
-                delays[j] = out.delay
-                if latency:
-                    pending[j].append((t + latency, out.nu, out.omega))
-                else:
-                    rb.command(out.nu, out.omega)
-                records[j].append((rb.x, rb.y, rb.theta, out))
-        t_end = t + h
+                    mx, my = rb.x, rb.y
+                meas[j] = (mx, my)
+                ag.on_position(t, mx, my)
+                out = step_agent(ag, j, t, history, meas, delays, cfg.guard_ahead)
+                if out is not None:
+                    tl.send(j, t, out.nu, out.omega, apply)
+                    records[j].append((rb.x, rb.y, rb.theta, out))
+                continue
+            if gyros is not None:
+                w = gyros[j].sample(t, rb.true_omega)
+                if w is not None:
+                    ag.on_omega(clocks[j].local(w.stamp, w.t_recv), w.omega)
+            ch = channels[j]
+            ch.capture(t, rb.x, rb.y, rb.theta)
+            for smp in ch.deliver(t):
+                meas[j] = (smp.x, smp.y)
+                ag.on_position(smp.stamp, smp.x, smp.y)
+                out = step_agent(ag, j, smp.stamp, history, meas, delays, cfg.guard_ahead)
+                if out is not None:
+                    tl.queue(j, smp.t_recv + latency, out.nu, out.omega)
+                    px, py = pivot(rb, model.lever_arm)
+                    records[j].append((px, py, rb.theta, out))
         for j in range(n):
-            rb = robots[j]
-            q = pending[j]
-            tc = t
-            while q and q[0][0] < t_end:
-                ta, nu, om = q.pop(0)
-                if ta > tc:
-                    rb.advance(ta - tc)
-                    tc = ta
-                rb.command(nu, om)
-            rb.advance(t_end - tc)
+            tl.advance(j, t, t + h, apply, move)
+    if channels is not None:
+        dropped = sum(c.lost for c in channels)
     return SimResult(cfg, [_series(j, records[j]) for j in range(n)], dropped)
+
+
+def pivot(rb, d) -> tuple[float, float]:
+    """The tracked point ``x + R(θ) d`` of a robot (what the cameras score)."""
+    c, s = math.cos(rb.theta), math.sin(rb.theta)
+    return rb.x + c * d[0] - s * d[1], rb.y + s * d[0] + c * d[1]
 
 
 def _series(j: int, rec: list[tuple]) -> RobotSeries:

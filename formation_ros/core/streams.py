@@ -26,7 +26,8 @@ API (kept stable; the bag generator and ``khepera_sim`` build on it):
   :func:`script_command` ``(segments, t) -> (nu, omega)``.
 - :func:`generate` ``(segments, model, seed, ...) -> StreamRun``: a whole seeded open-loop
   run (truth at every capture instant, delivered mocap samples, ω samples, commands).
-- :func:`clock_offset` ``(t_recv, stamps) -> float``: median of receive − stamp.
+- :func:`clock_offset` ``(t_recv, stamps) -> float``: median of receive − stamp;
+  :class:`ClockAligner` ``.local(stamp, t_recv)`` the same, online.
 """
 from __future__ import annotations
 
@@ -366,6 +367,22 @@ def generate(segments: Sequence[Segment] | str, model: StreamModel = LAB, seed: 
     a = np.asarray
     return StreamRun(model, a(out_t), a(out_x), a(out_y), a(out_th), a(out_nu), a(out_om),
                      samples, omegas)
+
+
+class ClockAligner:
+    """Maps a robot-clock stamp onto the recorder's clock with a *measured* offset: the median
+    of (receive − stamp) over the first ``window`` messages, then held (``offset``)."""
+
+    def __init__(self, window: int = 20):
+        self.window = int(window)
+        self.diffs: list[float] = []
+        self.offset: float | None = None
+
+    def local(self, stamp: float, t_recv: float) -> float:
+        if len(self.diffs) < self.window:
+            self.diffs.append(t_recv - stamp)
+            self.offset = float(np.median(self.diffs))
+        return stamp + self.offset
 
 
 def clock_offset(t_recv: Sequence[float], stamps: Sequence[float]) -> float:
