@@ -130,6 +130,7 @@ class RobotAgent:
             if self.index > 0 else None
         self.delay = LEADER_DELAY
         self.omega_applied = 0.0
+        self.nu_applied = 0.0
         self.last_step = -math.inf
         self.next_due = -math.inf
         self.px = self.py = 0.0
@@ -203,7 +204,8 @@ class RobotAgent:
         est = self.heading_est
         if est is None:
             w = self.omega_measured if t - self.omega_t <= OMEGA_HOLD else self.omega_applied
-            att.update(t, w, vx, vy, 1.0)
+            # correct only while commanded to move: at rest v̂ is mocap noise (issue 13)
+            att.update(t, w, vx, vy, 1.0, 1.0 * (abs(self.nu_applied) >= self.gains.min_speed))
             ch, sh = att.c, att.s
         else:
             est.advance(t)
@@ -239,6 +241,7 @@ class RobotAgent:
             nu = nu * (1.0 - held)
             omega = omega * (1.0 - held)
         self.omega_applied = omega
+        self.nu_applied = nu
         if est is not None:
             est.command(t, nu, omega)
         self.last_step = t
@@ -270,6 +273,7 @@ class RobotAgent:
         at zero, and no integrator runs across the pause.
         """
         self.omega_applied = 0.0
+        self.nu_applied = 0.0
         self.velocity.reset()
         self.has_position = False
         h = self.attitude.heading

@@ -45,7 +45,10 @@ class RobustConfig:
 
     chord: float = 0.03             # m: a translation chord at least this long
     rot_chord: float = 0.3          # rad: a rotation chord turns at least this much
-    rot_sigma: float = 0.15         # rad: rotation chords are used once σ_θ is below this
+    rot_sigma: float = 0.15         # rad: σ_θ below which rotation chords, ω scale and lever
+                                    # arm are updated (before, a wrong θ̂ linearises them wrongly)
+    chord_turn: float = 0.5         # rad: a translation chord turns at most this much
+    lever_max: float = 0.3          # m: |d| is kept below this (bigger than any tracked robot)
     chord_max_time: float = 3.0     # s: a chord older than this is dropped unused
     nu_min: float = 0.01            # m/s: below this |ν| counts as standing/turning in place
     position_noise: float = 0.0005  # m, std per axis
@@ -65,7 +68,7 @@ class RobustConfig:
     lever_arm: tuple[float, float] | None = None   # known pivot offset: not estimated
 
     def __post_init__(self) -> None:
-        for name in ("chord", "rot_chord", "rot_sigma", "chord_max_time", "nu_min", "position_noise",
+        for name in ("chord", "rot_chord", "rot_sigma", "chord_turn", "lever_max", "chord_max_time", "nu_min", "position_noise",
                      "omega_hold", "q_theta_meas", "q_theta_cmd", "q_scale", "sigma_theta0",
                      "sigma_scale0", "sigma_lever0", "gate", "jump", "v_max",
                      "observable_window"):
@@ -101,6 +104,7 @@ class HeadingEstimator:
         self._nu_lo = self._nu_hi = 0.0
         self.last_confirm = -math.inf
         self.gated = 0
+        self.held_rot: list[list[float]] = []     # turns in place seen before θ̂ was known
         self.updates = 0
         self.rejected = {"nonfinite": 0, "stale": 0, "jump": 0, "gate": 0}
 
@@ -169,6 +173,8 @@ class HeadingEstimator:
         if measured:
             w = self.omega_meas
             self._omega_int += w * dt
+            for h in self.held_rot:
+                h[4] += w * dt
             dth = self.b * w * dt
             # θ += b ω dt: F = I + (ω dt) e_θ e_bᵀ
             f = w * dt
@@ -179,6 +185,8 @@ class HeadingEstimator:
         else:
             dth = self.omega_cmd * dt
             self._cmd_int += dth
+            for h in self.held_rot:
+                h[5] += dth
             P[0, 0] += cfg.q_theta_cmd ** 2 * dt
         self.c, self.s = rotate(self.c, self.s, dth)
         self.t = t
@@ -227,19 +235,37 @@ class HeadingEstimator:
         lo, hi = self._nu_lo, self._nu_hi
         forward, backward = lo >= cfg.nu_min, hi <= -cfg.nu_min
         still = max(abs(lo), abs(hi)) < cfg.nu_min
-        if (forward or backward) and math.hypot(dpx, dpy) >= cfg.chord:
-            used = self._update(dpx, dpy, turn, 1.0 if forward else -1.0, t - t1)
+        if (forward or backward) and math.hypot(dpx, dpy) >= cfg.chord \
+                and abs(turn) <= cfg.chord_turn:
+            used = self._update(dpx, dpy, self._omega_int, self._cmd_int,
+                                1.0 if forward else -1.0, t - t1)
             if used:
                 self.last_confirm = t
+                if self.held_rot and self.sigma < cfg.rot_sigma:
+                    self._replay()
             self._new_anchor(t, x, y)
         elif still and abs(turn) >= cfg.rot_chord:
             # a turn in place tells the lever arm's direction only relative to θ: no use
             # (and a wrong linearisation) until a translation has fixed θ
             if self.sigma < cfg.rot_sigma:
-                self._update(dpx, dpy, turn, 0.0, t - t1)
+                self._update(dpx, dpy, self._omega_int, self._cmd_int, 0.0, t - t1)
+            elif len(self.held_rot) < 8:
+                self.held_rot.append([dpx, dpy, self._omega_int, self._cmd_int, 0.0, 0.0, t - t1])
             self._new_anchor(t, x, y)
         elif t - t1 > cfg.chord_max_time or not (forward or backward or still):
             self._new_anchor(t, x, y)
+
+    def _replay(self) -> None:
+        """Use the turns in place seen before θ̂ was known, now that it is: each is
+        evaluated at its own end, ``θ_end = θ̂ − (b Ω_since + Ω_cmd_since)``."""
+        held, self.held_rot = self.held_rot, []
+        c, s = self.c, self.s
+        for dpx, dpy, om, oc, om_since, oc_since, dur in held:
+            back = self.b * om_since + oc_since
+            self.c, self.s = rotate(c, s, -back)
+            self._update(dpx, dpy, om, oc, 0.0, dur)
+            c, s = rotate(self.c, self.s, back)
+        self.c, self.s = c, s
 
     def _residual(self, z, dpx, dpy, turn_meas, turn_cmd, sign):
         """Residual of one chord for the state ``z = (θ2, b, d_x, d_y)``.
@@ -260,10 +286,8 @@ class HeadingEstimator:
         ang = math.atan2(ay, ax) + (math.pi if sign < 0 else 0.0)
         return np.array([math.hypot(ax, ay) * _wrap(ang - thm)])
 
-    def _update(self, dpx, dpy, turn, sign, duration) -> bool:
+    def _update(self, dpx, dpy, turn_meas, turn_cmd, sign, duration) -> bool:
         cfg = self.config
-        turn_meas = self._omega_int
-        turn_cmd = self._cmd_int
         th2 = self.heading
         z0 = np.array([th2, self.b, self.d[0], self.d[1]])
         r0 = self._residual(z0, dpx, dpy, turn_meas, turn_cmd, sign)
@@ -272,6 +296,8 @@ class HeadingEstimator:
             z = z0.copy()
             z[i] += eps
             H[:, i] = (self._residual(z, dpx, dpy, turn_meas, turn_cmd, sign) - r0) / eps
+        if self.sigma >= cfg.rot_sigma:
+            H[:, 1:] = 0.0                # θ first: b and d only once θ̂ is known
         ell = math.hypot(dpx, dpy)
         q = cfg.q_theta_meas if self.has_measured else cfg.q_theta_cmd
         sig = (2.0 * cfg.position_noise + 0.0005) ** 2 + (0.02 * ell) ** 2 \
@@ -296,8 +322,9 @@ class HeadingEstimator:
             dz[2:] = 0.0
         self.c, self.s = rotate(self.c, self.s, float(dz[0]))
         self.b = min(max(self.b + float(dz[1]), 0.5), 2.0)
-        self.d[0] += float(dz[2])
-        self.d[1] += float(dz[3])
+        dx, dy = self.d[0] + float(dz[2]), self.d[1] + float(dz[3])
+        k = min(1.0, cfg.lever_max / max(math.hypot(dx, dy), 1e-12))
+        self.d = [dx * k, dy * k]
         IKH = np.eye(4) - K @ H
         self.P = IKH @ P @ IKH.T + K @ (sig * np.eye(r0.size)) @ K.T
         self.updates += 1

@@ -192,8 +192,12 @@ class AttitudeObserver:
         """``R̂ = [Θ̂, SΘ̂]``."""
         return ((self.c, -self.s), (self.s, self.c))
 
-    def update(self, t: float, omega, vx, vy, direction=1.0) -> bool:
+    def update(self, t: float, omega, vx, vy, direction=1.0, gate=1.0) -> bool:
         """Advance to time ``t`` with rate ``omega`` over the interval and velocity ``(vx, vy)``.
+
+        ``gate`` (0 or 1, per run) switches the correction off, e.g. while the commanded
+        speed is zero: at rest 0.5 mm of mocap noise makes ``|v̂|`` about 1 cm/s, above any
+        fixed ``min_speed`` that still lets a slow robot be corrected.
 
         Returns False (and counts it) for a zero or negative step. The first call only
         stores the time.
@@ -216,7 +220,7 @@ class AttitudeObserver:
         self.t = t
         c, s = self.c, self.s
         speed = xp.sqrt(vx * vx + vy * vy)
-        moving = 1.0 * (speed > self.min_speed)
+        moving = 1.0 * (speed > self.min_speed) * gate
         inv = direction * moving / (speed + (1.0 - moving))
         # v is measured at the end of the interval: compare it with Θ̂ rotated by ω Δt
         wdt = omega * dt

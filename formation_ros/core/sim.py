@@ -26,6 +26,9 @@ from .streams import IDEAL, ClockAligner, LabRobot, MocapChannel, OmegaSensor, S
 from .timeline import Timeline, step_agent
 
 Pose = tuple[float, float, float]
+POSE_TIMEOUT = 0.2
+"""The robot node's default ``pose_timeout`` [s]: under a stream model a robot whose own or
+predecessor's pose is older than this is held at zero, as the node holds it."""
 
 
 @dataclass
@@ -131,6 +134,8 @@ def simulate(cfg: SimConfig) -> SimResult:
         gyros = [OmegaSensor(model, random.Random(srng[j].random())) for j in range(n)] \
             if cfg.measured_omega else None
         clocks = [ClockAligner() for _ in range(n)]
+        last_rx = [0.0] * n
+        held = [False] * n
     h = tl.h
     noise = cfg.mocap_noise
     drop = cfg.mocap_dropout
@@ -174,7 +179,19 @@ def simulate(cfg: SimConfig) -> SimResult:
                     ag.on_omega(clocks[j].local(w.stamp, w.t_recv), w.omega)
             ch = channels[j]
             ch.capture(t, rb.x, rb.y, rb.theta)
-            for smp in ch.deliver(t):
+            frames = ch.deliver(t)
+            if frames:
+                last_rx[j] = t
+            # the node's pose watchdogs: a stale own or predecessor pose holds the robot
+            stale = t - last_rx[j] > POSE_TIMEOUT or (j > 0 and t - last_rx[j - 1] > POSE_TIMEOUT)
+            if stale and not held[j]:
+                held[j] = True
+                ag.pause()
+                tl.queue(j, t + latency, 0.0, 0.0)
+            if stale:
+                continue
+            held[j] = False
+            for smp in frames:
                 meas[j] = (smp.x, smp.y)
                 ag.on_position(smp.stamp, smp.x, smp.y)
                 out = step_agent(ag, j, smp.stamp, history, meas, delays, cfg.guard_ahead)
