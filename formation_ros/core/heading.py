@@ -329,3 +329,43 @@ class HeadingEstimator:
         self.P = IKH @ P @ IKH.T + K @ (sig * np.eye(r0.size)) @ K.T
         self.updates += 1
         return True
+
+
+def track(run, est: HeadingEstimator, command=None, use_omega: bool = True):
+    """Feed a generated :class:`~formation_ros.core.streams.StreamRun` to ``est`` in receive
+    order: the commands ``command(t) -> (ν, ω)`` (the script's, if None), the measured ω
+    (its robot clock aligned by a measured offset) and the mocap frames.
+
+    Returns arrays ``(t, θ̂, observable)`` at every frame's stamp.
+    """
+    from .streams import ClockAligner, script_command
+
+    events = [(s.t_recv, 1, s) for s in run.samples]
+    if command is None:
+        segs = run.segments
+        command = lambda t: script_command(segs, t)        # noqa: E731
+        edge = 0.0
+        for seg in segs:                                    # commands change on time, in gaps too
+            events.append((edge, -1, None))
+            edge += seg.duration
+    if use_omega:
+        events += [(w.t_recv, 0, w) for w in run.omega]
+    events.sort(key=lambda e: (e[0], e[1]))
+    clock = ClockAligner()
+    last = None
+    ts, th, ob = [], [], []
+    for t_recv, kind, e in events:
+        cmd = command(t_recv)
+        if cmd != last:
+            est.command(t_recv, *cmd)
+            last = cmd
+        if kind < 0:
+            continue
+        if kind == 0:
+            est.omega(clock.local(e.stamp, e.t_recv), e.omega)
+        else:
+            est.position(e.stamp, e.x, e.y)
+            ts.append(e.stamp)
+            th.append(est.heading)
+            ob.append(est.observable)
+    return np.array(ts), np.array(th), np.array(ob, dtype=bool)

@@ -298,6 +298,9 @@ SCRIPTS: dict[str, list[Segment]] = {
     "rest": [Segment(10.0, 0.0, 0.0)],
     "turn_in_place": [Segment(10.0, 0.0, 0.35)],
     "reverse": [Segment(3.0, 0.1, 0.0), Segment(6.0, -0.08, 0.1)],
+    # the paper's circle (27) from rest: turn toward the path, then 60 s around it
+    "paper_circle": [Segment(1.0, 0.0, 0.0), Segment(2.0, 0.0, 0.5),
+                     Segment(60.0, 0.3 * math.pi / 15.0, math.pi / 15.0)],
     "stop_and_go": [Segment(3.0, 0.1, 0.0), Segment(2.0, 0.0, 0.0), Segment(3.0, 0.1, 0.2),
                     Segment(2.0, 0.0, 0.0), Segment(3.0, 0.1, -0.2)],
 }
@@ -330,6 +333,7 @@ class StreamRun:
     omega_cmd: np.ndarray
     samples: list[Sample]     # delivered mocap frames in receive order
     omega: list[OmegaSample]  # measured turn rate (robot's clock)
+    segments: list[Segment]   # the script that was driven
 
     def truth_heading(self, t):
         """θ at times ``t`` (unwrapped interpolation)."""
@@ -366,7 +370,7 @@ def generate(segments: Sequence[Segment] | str, model: StreamModel = LAB, seed: 
     samples.extend(chan.deliver(math.inf))
     a = np.asarray
     return StreamRun(model, a(out_t), a(out_x), a(out_y), a(out_th), a(out_nu), a(out_om),
-                     samples, omegas)
+                     samples, omegas, segs)
 
 
 class ClockAligner:
