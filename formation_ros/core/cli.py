@@ -2,7 +2,8 @@
 
 ``formation_sim --paper`` reproduces the paper's two experiments (circle a = 3, lemniscate
 a = 5, two followers) with lab-like mocap noise and command latency, and prints our RMS
-table beside the paper's Tables 2 and 3.
+table beside the paper's Tables 2 and 3. ``--paper --lab`` runs both on the ``lab`` stream
+preset (core.streams) and prints the paper observer and the robust estimator side by side.
 """
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ from pathlib import Path
 
 from .agent import Gains
 from .errors import FormationError
-from .metrics import format_table, score
+from .metrics import PAPER_TABLES, format_table, score
 from .reference import make_trajectory
 from .robot import preset
 from .sim import SimConfig, SimResult, simulate
@@ -63,6 +64,12 @@ def _args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--threshold", type=float, default=0.01, help="convergence threshold [m]")
     p.add_argument("--csv", type=Path, default=None, help="write the time series here")
     p.add_argument("--paper", action="store_true", help="reproduce the paper's two experiments")
+    p.add_argument("--lab", action="store_true",
+                   help="real-lab streams (stream preset 'lab': bursts, gaps, pivot off the axle, "
+                        "glitches, motor lag, slip); with --paper: paper observer beside robust")
+    p.add_argument("--attitude-observer", default="paper", choices=("paper", "robust"))
+    p.add_argument("--measured-omega", action="store_true",
+                   help="give the agents the robots' measured turn rate (stream model)")
     return p.parse_args(argv)
 
 
@@ -87,9 +94,36 @@ def run_one(cfg: SimConfig, threshold: float, paper: str | None) -> str:
             f"robots in {wall:.3f} s wall ({cfg.duration / wall:.0f}x real time)"), result
 
 
+def lab_tables(a: argparse.Namespace) -> str:
+    """The paper's two runs on lab streams: paper observer and robust estimator side by side
+    with the paper's Tables 2 and 3 (RMS over the whole run)."""
+    out = [f"Lab streams (stream preset 'lab', {a.duration:g} s, seed {a.seed}, "
+           f"30 ms command latency, measured omega {'on' if a.measured_omega else 'off'}):",
+           "RMS distance [m] / observation [rad], whole run\n"]
+    for name, aa in PAPER_RUNS:
+        table = "Table 2" if name == "circle" else "Table 3"
+        scores = {}
+        for obs in ("paper", "robust"):
+            cfg = SimConfig(trajectory=name, followers=2, duration=a.duration, seed=a.seed,
+                            gains=Gains(delay_a=aa, k_o=a.k_o), stream="lab", latency=0.03,
+                            attitude_observer=obs, measured_omega=a.measured_omega)
+            scores[obs] = score(simulate(cfg).robots, a.threshold)
+        out.append(f"== {name}, a = {aa:g}")
+        out.append(f"{'robot':<12} {'paper obs':>17} {'robust':>17} | {'paper ' + table:>17}")
+        for k, row in enumerate(PAPER_TABLES[name]):
+            p, r = scores["paper"].robots[k], scores["robust"].robots[k]
+            out.append(f"{row[0]:<12} {p.rms_distance:8.4f} {p.rms_observation:8.4f} "
+                       f"{r.rms_distance:8.4f} {r.rms_observation:8.4f} | {row[1]:8.4f} {row[3]:8.4f}")
+        out.append("")
+    return "\n".join(out)
+
+
 def main(argv: list[str] | None = None) -> int:
     a = _args(argv)
     try:
+        if a.paper and a.lab:
+            print(lab_tables(a))
+            return 0
         if a.paper:
             print("Reproduction of the paper's experiments (Khepera III model, Table 1 gains,"
                   f" k_o = {a.k_o}, 20 ms control period, two followers, {a.duration:g} s),")
@@ -110,7 +144,9 @@ def main(argv: list[str] | None = None) -> int:
                         control_period=a.control_period, mocap_rate=a.mocap_rate,
                         mocap_noise=a.noise, mocap_dropout=a.dropout, latency=a.latency,
                         seed=a.seed, delay_form=a.delay_form, robot=preset(a.robot),
-                        gains=Gains(delay_a=aa, k_o=a.k_o), guard_ahead=a.guard_ahead)
+                        gains=Gains(delay_a=aa, k_o=a.k_o), guard_ahead=a.guard_ahead,
+                        stream="lab" if a.lab else None, attitude_observer=a.attitude_observer,
+                        measured_omega=a.measured_omega)
         paper = a.trajectory if a.followers == 2 and a.trajectory in ("circle", "lemniscate") else None
         text, result = run_one(cfg, a.threshold, paper)
         print(text)
