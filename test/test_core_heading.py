@@ -38,17 +38,19 @@ def test_turns_in_place_reversing_lever_arm_and_omega_scale_error():
     model = LAB.replace(lever_arm=(0.165, 0.0))
     assert model.omega_scale == 1.2                       # odometry under-reads by 20 %
     pooled, out = _pooled("lab_run", model, True)
-    assert pooled <= 0.10                                 # measured 0.058 (issue's target 0.10)
-    assert max(r for r, _ in out) <= 0.15                 # measured 0.101 (seed 8)
+    assert pooled <= 0.10                                 # measured 0.056 (issue's target 0.10)
+    assert max(r for r, _ in out) <= 0.15                 # measured 0.099 (seed 8)
     for _, est in out:
         assert abs(est.lever_arm[0] - 0.165) < 0.03       # measured within 0.01
-        assert abs(est.scale - 1.2) < 0.1                 # measured 1.14-1.21
+        assert abs(est.scale - 1.2) < 0.1                 # measured 1.135-1.203
         assert est.rejected["jump"] > 0                   # the preset's glitches were seen
 
 
 def test_paper_circle_without_measured_omega():
     pooled, _ = _pooled("paper_circle", LAB, False)
-    assert pooled <= 0.05                                 # measured 0.049 (issue's target 0.05)
+    # measured 0.049 (issue's target 0.05): 9 seeds 0.016-0.038; seed 2's turn in place falls
+    # into a 5 s gap, and on a circle alone the lever arm trades off against θ (0.138)
+    assert pooled <= 0.05
 
 
 def _rest_stream(seed):

@@ -82,3 +82,16 @@ def test_lab_closed_loop_runs_both_observers():
         r = simulate(SimConfig(followers=1, duration=10.0, stream="lab", attitude_observer=obs,
                                measured_omega=True, seed=2))
         assert all(len(rs.t) > 50 and np.all(np.isfinite(rs.theta_hat)) for rs in r.robots)
+
+
+def test_formation_sim_paper_lab_prints_both_estimators_beside_the_tables(capsys):
+    from formation_ros.core.cli import main
+
+    assert main(["--paper", "--lab", "--duration", "8"]) == 0
+    out = capsys.readouterr().out
+    assert "paper obs" in out and "robust" in out and "Table 2" in out and "Table 3" in out
+    rows = [line for line in out.splitlines() if line.startswith(("leader", "follower"))]
+    assert len(rows) == 6
+    for line in rows:                  # ours (2 x distance, observation) | the paper's
+        vals = [float(v) for v in line.replace("|", " ").split()[-6:]]
+        assert all(math.isfinite(v) and v >= 0.0 for v in vals)

@@ -53,6 +53,7 @@ class RobustConfig:
     nu_min: float = 0.01            # m/s: below this |ν| counts as standing/turning in place
     position_noise: float = 0.0005  # m, std per axis
     omega_hold: float = 0.5         # s a measured ω stays valid
+    follow_command: bool = True     # a held measured ω follows the command's steps since it
     q_theta_meas: float = 0.02      # rad/√s heading random walk with measured ω
     q_theta_cmd: float = 0.06       # rad/√s with commanded ω only
     q_scale: float = 0.002          # 1/√s drift of the ω scale
@@ -94,6 +95,7 @@ class HeadingEstimator:
         self.nu_cmd = 0.0
         self.omega_cmd = 0.0
         self.omega_meas = 0.0
+        self._cmd_at_omega = 0.0
         self.omega_t = -math.inf
         self.has_measured = False
         self.last_p = None             # (t, x, y) of the last accepted sample
@@ -102,6 +104,7 @@ class HeadingEstimator:
         self._omega_int = 0.0          # ∫ω_meas dt since the anchor (measured units)
         self._cmd_int = 0.0            # ∫ω_cmd dt since the anchor
         self._nu_lo = self._nu_hi = 0.0
+        self._cx = self._cy = 0.0            # ∫|ν| Θ̂ dt since the anchor
         self.last_confirm = -math.inf
         self.gated = 0
         self.held_rot: list[list[float]] = []     # turns in place seen before θ̂ was known
@@ -147,6 +150,7 @@ class HeadingEstimator:
             return False
         self.advance(t)
         self.omega_meas, self.omega_t = omega, t
+        self._cmd_at_omega = self.omega_cmd
         self.has_measured = True
         return True
 
@@ -175,7 +179,12 @@ class HeadingEstimator:
             self._omega_int += w * dt
             for h in self.held_rot:
                 h[4] += w * dt
-            dth = self.b * w * dt
+            # a held sample is stale once the command steps: add the step (true units)
+            step = (self.omega_cmd - self._cmd_at_omega) * dt if cfg.follow_command else 0.0
+            self._cmd_int += step
+            for h in self.held_rot:
+                h[5] += step
+            dth = self.b * w * dt + step
             # θ += b ω dt: F = I + (ω dt) e_θ e_bᵀ
             f = w * dt
             P[0, :] += f * P[1, :]
@@ -188,6 +197,12 @@ class HeadingEstimator:
             for h in self.held_rot:
                 h[5] += dth
             P[0, 0] += cfg.q_theta_cmd ** 2 * dt
+        # the axle's travel direction over the chord: ∫|ν| Θ̂ dt (midpoint heading per step)
+        sp = abs(self.nu_cmd) * dt
+        if sp:
+            hc, hs = rotate(self.c, self.s, 0.5 * dth)
+            self._cx += sp * hc
+            self._cy += sp * hs
         self.c, self.s = rotate(self.c, self.s, dth)
         self.t = t
         return self.heading
@@ -225,6 +240,7 @@ class HeadingEstimator:
     def _new_anchor(self, t: float, x: float, y: float) -> None:
         self.anchor = (t, x, y)
         self._omega_int = self._cmd_int = 0.0
+        self._cx = self._cy = 0.0
         self._nu_lo = self._nu_hi = self.nu_cmd
 
     def _chord(self, t: float, x: float, y: float) -> None:
@@ -238,7 +254,7 @@ class HeadingEstimator:
         if (forward or backward) and math.hypot(dpx, dpy) >= cfg.chord \
                 and abs(turn) <= cfg.chord_turn:
             used = self._update(dpx, dpy, self._omega_int, self._cmd_int,
-                                1.0 if forward else -1.0, t - t1)
+                                1.0 if forward else -1.0, t - t1, self._mid_back(turn))
             if used:
                 self.last_confirm = t
                 if self.held_rot and self.sigma < cfg.rot_sigma:
@@ -255,6 +271,13 @@ class HeadingEstimator:
         elif t - t1 > cfg.chord_max_time or not (forward or backward or still):
             self._new_anchor(t, x, y)
 
+    def _mid_back(self, turn: float) -> float:
+        """How far back from θ̂ the chord's travel direction lies: ``Δθ/2`` on a constant
+        arc; ``θ̂ − ∠∫|ν| Θ̂ dt`` when ω varied within the chord (as in a closed loop)."""
+        if math.hypot(self._cx, self._cy) < 1e-9:
+            return 0.5 * turn
+        return _wrap(self.heading - math.atan2(self._cy, self._cx))
+
     def _replay(self) -> None:
         """Use the turns in place seen before θ̂ was known, now that it is: each is
         evaluated at its own end, ``θ_end = θ̂ − (b Ω_since + Ω_cmd_since)``."""
@@ -267,7 +290,7 @@ class HeadingEstimator:
             c, s = rotate(self.c, self.s, back)
         self.c, self.s = c, s
 
-    def _residual(self, z, dpx, dpy, turn_meas, turn_cmd, sign):
+    def _residual(self, z, dpx, dpy, turn_meas, turn_cmd, sign, back=None):
         """Residual of one chord for the state ``z = (θ2, b, d_x, d_y)``.
 
         Axle chord ``Δx = Δp − (R(θ2) − R(θ1)) d``, ``θ1 = θ2 − Δθ``, ``θ_m = θ2 − Δθ/2``.
@@ -276,7 +299,12 @@ class HeadingEstimator:
         """
         th2, b, dx, dy = z
         dth = b * turn_meas + turn_cmd
-        th1, thm = th2 - dth, th2 - 0.5 * dth
+        if back is None:
+            thm = th2 - 0.5 * dth
+        else:                             # the travel direction's lag scales with the turn
+            now = self.b * turn_meas + turn_cmd
+            thm = th2 - back * (dth / now if abs(now) > 1e-9 else 1.0)
+        th1 = th2 - dth
         c1, s1, c2, s2 = math.cos(th1), math.sin(th1), math.cos(th2), math.sin(th2)
         ax = dpx - ((c2 - c1) * dx - (s2 - s1) * dy)
         ay = dpy - ((s2 - s1) * dx + (c2 - c1) * dy)
@@ -286,16 +314,16 @@ class HeadingEstimator:
         ang = math.atan2(ay, ax) + (math.pi if sign < 0 else 0.0)
         return np.array([math.hypot(ax, ay) * _wrap(ang - thm)])
 
-    def _update(self, dpx, dpy, turn_meas, turn_cmd, sign, duration) -> bool:
+    def _update(self, dpx, dpy, turn_meas, turn_cmd, sign, duration, back=None) -> bool:
         cfg = self.config
         th2 = self.heading
         z0 = np.array([th2, self.b, self.d[0], self.d[1]])
-        r0 = self._residual(z0, dpx, dpy, turn_meas, turn_cmd, sign)
+        r0 = self._residual(z0, dpx, dpy, turn_meas, turn_cmd, sign, back)
         H = np.empty((r0.size, 4))
         for i, eps in enumerate((1e-6, 1e-6, 1e-7, 1e-7)):
             z = z0.copy()
             z[i] += eps
-            H[:, i] = (self._residual(z, dpx, dpy, turn_meas, turn_cmd, sign) - r0) / eps
+            H[:, i] = (self._residual(z, dpx, dpy, turn_meas, turn_cmd, sign, back) - r0) / eps
         if self.sigma >= cfg.rot_sigma:
             H[:, 1:] = 0.0                # θ first: b and d only once θ̂ is known
         ell = math.hypot(dpx, dpy)
