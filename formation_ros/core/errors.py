@@ -49,3 +49,11 @@ def all_finite(xp, **values) -> None:
     for name, v in values.items():
         if not xp.all(xp.isfinite(v)):
             raise NonFiniteError(f"{name} must be finite, got {v!r}")
+
+
+def lookup(what: str, table: dict, name: str, error: type = ParameterError):
+    """``table[name]``, or raise ``error`` naming ``what`` and the choices."""
+    try:
+        return table[name]
+    except KeyError:
+        raise error(f"unknown {what} {name!r}: use one of {sorted(table)}") from None

@@ -4,7 +4,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .errors import FormationError, finite, positive
+from .errors import FormationError, finite, lookup, positive
 
 
 @dataclass(frozen=True)
@@ -51,10 +51,7 @@ PRESETS = {"khepera3": KHEPERA_III, "khepera4": KHEPERA_IV}
 
 
 def preset(name: str) -> RobotModel:
-    try:
-        return PRESETS[name]
-    except KeyError:
-        raise FormationError(f"unknown robot model {name!r}: use one of {sorted(PRESETS)}") from None
+    return lookup("robot model", PRESETS, name, FormationError)
 
 
 def unicycle_step(x, y, theta, nu, omega, dt: float, xp=math):

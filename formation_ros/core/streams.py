@@ -38,7 +38,7 @@ from typing import NamedTuple, Sequence
 
 import numpy as np
 
-from .errors import ParameterError, non_negative, positive
+from .errors import ParameterError, lookup, non_negative, positive
 from .robot import KHEPERA_III, RobotModel, SimRobot, unicycle_step
 
 
@@ -133,10 +133,7 @@ PRESETS = {"ideal": IDEAL, "lab": LAB}
 
 
 def stream_preset(name: str) -> StreamModel:
-    try:
-        return PRESETS[name]
-    except KeyError:
-        raise ParameterError(f"unknown stream preset {name!r}: use one of {sorted(PRESETS)}") from None
+    return lookup("stream preset", PRESETS, name)
 
 
 class Sample(NamedTuple):
