@@ -143,3 +143,21 @@ def test_stays_on_so2():
     est = HeadingEstimator(0.0)
     track(run, est)
     assert abs(est.c * est.c + est.s * est.s - 1.0) < 1e-12
+
+
+def test_known_position_offset_controls_the_axle_and_fixes_the_lever_arm():
+    for observer in ("paper", "robust"):
+        ag = RobotAgent(0, init_heading=0.5, attitude_observer=observer,
+                        position_offset=(0.12, 0.05))
+        ag.on_position(0.0, 1.0, 2.0)
+        c, s = math.cos(0.5), math.sin(0.5)
+        assert math.isclose(ag.px, 1.0 - (c * 0.12 - s * 0.05), abs_tol=1e-12)
+        assert math.isclose(ag.py, 2.0 - (s * 0.12 + c * 0.05), abs_tol=1e-12)
+    assert ag.heading_est.lever_arm == (0.12, 0.05)
+    # a turn in place about a known pivot: the lever arm is not re-estimated, no false travel
+    run = generate([Segment(6.0, 0.0, 0.35)], LAB.replace(lever_arm=(0.12, 0.05), gap_rate=0.0),
+                   seed=0, pose=(0.0, 0.0, 0.5))
+    est = RobotAgent(0, init_heading=0.5, attitude_observer="robust",
+                     position_offset=(0.12, 0.05)).heading_est
+    ts, th, ob = track(run, est)
+    assert est.lever_arm == (0.12, 0.05) and not ob.any() and est.last_confirm == -math.inf

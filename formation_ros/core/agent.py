@@ -7,7 +7,7 @@ Leader and follower are the same object; they differ only where the paper does: 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from typing import NamedTuple, Sequence
 
 from .controller import TrackingController
@@ -95,13 +95,16 @@ class RobotAgent:
     rate, or a measured one given to :meth:`on_omega`); ``"robust"`` runs
     :class:`~formation_ros.core.heading.HeadingEstimator` (real streams: see
     docs/heading.md), configured by ``robust``. The robust estimator is scalar only.
+    ``position_offset``: the tracked pivot in the robot frame when known (the robust
+    estimator then does not estimate it; the axle centre is what is controlled).
     """
 
     def __init__(self, index: int, gains: Gains | None = None, robot: RobotModel | None = None,
                  delay_form: str = "chain", control_period: float = 0.02,
                  init_heading=0.0, safety_distance: float = 0.0,
                  clearance: float = 0.02, xp=math, attitude_observer: str = "paper",
-                 robust: RobustConfig | None = None):
+                 robust: RobustConfig | None = None,
+                 position_offset: tuple[float, float] | None = None):
         if int(index) != index or index < 0:
             raise ParameterError(f"index must be an integer >= 0, got {index!r}")
         if delay_form not in DELAY_FORMS:
@@ -120,6 +123,14 @@ class RobotAgent:
         self.xp = xp
         self.velocity = VelocityObserver(g.kappa, g.zeta, g.max_gap, xp)
         self.attitude = AttitudeObserver(g.k_a, g.min_speed, init_heading, xp)
+        self.offset = None
+        if position_offset is not None:
+            if xp is not math:
+                raise ParameterError("position_offset runs one robot at a time (xp=math)")
+            self.offset = (finite("position_offset x", position_offset[0]),
+                           finite("position_offset y", position_offset[1]))
+            if attitude_observer == "robust":
+                robust = replace(robust or RobustConfig(), lever_arm=self.offset)
         self.heading_est = HeadingEstimator(init_heading, robust) \
             if attitude_observer == "robust" else None
         self.omega_measured = 0.0
@@ -147,10 +158,19 @@ class RobotAgent:
         return self.index == 0
 
     def on_position(self, t: float, x: float, y: float) -> bool:
-        """One mocap position at stamp ``t``. False if skipped (stamp not after the last)."""
-        ok = self.velocity.update(t, x, y)
+        """One mocap position at stamp ``t``. False if skipped (stamp not after the last).
+
+        With ``position_offset`` (the tracked pivot ``d`` in the robot frame, when known) the
+        point controlled and fed to (28) is the axle centre ``x = p − R(θ̂) d``.
+        """
         if self.heading_est is not None:
             self.heading_est.position(t, x, y)
+        if self.offset is not None:
+            est = self.heading_est
+            c, s = (est.c, est.s) if est is not None else (self.attitude.c, self.attitude.s)
+            dx, dy = self.offset
+            x, y = x - (c * dx - s * dy), y - (s * dx + c * dy)
+        ok = self.velocity.update(t, x, y)
         if ok:
             self.px, self.py, self.pt = x, y, t
             self.has_position = True
