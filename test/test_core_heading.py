@@ -44,6 +44,14 @@ def test_turns_in_place_reversing_lever_arm_and_omega_scale_error():
         assert abs(est.lever_arm[0] - 0.165) < 0.03       # measured within 0.01
         assert abs(est.scale - 1.2) < 0.1                 # measured 1.135-1.203
         assert est.rejected["jump"] > 0                   # the preset's glitches were seen
+    # the whole run, rest and first turn included, when θ̂(0) is the true heading
+    whole = []
+    for seed in range(10):
+        run = generate("lab_run", model, seed=seed, pose=START)
+        ts, th, _ = track(run, HeadingEstimator(START[2]))
+        e, dt = _err(run, ts, th), np.diff(ts, append=ts[-1])
+        whole.append(np.sum(e * e * dt) / np.sum(dt))
+    assert math.sqrt(np.mean(whole)) <= 0.10             # measured 0.072
 
 
 def test_paper_circle_without_measured_omega():
