@@ -46,6 +46,7 @@ from ..core.errors import FormationError, NonFiniteError, ParameterError
 from ..core.reference import ReferenceHistory
 from ..core.robot import PRESETS, preset
 from ..core.safety import DUPLICATE, FAULT, REASONS, RUNNING, WAITING, PoseInput, Supervisor, Watchdog
+from .clock_offset import node_clock
 from .common import (LATCHED_QOS, RELIABLE_QOS, REFERENCE_QOS, SENSOR_QOS, Param,
                      ParameterSet, any_number, index_from_args, int_at_least, name_list,
                      non_negative, one_of, positive, repeat_while_held, run,
@@ -295,7 +296,7 @@ class RobotNode(Node):
         cp.on_change(("shutdown",), self._on_shutdown_param)
         self.shutdown_requested = False
 
-        self._clock = self.get_clock()
+        self._clock = node_clock(self)   # its own clock (offset only in multi-host tests)
         self._sim_time = bool(self.get_parameter("use_sim_time").value)
         self._own_stamp = None
         self._upstream_t = -math.inf        # stamp of the newest delay-chain message

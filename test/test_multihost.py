@@ -1,0 +1,321 @@
+"""Robots on their own computers (issue 16): the convoy across network namespaces.
+
+Four simulated hosts on one bridge (test/_netns.py): A runs the ``convoy`` runner (its
+monitor), the trajectory, the simulated robots and, on simulated time, the sim_clock; B
+the leader; C follower 1; D follower 2 (the runner's ``--prefix`` starts each one under
+``ip netns exec``). Every host uses Jazzy's default discovery (SUBNET, multicast) in a
+domain of its own and UDP only (no shared memory across "computers"). Test-side
+recorders (test/_mh_observer.py) run on the hosts and stamp what they receive with the
+monotonic clock the namespaces share with this test.
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+from _netns import UDP_ONLY, hosts  # noqa: F401  (the fixture)
+
+from formation_ros.nodes.clock_offset import ENV as CLOCK_OFFSET_ENV
+from formation_ros.tools import domains
+
+pytestmark = [pytest.mark.dds]
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROBOTS = ["khepera0", "khepera1", "khepera2"]
+PLACES = {"leader": "b", "follower_1": "c", "follower_2": "d"}   # the rest run on A
+PERIOD = 0.02
+POSE_TIMEOUT, DELAY_TIMEOUT = 0.2, 0.25       # the robot nodes' defaults
+SAFETY = 0.13 + 0.03                          # khepera3 body diameter + the 3 cm margin
+DS_PORT = 11811
+
+
+@pytest.fixture
+def domain():
+    with domains.reserve() as r:
+        yield r.domain
+
+
+def host_env(domain: int, **extra: str) -> dict:
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="SUBNET",
+               PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""), **UDP_ONLY)
+    env.update(extra)
+    return env
+
+
+class Convoy:
+    """The runner on host A, its output read line by line (``went`` is set at "go")."""
+
+    def __init__(self, h, tmp_path, env, *args, wrap: dict | None = None):
+        self.json = tmp_path / "result.json"
+        prefixes = []
+        for child, host in PLACES.items():
+            prefixes += ["--prefix", f"{child}=" + " ".join(h.prefix(host)
+                                                            + (wrap or {}).get(child, []))]
+        argv = h.prefix("a") + [sys.executable, "-m", "formation_ros.tools.convoy", "--quiet",
+                                "--json", str(self.json), "--log-dir", str(tmp_path / "logs"),
+                                *prefixes, *args]
+        self.lines: list[str] = []
+        self.went = threading.Event()
+        self.t_go = None
+        self.proc = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE,
+                                     stderr=subprocess.STDOUT, text=True, start_new_session=True)
+        self.reader = threading.Thread(target=self._read, daemon=True)
+        self.reader.start()
+
+    def _read(self):
+        for line in self.proc.stdout:
+            self.lines.append(line)
+            if ": go (" in line and self.t_go is None:
+                self.t_go = time.monotonic()
+                self.went.set()
+
+    def finish(self, timeout: float) -> int:
+        try:
+            rc = self.proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+            self.proc.wait()
+            raise AssertionError("the convoy runner did not finish in time:\n" + self.text())
+        self.reader.join(5)
+        return rc
+
+    def kill(self):
+        if self.proc.poll() is None:
+            os.killpg(self.proc.pid, signal.SIGTERM)
+            try:
+                self.proc.wait(20)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait()
+
+    def text(self) -> str:
+        return "".join(self.lines)
+
+    def result(self) -> dict:
+        return json.loads(self.json.read_text()) if self.json.exists() else {}
+
+
+class Observers:
+    """One recorder per host in ``on``; :meth:`stop` returns host -> its records."""
+
+    def __init__(self, h, env, tmp_path, on):
+        self.procs, self.out = {}, {}
+        for host in on:
+            self.out[host] = tmp_path / f"observed_{host}.json"
+            self.procs[host] = subprocess.Popen(
+                h.prefix(host) + [sys.executable, os.path.join(HERE, "_mh_observer.py"),
+                                  str(self.out[host])],
+                env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                start_new_session=True)
+        for host, p in self.procs.items():
+            line = p.stdout.readline()
+            assert line.strip() == "ready", (host, line + p.stdout.read())
+
+    def stop(self) -> dict:
+        for p in self.procs.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+        got = {}
+        for host, p in self.procs.items():
+            try:
+                p.wait(20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+            got[host] = json.loads(self.out[host].read_text()) if self.out[host].exists() else {}
+        return got
+
+
+def check_like_offline(result: dict, duration: float, text: str) -> None:
+    """Every robot stepped at every control instant and scored the core's offline
+    simulation of the same set-up, as the one-host runner tests ask (1 %)."""
+    assert result.get("rows") and result.get("offline"), text
+    for row, off in zip(result["rows"], result["offline"]):
+        assert row["samples"] >= 0.98 * duration / PERIOD, (row, text)
+        for k in ("rms_distance", "rms_orientation", "rms_observation"):
+            assert row[k] == pytest.approx(off[k], rel=0.01), (k, row, off)
+
+
+# ---------------------------------------------------------------- lock step, multicast
+def test_convoy_across_four_hosts_forms_as_the_offline_simulation(hosts, domain, tmp_path):
+    h = hosts(["a", "b", "c", "d"])
+    c = Convoy(h, tmp_path, host_env(domain), "--duration", "10", "--speed", "8")
+    try:
+        rc = c.finish(timeout=180)      # measured: 10 s wall in all, 3.4 s of it the run
+    finally:
+        c.kill()
+    result = c.result()
+    assert rc == 0 and result["formed"], c.text()
+    assert all(code == 0 for code in result["exit_codes"].values()), result["exit_codes"]
+    check_like_offline(result, 10.0, c.text())
+    assert result["min_spacing_formed"] >= 0.13, result["min_spacing_formed"]
+
+
+# ---------------------------------------------------------------- faults (wall clock)
+def first_zero(cmds, t0, t1=float("inf")):
+    return next((t for t, nu, om in cmds if t0 <= t <= t1 and nu == 0.0 and om == 0.0), None)
+
+
+def moving(cmds, t0, t1=float("inf")):
+    return any(nu != 0.0 or om != 0.0 for t, nu, om in cmds if t0 <= t <= t1)
+
+
+def closest(pos: dict, t0: float) -> float:
+    """The smallest distance between two robots' true positions from ``t0`` on (each
+    sample against the other robots' newest ones)."""
+    events = sorted((t, r, x, y) for r in ROBOTS for t, x, y, _ in pos[r] if t >= t0)
+    last, best = {}, float("inf")
+    for t, r, x, y in events:
+        last[r] = (x, y)
+        for o, (ox, oy) in last.items():
+            if o != r:
+                best = min(best, ((x - ox) ** 2 + (y - oy) ** 2) ** 0.5)
+    return best
+
+
+def test_wifi_dropout_of_a_follower_host_and_loss_of_the_leader_host(hosts, domain, tmp_path):
+    """Wall clock (a link drop is a wall-time event; the robot nodes' watchdogs are on
+    their own clocks): host C (follower 1) off the network for 0.5 s, later host B (the
+    leader) for good."""
+    h = hosts(["a", "b", "c", "d"])
+    env = host_env(domain)
+    obs = Observers(h, env, tmp_path, ["a", "c", "d"])
+    # the faults come once the convoy is past its start, where the proximity guard holds
+    # the followers near the safety distance (down to 0.156 m until 4.9 s, on one host and
+    # offline alike); a short stop timeout for the leader cut off on B
+    c = Convoy(h, tmp_path, env, "--wall-clock", "--duration", "10", "--stop-timeout", "3")
+    try:
+        assert c.went.wait(120), c.text()
+        t_c = c.t_go + 6.0
+        time.sleep(max(0.0, t_c - time.monotonic()))
+        t_c, t_c_wall = time.monotonic(), time.time()
+        h.link("c", False)
+        time.sleep(0.5)
+        h.link("c", True)
+        t_c_up, t_c_up_wall = time.monotonic(), time.time()
+        time.sleep(max(0.0, c.t_go + 8.0 - time.monotonic()))
+        t_b = time.monotonic()
+        h.link("b", False)
+        c.finish(timeout=120)
+        t_run = time.monotonic()
+    finally:
+        c.kill()
+        seen = obs.stop()
+    t_end = t_b + 2.0
+    a, cc, d = seen["a"], seen["c"], seen["d"]
+    k0, k1, k2 = ROBOTS
+    # before the dropout every robot moves
+    for where, r in ((a, k0), (cc, k1), (d, k2)):
+        assert moving(where["cmd"][r], t_c - 0.5, t_c), (r, c.text())
+    # -- the dropout of C: follower 1 (its inputs all come from elsewhere) stops at its
+    # pose timeout, follower 2 at its delay-chain timeout (follower 1's delay is cut off);
+    # bounds: the timeout + one period + 0.1 s for a loaded machine
+    z1 = first_zero(cc["cmd"][k1], t_c)
+    z2 = first_zero(d["cmd"][k2], t_c)
+    assert z1 is not None and z2 is not None, c.text()
+    assert z1 - t_c <= POSE_TIMEOUT + PERIOD + 0.1, z1 - t_c
+    assert z2 - t_c <= DELAY_TIMEOUT + PERIOD + 0.1, z2 - t_c
+    # no data crossed the cut link (UDP only: shared memory would have carried it)
+    assert not moving(cc["cmd"][k1], z1 + 1e-6, t_c_up), "follower 1 moved while cut off"
+    assert not moving(d["cmd"][k2], z2 + 1e-6, t_c_up), ("follower 2 moved during the dropout",
+        [(round(t - t_c, 3), nu, om) for t, nu, om in d["cmd"][k2] if t_c - 0.1 < t < t_c_up],
+        [(round(t - t_c, 3), lvl, m) for t, lvl, m in d["status"][k2] if t_c - 0.1 < t < t_c_up])
+    # (by stamp, the simulators' wall clock: a late callback here is no leak)
+    leaked = [st - t_c_wall for *_, st in cc["pos"][k0] if t_c_wall + 0.01 < st < t_c_up_wall - 0.01]
+    assert not leaked, ("mocap stamped during the dropout reached C", leaked)
+    # the leader goes on; all resume when the link returns
+    assert first_zero(a["cmd"][k0], t_c, t_b) is None and moving(a["cmd"][k0], t_c, t_c_up)
+    assert moving(cc["cmd"][k1], t_c_up, t_b) and moving(d["cmd"][k2], t_c_up, t_b), c.text()
+    # -- host B gone: the followers stop and stay stopped, with ERROR statuses naming why
+    print(f"dropout of C: follower 1 stopped after {z1 - t_c:.3f} s, follower 2 after "
+          f"{z2 - t_c:.3f} s")
+    z1 = first_zero(cc["cmd"][k1], t_b)
+    z2 = first_zero(d["cmd"][k2], t_b)
+    print(f"B gone: follower 1 stopped after {z1 - t_b:.3f} s, follower 2 after "
+          f"{z2 - t_b:.3f} s; runner done {t_run - t_b:.1f} s after the cut, closest "
+          f"{closest(a['pos'], t_c - 0.5):.3f} m")
+    assert z1 is not None and z1 - t_b <= DELAY_TIMEOUT + PERIOD + 0.1, (z1, t_b)
+    assert z2 is not None and z2 - t_b <= DELAY_TIMEOUT + 2 * PERIOD + 0.15, (z2, t_b)
+    assert not moving(cc["cmd"][k1], z1 + 1e-6, t_end) and not moving(d["cmd"][k2], z2 + 1e-6,
+                                                                     t_end)
+    err1 = [m for t, lvl, m in cc["status"][k1] if t_b < t < t_end and lvl == 2]
+    err2 = [m for t, lvl, m in d["status"][k2] if t_b < t < t_end and lvl == 2]
+    assert err1 and all("delay chain stale" in m for m in err1), cc["status"][k1][-5:]
+    assert err2 and all(f"{k1} in fault" in m for m in err2), d["status"][k2][-5:]
+    # the true positions (simulated on A): nobody ever within the safety distance
+    assert closest(a["pos"], t_c - 0.5) > SAFETY, closest(a["pos"], t_c - 0.5)
+
+
+# ---------------------------------------------------------------- discovery server
+def test_multicast_blocked_the_convoy_forms_only_through_a_discovery_server(hosts, domain,
+                                                                            tmp_path):
+    h = hosts(["a", "b", "c", "d"])
+    h.block_multicast()
+    # without a server: host A's own processes meet (multicast loops back on A), the
+    # robot nodes on B, C and D are never seen
+    c = Convoy(h, tmp_path / "alone", host_env(domain), "--duration", "4", "--speed", "8",
+               "--startup-timeout", "8", "--restart-unseen", "0")
+    try:
+        assert c.finish(timeout=120) == 1, c.text()
+    finally:
+        c.kill()
+    text = c.text()
+    unseen = {n for n in ["trajectory", "khepera_sim_0", *PLACES] if f"  {n}: process " in text}
+    assert unseen == set(PLACES), text
+    # through a discovery server on A: the robot nodes are plain clients; the runner (a
+    # monitor that looks at the whole graph, like the ros2 CLI) a super client
+    server = subprocess.Popen(h.prefix("a") + [os.path.join(os.path.dirname(sys.executable),
+                                                            "fast-discovery-server"),
+                                               "-i", "0", "-l", h.addr["a"], "-p", str(DS_PORT)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
+    try:
+        env = host_env(domain, ROS_DISCOVERY_SERVER=f"{h.addr['a']}:{DS_PORT}",
+                       ROS_SUPER_CLIENT="TRUE")
+        plain = ["env", "-u", "ROS_SUPER_CLIENT"]
+        c = Convoy(h, tmp_path / "server", env, "--duration", "8", "--speed", "8",
+                   wrap={n: plain for n in PLACES})
+        try:
+            rc = c.finish(timeout=180)
+        finally:
+            c.kill()
+    finally:
+        server.terminate()
+        server.wait(10)
+    result = c.result()
+    assert rc == 0 and result["formed"], c.text()
+    assert all(code == 0 for code in result["exit_codes"].values()), c.text()
+    check_like_offline(result, 8.0, c.text())
+
+
+# ---------------------------------------------------------------- clock offsets
+def test_a_follower_whose_clock_is_50ms_ahead_forms_and_shows_the_offset(hosts, domain,
+                                                                         tmp_path):
+    """Wall clock: follower 2 (host D) reads its time 50 ms ahead of the other hosts'
+    (clock_offset.py). Its watchdogs run on receive times, so the offset cannot trip
+    them; its reference lookup, on its own clock, runs 50 ms ahead along the path. It
+    forms, and the offset shows in its /diagnostics (own_pose.stamp_age: its clock minus
+    the mocap stamp)."""
+    h = hosts(["a", "b", "c", "d"])
+    env = host_env(domain)
+    obs = Observers(h, env, tmp_path, ["d"])
+    c = Convoy(h, tmp_path, env, "--wall-clock", "--duration", "10",
+               wrap={"follower_2": ["env", f"{CLOCK_OFFSET_ENV}=0.05"]})
+    try:
+        rc = c.finish(timeout=180)
+    finally:
+        c.kill()
+        seen = obs.stop()
+    result = c.result()
+    assert rc == 0 and result["formed"], c.text()
+    assert result["faults"] == [0, 0, 0], c.text()
+    ages = {n: float(v["own_pose.stamp_age"]) for n, v in seen["d"]["diag"].items()
+            if "own_pose.stamp_age" in v}
+    assert 0.045 < ages["follower_2"] < 0.08, ages
+    assert all(abs(ages[n]) < 0.03 for n in ("leader", "follower_1")), ages
