@@ -1,7 +1,7 @@
 """A recorder run on one simulated host (``ip netns exec <ns> python _mh_observer.py OUT``).
 
 Records, with this host's receive time (CLOCK_MONOTONIC, which every namespace shares
-with the test), each robot's commands, status, /diagnostics and true (simulated mocap) position as
+with the test), each robot's commands, own |x~|, status, /diagnostics and true (simulated mocap) position as
 they reach this host, and writes them as JSON to OUT on SIGINT/SIGTERM. It prints
 ``ready`` once it has started spinning.
 """
@@ -15,7 +15,7 @@ import time
 import rclpy
 from rclpy.experimental import EventsExecutor
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from geometry_msgs.msg import PoseStamped, Twist
+from geometry_msgs.msg import PoseStamped, Twist, Vector3Stamped
 
 from formation_ros.bag.topics import DEFAULT_ROBOTS, mocap_topic
 from formation_ros.nodes.common import RELIABLE_QOS, SENSOR_QOS
@@ -27,7 +27,7 @@ def main(out: str) -> None:
     signal.signal(signal.SIGINT, lambda *_: stop.append(1))
     rclpy.init(signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     node = rclpy.create_node("mh_observer", start_parameter_services=False)
-    rec = {"cmd": {}, "status": {}, "pos": {}}
+    rec = {"cmd": {}, "status": {}, "pos": {}, "err": {}}
     diag = rec["diag"] = {}       # node name -> its newest /diagnostics values
     for r in DEFAULT_ROBOTS:
         for key in rec:
@@ -38,6 +38,9 @@ def main(out: str) -> None:
                                  lambda m, r=r: rec["status"][r].append(
                                      (time.monotonic(), ord(m.level) if isinstance(m.level, bytes)
                                       else int(m.level), m.message)), RELIABLE_QOS)
+        node.create_subscription(Vector3Stamped, f"/{r}/tracking_error",
+                                 lambda m, r=r: rec["err"][r].append((time.monotonic(),
+                                                                      m.vector.z)), RELIABLE_QOS)
         node.create_subscription(PoseStamped, mocap_topic(r), lambda m, r=r: rec["pos"][r].append(
             (time.monotonic(), m.pose.position.x, m.pose.position.y,
              m.header.stamp.sec + m.header.stamp.nanosec * 1e-9)), SENSOR_QOS)
