@@ -219,11 +219,13 @@ def test_wifi_dropout_of_a_follower_host_and_loss_of_the_leader_host(hosts, doma
     try:
         assert c.went.wait(120), c.text()
         time.sleep(max(0.0, c.t_go + 7.5 - time.monotonic()))
-        t_c, t_c_wall = time.monotonic(), time.time()
+        t_c = time.monotonic()
         h.link("c", False)
-        time.sleep(0.5)
+        down_wall = time.time()              # on the wall clock, as the mocap stamps
+        time.sleep(max(0.0, t_c + 0.5 - time.monotonic()))
+        up_wall = time.time()
         h.link("c", True)
-        t_c_up, t_c_up_wall = time.monotonic(), time.time()
+        t_c_up = time.monotonic()
         time.sleep(max(0.0, c.t_go + 9.5 - time.monotonic()))
         t_b = time.monotonic()
         h.link("b", False)
@@ -267,7 +269,9 @@ def test_wifi_dropout_of_a_follower_host_and_loss_of_the_leader_host(hosts, doma
         [(round(t - t_c, 3), nu, om) for t, nu, om in d["cmd"][k2] if t_c - 0.1 < t < t_c_up],
         [(round(t - t_c, 3), lvl, m) for t, lvl, m in d["status"][k2] if t_c - 0.1 < t < t_c_up])
     # (by stamp, the simulators' wall clock: a late callback here is no leak)
-    leaked = [st - t_c_wall for *_, st in cc["pos"][k0] if t_c_wall + 0.01 < st < t_c_up_wall - 0.01]
+    # (a sample stamped just before the link came back may be sent just after it)
+    leaked = [st - down_wall for *_, st in cc["pos"][k0]
+              if down_wall + 0.005 < st < up_wall - 0.05]
     assert not leaked, ("mocap stamped during the dropout reached C", leaked)
     # the leader goes on; all resume when the link returns
     assert first_zero(a["cmd"][k0], t_c, t_b) is None and moving(a["cmd"][k0], t_c, t_c_up)
