@@ -11,8 +11,10 @@ Namespaces share the CPU, the clock and the file system (/dev/shm too: see
 """
 from __future__ import annotations
 
+import ctypes
 import os
 import re
+import signal
 import subprocess
 
 import pytest
@@ -57,13 +59,28 @@ def _alive(pid: int) -> bool:
     return True
 
 
+_LIBC = ctypes.CDLL("libc.so.6", use_errno=True)
+
+
+def die_with_parent() -> None:
+    """``preexec_fn``: SIGTERM this child when the test process dies, even by SIGKILL
+    (``ip netns exec`` execs the program, which keeps it)."""
+    _LIBC.prctl(1, signal.SIGTERM, 0, 0, 0)       # PR_SET_PDEATHSIG
+
+
 def cleanup_stale() -> None:
-    """Delete namespaces and links of ours whose owner process is gone."""
+    """Delete namespaces and links of ours whose owner process is gone, and kill what
+    still runs in them."""
     ns = _ip("netns", "list", check=False).stdout.split("\n")
     for line in ns:
         name = line.split(" ")[0]
         m = _NAME.match(name)
         if m and not _alive(int(m.group(1))):
+            for pid in _ip("netns", "pids", name, check=False).stdout.split():
+                try:
+                    os.kill(int(pid), signal.SIGKILL)
+                except (ProcessLookupError, ValueError):
+                    pass
             _ip("netns", "del", name, check=False)
     for line in _ip("-o", "link", "show", check=False).stdout.splitlines():
         parts = line.split(":")

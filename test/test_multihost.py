@@ -21,7 +21,8 @@ from pathlib import Path
 
 import pytest
 
-from _netns import UDP_ONLY, hosts  # noqa: F401  (the fixture)
+import _netns
+from _netns import UDP_ONLY, die_with_parent, hosts  # noqa: F401  (the fixture)
 
 from formation_ros.nodes.clock_offset import ENV as CLOCK_OFFSET_ENV
 from formation_ros.tools import domains
@@ -83,7 +84,8 @@ class Convoy:
         self.went = threading.Event()
         self.t_go = None
         self.proc = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE,
-                                     stderr=subprocess.STDOUT, text=True, start_new_session=True)
+                                     stderr=subprocess.STDOUT, text=True, start_new_session=True,
+                                     preexec_fn=die_with_parent)
         self.reader = threading.Thread(target=self._read, daemon=True)
         self.reader.start()
 
@@ -131,7 +133,7 @@ class Observers:
                 h.prefix(host) + [sys.executable, os.path.join(HERE, "_mh_observer.py"),
                                   str(self.out[host])],
                 env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                start_new_session=True)
+                start_new_session=True, preexec_fn=die_with_parent)
         for host, p in self.procs.items():
             line = p.stdout.readline()
             assert line.strip() == "ready", (host, line + p.stdout.read())
@@ -161,6 +163,30 @@ def check_like_offline(result: dict, duration: float, text: str) -> None:
         assert row["samples"] >= 0.98 * duration / PERIOD, (row, text)
         for k in ("rms_distance", "rms_orientation", "rms_observation"):
             assert row[k] == pytest.approx(off[k], rel=0.05), (k, row, off)
+
+
+# ---------------------------------------------------------------- the harness
+def test_hosts_are_torn_down_and_stale_ones_cleaned_up(hosts):
+    def ours():
+        names = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout
+        links = subprocess.run(["ip", "-o", "link"], capture_output=True, text=True).stdout
+        return [n for n in (names + links).split() if n.startswith(_netns.PREFIX)]
+
+    h = hosts(["a", "b"])
+    up = subprocess.run(h.prefix("a") + ["ip", "-o", "addr", "show", "eth0"],
+                        capture_output=True, text=True).stdout
+    assert f"{h.addr['a']}/24" in up
+    routes = subprocess.run(h.prefix("b") + ["ip", "route"], capture_output=True, text=True).stdout
+    assert "224.0.0.0/4 dev eth0" in routes
+    h.close()
+    assert not [n for n in ours() if n.startswith(h.tag)]
+    # what a killed session left (its pid is gone) goes at the next start
+    dead = subprocess.Popen(["true"])
+    dead.wait()
+    stale = f"{_netns.PREFIX}{dead.pid}x1a"
+    subprocess.run(["ip", "netns", "add", stale], check=True)
+    _netns.cleanup_stale()
+    assert stale not in ours()
 
 
 # ---------------------------------------------------------------- lock step, multicast
@@ -317,7 +343,8 @@ def test_multicast_blocked_the_convoy_forms_only_through_a_discovery_server(host
     server = subprocess.Popen(h.prefix("a") + [os.path.join(os.path.dirname(sys.executable),
                                                             "fast-discovery-server"),
                                                "-i", "0", "-l", h.addr["a"], "-p", str(DS_PORT)],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
+                              stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT,
+                              preexec_fn=die_with_parent)
     try:
         _, optional = lab_env()       # what the env file tells a lab to set
         assert optional["ROS_DISCOVERY_SERVER"].endswith(f":{DS_PORT}")
