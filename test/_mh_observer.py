@@ -1,9 +1,10 @@
 """A recorder run on one simulated host (``ip netns exec <ns> python _mh_observer.py OUT``).
 
 Records, with this host's receive time (CLOCK_MONOTONIC, which every namespace shares
-with the test), each robot's commands, own |x~|, status, /diagnostics and true (simulated mocap) position as
-they reach this host, and writes them as JSON to OUT on SIGINT/SIGTERM. It prints
-``ready`` once it has started spinning.
+with the test), each robot's commands, own |x~|, status and true (simulated mocap)
+position (with its stamp) as they reach this host, and the robot nodes' newest
+/diagnostics; writes them as JSON to OUT on SIGINT/SIGTERM. Prints ``ready`` once it
+spins.
 """
 from __future__ import annotations
 

@@ -26,6 +26,7 @@ from _netns import UDP_ONLY, die_with_parent, hosts  # noqa: F401  (the fixture)
 
 from formation_ros.nodes.clock_offset import ENV as CLOCK_OFFSET_ENV
 from formation_ros.tools import domains
+from formation_ros.tools.dds import PROFILE_VARS
 
 pytestmark = [pytest.mark.dds]
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -61,7 +62,10 @@ def host_env(domain: int, udp_only: dict = UDP_ONLY, **extra: str) -> dict:
     """A host's environment: the lab's env file, this test's domain, UDP only."""
     active, _ = lab_env()
     assert active["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SUBNET"
-    env = dict(os.environ, **active, **udp_only,
+    # nothing of this session's own DDS set-up (a profile, a server) leaks into the hosts
+    outer = {k: v for k, v in os.environ.items() if k not in (
+        *PROFILE_VARS, "ROS_DISCOVERY_SERVER", "ROS_SUPER_CLIENT", "FASTDDS_BUILTIN_TRANSPORTS")}
+    env = dict(outer, **active, **udp_only,
                PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
     env["ROS_DOMAIN_ID"] = str(domain)
     env.update(extra)
