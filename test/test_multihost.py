@@ -270,16 +270,19 @@ def test_wifi_dropout_of_a_follower_host_and_loss_of_the_leader_host(hosts, doma
     # it steps and looks the reference up on its own clock, so it forms 50 ms further
     # along the path, by its own |x~|; its /diagnostics show the offset (own_pose.stamp_age
     # is its clock minus the newest mocap stamp)
-    formed = [e for t, e in d["err"][k2] if t_c - 1.0 <= t <= t_c]
-    assert formed and max(formed) < 0.01, max(formed or [None])
+    # formed: the RMS of its |x~| over the second before the dropout under 1 cm, the
+    # runner's criterion (a loaded machine's late step can spike one sample: 2.6 cm seen)
+    err = [e for t, e in d["err"][k2] if t_c - 1.0 <= t <= t_c]
+    formed = (sum(e * e for e in err) / len(err)) ** 0.5 if err else float("inf")
+    assert len(err) > 25 and formed < 0.01, (formed, len(err))
     ages = {n: float(v["own_pose.stamp_age"]) for n, v in d["diag"].items()
             if "own_pose.stamp_age" in v}
     # its age is the 50 ms plus the transport latency, the others' that latency alone
     # (measured: 0.002-0.02 s on a loaded machine)
     assert 0.045 < ages["follower_2"] < 0.1, ages
     assert all(-0.005 < ages[n] < 0.04 for n in ("leader", "follower_1")), ages
-    print(f"clock offset: stamp ages {ages}; follower 2's |x~| before the faults "
-          f"{max(formed):.4f} m")
+    print(f"clock offset: stamp ages {ages}; follower 2's RMS |x~| before the faults "
+          f"{formed:.4f} m")
     # before the dropout every robot moves
     for where, r in ((a, k0), (cc, k1), (d, k2)):
         assert moving(where["cmd"][r], t_c - 0.5, t_c), (r, c.text())
@@ -290,14 +293,13 @@ def test_wifi_dropout_of_a_follower_host_and_loss_of_the_leader_host(hosts, doma
     assert z1 is not None and z2 is not None, c.text()
     # bounds: the timeout + one period + 0.25 s (measured: 0.01 s over the timeout on an
     # idle machine, 0.12 s with this machine loaded by other test sessions)
+    # and not before: the last input came at most a mocap period before the cut
     late = PERIOD + 0.25
-    assert z1 - t_c <= POSE_TIMEOUT + late, z1 - t_c
-    assert z2 - t_c <= DELAY_TIMEOUT + late, z2 - t_c
-    # no data crossed the cut link (UDP only: shared memory would have carried it)
+    assert POSE_TIMEOUT - 0.03 <= z1 - t_c <= POSE_TIMEOUT + late, z1 - t_c
+    assert DELAY_TIMEOUT - 0.03 <= z2 - t_c <= DELAY_TIMEOUT + late, z2 - t_c
+    # no data crossed the cut link (UDP only: no shared-memory path around it)
     assert not moving(cc["cmd"][k1], z1 + 1e-6, t_c_up), "follower 1 moved while cut off"
-    assert not moving(d["cmd"][k2], z2 + 1e-6, t_c_up), ("follower 2 moved during the dropout",
-        [(round(t - t_c, 3), nu, om) for t, nu, om in d["cmd"][k2] if t_c - 0.1 < t < t_c_up],
-        [(round(t - t_c, 3), lvl, m) for t, lvl, m in d["status"][k2] if t_c - 0.1 < t < t_c_up])
+    assert not moving(d["cmd"][k2], z2 + 1e-6, t_c_up), "follower 2 moved during the dropout"
     # (by stamp, the simulators' wall clock: a late callback here is no leak)
     # (a sample stamped just before the link came back may be sent just after it)
     leaked = [st - down_wall for *_, st in cc["pos"][k0]
