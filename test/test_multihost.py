@@ -193,6 +193,36 @@ def test_hosts_are_torn_down_and_stale_ones_cleaned_up(hosts):
     assert stale not in ours()
 
 
+SHM_PROBE = """
+import os, rclpy
+from std_msgs.msg import Bool
+rclpy.init()
+node = rclpy.create_node("shm_probe")
+node.create_publisher(Bool, "/shm_probe", 10)
+maps = open(f"/proc/{os.getpid()}/maps").read().split()
+print(sorted({m for m in maps if m.startswith("/dev/shm/fastrtps")}))
+"""
+
+
+@pytest.mark.parametrize("udp_only", [
+    UDP_ONLY, {"FASTRTPS_DEFAULT_PROFILES_FILE": os.path.join(ROOT, "config",
+                                                              "fastdds_udp_only.xml")}],
+    ids=["env", "profile"])
+def test_udp_only_leaves_fast_dds_no_shared_memory(hosts, domain, udp_only):
+    """What the hosts use (the env variable) and the lab's profile: Fast DDS maps none of
+    its shared-memory segments, which it does with its default transports."""
+    h = hosts(["a"])
+
+    def segments(env):
+        p = subprocess.run(h.prefix("a") + [sys.executable, "-c", SHM_PROBE], env=env,
+                           capture_output=True, text=True, timeout=60)
+        assert p.returncode == 0, p.stderr
+        return p.stdout.strip()
+
+    assert segments(host_env(domain, udp_only={})) != "[]"
+    assert segments(host_env(domain, udp_only=udp_only)) == "[]"
+
+
 # ---------------------------------------------------------------- lock step, multicast
 def test_convoy_across_four_hosts_forms_as_the_offline_simulation(hosts, domain, tmp_path):
     h = hosts(["a", "b", "c", "d"])
