@@ -120,7 +120,7 @@ class Hosts:
         self.port[h] = port
         _ip("link", "set", port, "master", self.bridge)
         _ip("link", "set", port, "up")
-        self.addr[h] = f"{SUBNET}.{k}"
+        self.addr[h] = f"{SUBNET}.{k}"     # each bridge its own network: no clash
         _ip("-n", ns, "addr", "add", f"{self.addr[h]}/24", "dev", "eth0")
         _ip("-n", ns, "link", "set", "lo", "up")
         _ip("-n", ns, "link", "set", "eth0", "up")
