@@ -6,7 +6,8 @@ the leader; C follower 1; D follower 2 (the runner's ``--prefix`` starts each on
 ``ip netns exec``). Every host uses Jazzy's default discovery (SUBNET, multicast) in a
 domain of its own and UDP only (no shared memory across "computers"). Test-side
 recorders (test/_mh_observer.py) run on the hosts and stamp what they receive with the
-monotonic clock the namespaces share with this test.
+monotonic clock the namespaces share with this test. (One file past 400 lines: every
+multi-host test shares its runner wrapper, recorders and environment.)
 """
 from __future__ import annotations
 
