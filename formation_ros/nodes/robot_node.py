@@ -440,7 +440,12 @@ class RobotNode(Node):
         """Simulated time: a follower steps at ``t`` with its predecessor's position and
         delay of the same instant, as the offline simulation does (on wall time it takes
         the newest it has: waiting would add the predecessor's latency to its own)."""
-        if not self._sim_time or self.pred is None or not self._pred_running:
+        if not self._sim_time:
+            return False
+        span = self.history.span
+        if span is None or span[1] < t - 1e-4:
+            return True
+        if self.pred is None or not self._pred_running:
             return False
         return not self._pred_ready(t)
 
@@ -581,7 +586,7 @@ class RobotNode(Node):
     def _after_pred_input(self, now: float) -> None:
         p = self._pending
         if p is not None:
-            if self._pred_ready(p[0]):
+            if not self._wait_for_predecessor(p[0]):
                 self._run_pending()
         elif self.state != RUNNING:
             self._maybe_start(now)
@@ -631,6 +636,9 @@ class RobotNode(Node):
             self.counts["reference_rejected"] += 1
             return
         dog.feed(now)
+        p = self._pending
+        if p is not None and not self._wait_for_predecessor(p[0]):
+            self._run_pending()
         if self.state != RUNNING:
             self._maybe_start(now)
 
