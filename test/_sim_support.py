@@ -31,21 +31,20 @@ print(len(seen))
 _HELD: list = []
 
 
+def _busy(domain: int, look: float) -> bool:
+    p = subprocess.run([sys.executable, "-c", PROBE, str(domain), str(look)],
+                       capture_output=True, text=True, timeout=60,
+                       env=dict(os.environ, ROS_DOMAIN_ID=str(domain)))
+    return not (p.returncode == 0 and p.stdout.strip() == "0")
+
+
 def free_domain(look: float = 0.7, tries: int = 6) -> int:
     """A reserved domain in 1..100 other than this session's, empty as far as a
-    ``look``-second probe can tell (the last candidate is taken if all were busy)."""
-    from formation_ros.tools.domains import reserve
+    ``look``-second probe can tell; :class:`~formation_ros.tools.domains.NoFreeDomain`
+    when ``tries`` of them were all busy."""
+    from formation_ros.tools.domains import reserve_unused
 
     used = int(os.environ.get("ROS_DOMAIN_ID", "0"))
-    held = {r.domain for r in _HELD}
-    choice = None
-    for _ in range(tries):
-        choice = reserve(exclude=held | {used})
-        _HELD.append(choice)
-        held.add(choice.domain)
-        p = subprocess.run([sys.executable, "-c", PROBE, str(choice.domain), str(look)],
-                           capture_output=True, text=True, timeout=60,
-                           env=dict(os.environ, ROS_DOMAIN_ID=str(choice.domain)))
-        if p.returncode == 0 and p.stdout.strip() == "0":
-            return choice.domain
-    return choice.domain
+    r = reserve_unused(lambda d: _busy(d, look), exclude={r.domain for r in _HELD} | {used},
+                       tries=tries, held=_HELD)
+    return r.domain

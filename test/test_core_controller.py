@@ -8,39 +8,49 @@ from formation_ros.core.errors import FormationError
 from formation_ros.core.reference import Circle
 
 
-def _point_robot_loop(flip: bool, steps: int = 1500, dt: float = 0.02):
+def _point_robot_loop(beta_sign: float = -1.0, steps: int = 1500, dt: float = 0.02):
     """A fully actuated point ``ẋ = u`` under (21)–(22a); returns ‖x̃‖ over time.
 
-    With ``flip`` the test applies ``u = ẋ_d + K_β β`` instead, the sign the paper's text
-    lost: the closed loop in (x̃, β) then has matrix [[0, −K_β], [−K_η, −(K_β + K_η)]],
+    ``beta_sign=+1`` is the controller built with ``u = ẋ_d + K_β β``, the sign the paper's
+    text lost: the closed loop in (x̃, β) then has matrix [[0, −K_β], [−K_η, −(K_β + K_η)]],
     whose determinant is −K_β K_η < 0: a saddle.
     """
     ref = Circle()
-    ctl = TrackingController()
+    ctl = TrackingController(beta_sign=beta_sign)
     x, y = 0.35, -0.05
     errs = []
     for k in range(steps):
         t = k * dt
         rx, ry, rvx, rvy = ref.sample(t)
         nu, omega, tdx, tdy, ex, ey = ctl.step(t, rx, ry, rvx, rvy, 1.0, x, y, 0.0, 1.0)
-        ux, uy = nu * tdx, nu * tdy
-        if flip:
-            ux += 2.0 * ctl.k_beta * ctl.bx
-            uy += 2.0 * ctl.k_beta * ctl.by
-        x += ux * dt
-        y += uy * dt
+        x += nu * tdx * dt
+        y += nu * tdy * dt
         errs.append(math.hypot(ex, ey))
     return errs
 
 
 def test_sign_of_22a_makes_the_position_loop_converge():
-    errs = _point_robot_loop(flip=False)
+    errs = _point_robot_loop()
     assert errs[-1] < 1e-3 and errs[-1] < errs[0] / 20
 
 
 def test_flipped_sign_of_22a_diverges():
-    errs = _point_robot_loop(flip=True, steps=400)
+    """The controller's own sign flipped (not the test's loop): the saddle runs away."""
+    errs = _point_robot_loop(beta_sign=+1.0, steps=400)
     assert errs[-1] > 10 * errs[0]
+
+
+def test_position_law_is_scale_times_reference_velocity_minus_k_beta_beta():
+    """(22a)/(24a) term by term: u = scale ẋ_r − K_β β, read back from ν Θ_d."""
+    ctl = TrackingController(k_eta=4.0, k_beta=3.5)
+    ctl.step(0.0, 0.0, 0.0, 0.05, 0.0, 1.0, 0.0, 0.0, 1.0, 0.0)
+    # second step, 0.02 s later, 1 cm of error in y: β has integrated (21) exactly
+    nu, _, tdx, tdy, _, _ = ctl.step(0.02, 0.0, 0.01, 0.05, 0.02, 0.7, 0.0, 0.0, 1.0, 0.0)
+    g = 4.0 / 7.5
+    by = -g * 0.01 + g * 0.01 * math.exp(-7.5 * 0.02)
+    assert ctl.bx == 0.0 and ctl.by == pytest.approx(by, rel=1e-12)
+    assert (nu * tdx, nu * tdy) == pytest.approx((0.7 * 0.05, 0.7 * 0.02 - 3.5 * by),
+                                                 rel=1e-12)
 
 
 def test_omega_is_omega_d_plus_ko_sin_error():

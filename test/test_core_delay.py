@@ -72,3 +72,32 @@ def test_nan_distance_is_refused_and_state_kept():
     with pytest.raises(ValueError, match="rho"):
         d.step(0.02, float("nan"))
     assert d.s == 1.0 and d.t == 0.0
+
+
+def test_24a_scales_the_reference_velocity_by_one_minus_tau_dot():
+    """(24a): a follower's u = (1 − τ̇_j) ẋ_r(t − τ_j) − K_β β. On the first step β = 0, so
+    ν = |1 − τ̇_j| ‖ẋ_r‖ exactly, with τ̇_j = τ̇_{j−1} + ṡ_j (the chain) as the agent reports."""
+    from formation_ros.core.agent import RobotAgent
+    from formation_ros.core.reference import Circle
+
+    ref = Circle()
+
+    class History:            # the agent samples its reference at t − τ
+        def sample(self, t):
+            return ref.sample(t)
+
+    def first_step(tau_dot_up):
+        a = RobotAgent(1)
+        a.on_position(0.0, 0.3, -0.4)
+        out = a.step(0.0, History(), (0.6, -0.4), DelayInfo(1.0, tau_dot_up, 1.0, tau_dot_up))
+        return out.nu, out.delay
+
+    nus = {}
+    for up in (0.0, 0.25, -0.4):
+        nu, d = first_step(up)
+        assert d.tau_dot == pytest.approx(up + d.s_dot, abs=1e-15)
+        rvx, rvy = ref.sample(0.0 - d.tau)[2:]
+        assert nu == pytest.approx(abs(1.0 - d.tau_dot) * math.hypot(rvx, rvy), rel=1e-12), up
+        nus[up] = nu
+    # the factor really moves the command (ṡ_j ≈ 2.9 here: the robot ahead is 0.3 m off)
+    assert min(abs(a - b) for a, b in [(nus[0.0], nus[0.25]), (nus[0.0], nus[-0.4])]) > 0.01

@@ -42,12 +42,35 @@ def test_converge_time_and_spacing():
 
 
 def test_cli_single_run_and_csv(tmp_path, capsys):
+    """The printed table is the figures of the written time series, recomputed here from
+    the CSV alone: RMS ‖x_d(t − τ) − x‖ per robot and the smallest inter-robot distance."""
+    import csv
+    import re
+
     out = tmp_path / "run.csv"
     assert cli.main(["--followers", "2", "--duration", "20", "--noise", "0.0005", "--csv", str(out)]) == 0
     text = capsys.readouterr().out
     assert "follower 2" in text and "paper dist" in text and "real time" in text
-    rows = out.read_text().splitlines()
-    assert rows[0].startswith("robot,t,x,y") and len(rows) > 3 * 900
+    rows = list(csv.DictReader(out.open()))
+    by = {}
+    for r in rows:
+        by.setdefault(r["robot"], []).append(r)
+    assert list(by) == ["leader", "follower 1", "follower 2"]
+    assert all(len(v) == 1001 for v in by.values())      # 20 s at the 20 ms period, t = 0 too
+    for name, rs in by.items():
+        e2 = [(float(r["x"]) - float(r["ref_x"])) ** 2 + (float(r["y"]) - float(r["ref_y"])) ** 2
+              for r in rs]
+        printed = float(re.search(rf"^{name} +([0-9.]+)", text, re.M).group(1))
+        # the CSV carries 6 decimals, the table 4
+        assert printed == pytest.approx(math.sqrt(sum(e2) / len(e2)), abs=6e-5), name
+    d_min = min(min(math.dist((float(a["x"]), float(a["y"])), (float(b["x"]), float(b["y"])))
+                    for a, b in pairs) for pairs in
+                [zip(by["leader"], by["follower 1"]), zip(by["follower 1"], by["follower 2"]),
+                 zip(by["leader"], by["follower 2"])])
+    printed = float(re.search(r"min inter-robot distance: ([0-9.]+) m", text).group(1))
+    assert printed == pytest.approx(d_min, abs=6e-5)
+    # the followers lag: their RMS errors are not the leader's
+    assert float(re.search(r"^follower 2 +([0-9.]+)", text, re.M).group(1)) > 0.05
 
 
 def test_cli_paper_reproduction_prints_both_tables(capsys):

@@ -98,3 +98,27 @@ def test_the_session_domain_is_reserved_and_safe():
         pytest.skip("domain pinned by FORMATION_TEST_DOMAIN")
     assert d in domains.SAFE
     assert domains.try_reserve(d) is None           # conftest holds it
+
+
+def test_no_free_domain_fails_loudly_and_keeps_the_busy_ones(locks):
+    """Every probed domain busy: an error naming them, never a busy domain handed out."""
+    held = []
+    looked = []
+
+    def busy(d):
+        looked.append(d)
+        return True
+
+    with pytest.raises(domains.NoFreeDomain, match="participants") as e:
+        domains.reserve_unused(busy, tries=4, held=held, candidates=range(20, 30))
+    assert len(looked) == 4 and len(set(looked)) == 4
+    assert all(str(d) in str(e.value) for d in looked)
+    assert sorted(r.domain for r in held) == sorted(looked)     # still reserved by us
+    assert all(domains.try_reserve(d) is None for d in looked)
+    # the one empty domain among busy ones is taken; then all are reserved: loud too
+    r = domains.reserve_unused(lambda d: d != 42, held=held, tries=3, candidates=range(40, 43))
+    assert r.domain == 42
+    with pytest.raises(domains.NoFreeDomain, match="reserved by another process"):
+        domains.reserve_unused(lambda d: False, candidates=[42])
+    for r in held:
+        r.release()

@@ -36,17 +36,20 @@ class TrackingController:
     - (23): ``ω_d = Θ_dᵀ Sᵀ Θ̇_d``; (22b)/(24b): ``ω = ω_d + k_o Θ_dᵀ S Θ̂``.
 
     The sign of ``K_β β`` in (22a) is the one that makes (26) hold; with the other sign the
-    position loop is a saddle (see ``test_core_controller``).
+    position loop is a saddle (``beta_sign=+1`` builds that controller for
+    ``test_core_controller``; never use it to drive a robot).
 
     ``xp`` is ``math`` for one robot or ``numpy`` for many runs at once (state as arrays,
     the time step shared); the step has no state-dependent branch.
     """
 
     __slots__ = ("k_eta", "k_beta", "k_o", "lam", "nu_eps", "bx", "by", "wx", "wy",
-                 "tdx", "tdy", "t", "initialized", "_dt", "_decay_b", "_decay_l", "xp")
+                 "tdx", "tdy", "t", "initialized", "_dt", "_decay_b", "_decay_l", "xp",
+                 "beta_sign")
 
     def __init__(self, k_eta: float = 4.0, k_beta: float = 3.5, k_o: float = 3.0,
-                 lam: float = 10.0, nu_eps: float = MIN_DESIRED_SPEED, xp=math):
+                 lam: float = 10.0, nu_eps: float = MIN_DESIRED_SPEED, xp=math,
+                 beta_sign: float = -1.0):
         self.k_eta = positive("k_eta", k_eta)
         self.k_beta = positive("k_beta", k_beta)
         self.k_o = positive("k_o", k_o)
@@ -55,6 +58,7 @@ class TrackingController:
         self._dt = -1.0
         self._decay_b = self._decay_l = 1.0
         self.xp = xp
+        self.beta_sign = float(beta_sign)     # the sign of K_β β in (22a): -1 (see above)
         self.reset()
 
     def reset(self, heading=None) -> None:
@@ -114,8 +118,9 @@ class TrackingController:
             self.bx = -g * ex + (self.bx + g * ex) * d
             self.by = -g * ey + (self.by + g * ey) * d
         # (22a) / (24a)
-        ux = scale * rvx - kb * self.bx
-        uy = scale * rvy - kb * self.by
+        kbs = self.beta_sign * kb
+        ux = scale * rvx + kbs * self.bx
+        uy = scale * rvy + kbs * self.by
         nu = self.xp.sqrt(ux * ux + uy * uy)
         ok = 1.0 * (nu > self.nu_eps)                   # (17); Θ_d held while u is a residue
         inv = ok / (nu + (1.0 - ok))

@@ -21,7 +21,7 @@ import os
 import random
 import tempfile
 from pathlib import Path
-from typing import Iterable
+from typing import Callable, Iterable
 
 #: Domains whose ports stay below Linux's ephemeral range for 120 participants or more.
 SAFE = range(1, 101)
@@ -109,3 +109,33 @@ def reserve(exclude: Iterable[int] = (), candidates: Iterable[int] = SAFE,
             return r
     raise RuntimeError(f"every ROS domain in {candidates} is reserved by another process "
                        f"(locks in {lock_dir()}); set ROS_DOMAIN_ID yourself")
+
+
+class NoFreeDomain(RuntimeError):
+    """Every domain looked at was reserved or had participants in it."""
+
+
+def reserve_unused(in_use: Callable[[int], bool], exclude: Iterable[int] = (), tries: int = 6,
+                   held: list | None = None, candidates: Iterable[int] = SAFE) -> Reservation:
+    """A reserved domain where ``in_use(domain)`` (e.g. a short DDS probe) saw nobody.
+
+    Up to ``tries`` reservations are probed; a busy one stays reserved (appended to ``held``
+    with the free one, so the caller keeps them all and never probes them again). When all
+    ``tries`` are busy this raises :class:`NoFreeDomain` rather than hand out a domain where
+    another convoy's processes would drive ours."""
+    skip = set(exclude)
+    busy = []
+    for _ in range(tries):
+        try:
+            r = reserve(exclude=skip, candidates=candidates)
+        except RuntimeError as e:
+            raise NoFreeDomain(f"{e}; busy: {busy}") from None
+        skip.add(r.domain)
+        if held is not None:
+            held.append(r)
+        if not in_use(r.domain):
+            return r
+        busy.append(r.domain)
+    raise NoFreeDomain(f"no free ROS domain: the {tries} domains reserved ({busy}) all have "
+                       "participants in them; stop the other ROS processes or set "
+                       "ROS_DOMAIN_ID to a domain you know is empty")
