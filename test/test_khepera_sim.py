@@ -24,7 +24,8 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
-from rosgraph_msgs.msg import Clock  # noqa: E402
+
+from _lockstep import ClockDriver  # noqa: E402,I100
 
 from formation_ros.core.robot import SimRobot, preset  # noqa: E402
 from formation_ros.nodes.khepera_sim import KheperaSim  # noqa: E402
@@ -59,7 +60,8 @@ class Harness:
         overrides += [Parameter(k, value=v) for k, v in params.items()]
         self.sim = KheperaSim(parameter_overrides=overrides)
         self.test = Node("sim_test_driver")
-        self.clock_pub = self.test.create_publisher(Clock, "/clock", 10)
+        self.clock = ClockDriver(self.test)
+        self.clock_pub = self.clock.pub
         self.cmd_pub = self.test.create_publisher(TwistStamped if stamped else Twist,
                                                   f"/{self.sim.robot_name}/cmd_vel", 10)
         self.stamped = stamped
@@ -91,14 +93,7 @@ class Harness:
     def set_clock(self, t_ns: int):
         """Publish /clock = t_ns and wait until the simulator's clock shows it."""
         self.clock_ns = max(self.clock_ns, t_ns)
-        msg = Clock()
-        msg.clock.sec, msg.clock.nanosec = divmod(t_ns, NS)
-        end = time.monotonic() + DEADLINE
-        while self.sim.get_clock().now().nanoseconds != t_ns:
-            if time.monotonic() > end:
-                raise AssertionError(f"the simulator never saw /clock = {t_ns}")
-            self.clock_pub.publish(msg)
-            time.sleep(0.002)
+        self.clock.set(t_ns, [self.sim.get_clock()])
         # the timer callback of this clock value has run once it has caught up
         wait_for(lambda: self.sim.t_state is not None and self.sim.t_state >= t_ns,
                  what="the simulator to integrate to the clock")
