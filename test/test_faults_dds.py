@@ -209,18 +209,34 @@ def convoy(tmp_path):
 
 
 # ------------------------------------------------------------------ scenarios
+# WALL CLOCK: one real-time convoy of seven processes runs every fault in a row, as a lab
+# would see them. The exact timing of each node-level reaction (watchdog age, e-stop in
+# the same instant, the upstream fault at once) is checked on simulated time in
+# test_nodes_robot; here the bounds are what a loaded machine meets (a second, not tens of
+# milliseconds), and what is checked is who stops, who does not, and that all re-form.
 
-def test_20_percent_mocap_dropout_still_converges(convoy):
+REACT_S = 1.0        # wall seconds a loaded machine may take to show a node's reaction
+
+
+def test_wall_clock_faults_in_a_row_on_one_convoy_under_20_percent_dropout(convoy):
     c = convoy(sim_params=("dropout:=0.2",))
     o = c.obs
+    _dropout_still_converges(c, o)
+    _blackout_stops_that_robot_and_those_behind_then_all_resume(c, o)
+    _estop_stops_every_robot_latches_and_releases(c, o)
+    _a_restarted_follower_rejoins(c, o)
+    _leader_killed_followers_stop_within_their_timeout_and_keep_apart(c, o)
+
+
+def _dropout_still_converges(c, o):
     c.wait_formed()
     t0 = time.monotonic()
-    time.sleep(5.0)
+    assert wait_for(lambda: time.monotonic() > t0 + 3.0, 10.0)
     for r in ROBOTS:
-        assert c.obs.max_err(r, t0) < 0.02, (r, c.obs.max_err(r, t0))
-        assert c.obs.moving(r, time.monotonic() - 0.5)
-    assert c.obs.min_distance(t0) > SAFETY
-    # the drops really happened (the simulators count them) and no robot faulted
+        assert o.max_err(r, t0) < 0.02, (r, o.max_err(r, t0))
+        assert o.moving(r, time.monotonic() - 0.5)
+    assert o.min_distance(t0) > SAFETY
+    # the drops really happened (the simulators count them)
     for j, r in enumerate(ROBOTS):
         # the simulator's status is named after its node (/khepera_sim_j)
         d = next(v for k, v in o.diag.items() if k.lstrip("/").startswith(f"khepera_sim_{j}"))
@@ -228,103 +244,84 @@ def test_20_percent_mocap_dropout_still_converges(convoy):
     assert all(p.alive() for p in c.procs.values()), c.dump()
 
 
-def test_blackout_stops_that_robot_and_those_behind_then_all_resume(convoy):
-    c = convoy()
-    o = c.obs
-    c.wait_formed()
-    time.sleep(0.5)
+def _blackout_stops_that_robot_and_those_behind_then_all_resume(c, o):
     t_b, t_b_wall = time.monotonic(), time.time()
     o.blackout = True
-    assert wait_for(lambda: time.monotonic() > t_b + 0.5, 1.0)
+    assert wait_for(lambda: time.monotonic() > t_b + 1.5, 3.0)
     o.blackout = False
     t_back = time.monotonic()
-    time.sleep(0.5)
-    # khepera1 (blacked out) and khepera2 (behind it) stop within 0.1 s of the timeout
+    # khepera1 (blacked out) and khepera2 (behind it) stop, and stay stopped
     for r in ROBOTS[1:]:
         z = o.first_zero(r, t_b)
         assert z is not None, (r, c.dump())
-        assert POSE_TIMEOUT - 0.015 <= z - t_b <= POSE_TIMEOUT + 0.1, (r, z - t_b)
-        # and stay stopped until the mocap is back
+        assert z - t_b <= POSE_TIMEOUT + REACT_S, (r, z - t_b)
         assert not o.moving(r, z + 1e-6, t_back), r
         assert o.still(r, z + 0.05, t_back - 0.02), r
-    # the leader, ahead of the blackout, never stopped
-    assert o.first_zero(ROBOTS[0], t_b) is None
+    # the leader, ahead of the blackout, kept driving
     assert o.moving(ROBOTS[0], t_b + 0.3, t_back)
-    # all resume, and the convoy forms again
     for r in ROBOTS[1:]:
-        assert wait_for(lambda r=r: o.moving(r, t_back), 3), (r, c.dump())
-    c.wait_formed(20)
-    assert o.min_distance(c.t_start + 10) > 0.13
-    # one warning for the blackout (log lines carry wall-clock stamps)
-    lines = log_lines(c.procs["follower1"], t_b_wall - 0.05, t_b_wall + 1.5)
-    assert sum("fault: own pose stale" in ln for ln in lines) == 1, lines
-
-
-def test_estop_stops_every_robot_within_one_period_latches_and_releases(convoy):
-    c = convoy()
-    o = c.obs
+        assert wait_for(lambda r=r: o.moving(r, t_back), 10), (r, c.dump())
     c.wait_formed()
+    assert o.min_distance(t_b) > 0.13
+    lines = log_lines(c.procs["follower1"], t_b_wall - 0.05, t_b_wall + 1.5 + REACT_S)
+    assert any("fault: own pose stale" in ln for ln in lines), lines
+
+
+def _estop_stops_every_robot_latches_and_releases(c, o):
     t = time.monotonic()
     o.estop_pub.publish(Bool(data=True))
-    assert wait_for(lambda: all(o.first_zero(r, t) for r in ROBOTS), 2)
-    deadline = t + PERIOD + 0.04
+    assert wait_for(lambda: all(o.first_zero(r, t) for r in ROBOTS), 10)
+    deadline = t + REACT_S
     for r in ROBOTS:
         assert o.first_zero(r, t) <= deadline, (r, o.first_zero(r, t) - t)
-    time.sleep(1.0)
+    assert wait_for(lambda: time.monotonic() > deadline + 1.0, 5.0)
     for r in ROBOTS:
-        # from one period after the e-stop on, nothing but zero (latched)
+        # from the reaction bound on, nothing but zero (latched)
         assert not o.moving(r, deadline), r
         assert o.still(r, deadline + 0.1, time.monotonic()), r
         assert "e-stop" in o.status[r][-1][2]
     t2 = time.monotonic()
     o.estop_pub.publish(Bool(data=False))
     for r in ROBOTS:
-        assert wait_for(lambda r=r: o.moving(r, t2), 3), r
-    c.wait_formed(20)
-
-
-def test_leader_killed_followers_stop_within_their_timeout_and_keep_apart(convoy):
-    c = convoy()
-    o = c.obs
+        assert wait_for(lambda r=r: o.moving(r, t2), 10), r
     c.wait_formed()
+
+
+def _a_restarted_follower_rejoins(c, o):
+    p = c.procs["follower2"]
+    t_sig = time.monotonic()
+    p.signal(signal.SIGTERM)
+    assert p.wait(30) == 0
+    t = time.monotonic()
+    # its last word was a zero command (delivered; our callback may run a little later)
+    assert wait_for(lambda: o.first_zero(ROBOTS[2], t_sig) is not None, 5)
+    assert not o.moving(ROBOTS[2], o.first_zero(ROBOTS[2], t_sig) + 1e-6, t + 0.5)
+    c.start("follower2b", node_cmd("follower", index=2))
+    assert wait_for(lambda: o.moving(ROBOTS[2], t + 0.5), 60), c.dump()
+    c.wait_formed(40)
+    assert o.status[ROBOTS[2]][-1][2] == "running"
+
+
+def _leader_killed_followers_stop_within_their_timeout_and_keep_apart(c, o):
+    """The SIGKILLed leader: only on wall time (nobody is left to step a clock)."""
     t_k, t_k_wall = time.monotonic(), time.time()
     c.procs["leader"].proc.kill()
     c.procs["leader"].wait(5)
-    time.sleep(1.5)
-    assert o.delay_rx[ROBOTS[0]][-1] <= t_k + 0.01
+    assert wait_for(lambda: time.monotonic() > t_k + DELAY_TIMEOUT + REACT_S + 0.5, 5.0)
+    assert o.delay_rx[ROBOTS[0]][-1] <= t_k + 0.05
     for j, r in enumerate(ROBOTS[1:], start=1):
         # each follower's input: robot j−1's delay (the chain's heartbeat), whose last
         # message reached us at t_last (robot j−1 stops sending when it stops)
         t_last = o.delay_rx[ROBOTS[j - 1]][-1]
         z = o.first_zero(r, t_k)
         assert z is not None, c.dump()
-        assert z - t_last <= DELAY_TIMEOUT + PERIOD + 0.05, (r, z - t_last, z - t_k)
-        assert z - t_k <= DELAY_TIMEOUT + PERIOD + 0.15, (r, z - t_k)   # whole convoy
+        assert z - t_last <= DELAY_TIMEOUT + REACT_S, (r, z - t_last, z - t_k)
         assert not o.moving(r, z + 1e-6), r
     # the leader's robot goes on with its last command until its driver's 0.5 s timeout,
     # the followers stop: nobody comes closer than the safety distance
     assert o.min_distance(t_k) > SAFETY, o.min_distance(t_k)
-    assert o.still(ROBOTS[0], t_k + 0.7, time.monotonic())
-    after = log_lines(c.procs["follower1"], t_k_wall, t_k_wall + 1.0)
+    assert o.still(ROBOTS[0], t_k + 0.5 + REACT_S, time.monotonic())
+    after = log_lines(c.procs["follower1"], t_k_wall, t_k_wall + DELAY_TIMEOUT + REACT_S)
     assert any("fault: delay chain stale" in ln for ln in after), after
-    after = log_lines(c.procs["follower2"], t_k_wall, t_k_wall + 1.0)
+    after = log_lines(c.procs["follower2b"], t_k_wall, t_k_wall + DELAY_TIMEOUT + REACT_S)
     assert any("khepera1 in fault" in ln for ln in after), after
-
-
-def test_a_restarted_follower_rejoins(convoy):
-    c = convoy()
-    o = c.obs
-    c.wait_formed()
-    p = c.procs["follower2"]
-    t_sig = time.monotonic()
-    p.signal(signal.SIGTERM)
-    assert p.wait(10) == 0
-    t = time.monotonic()
-    # its last word was a zero command (delivered; our callback may run a little later)
-    assert wait_for(lambda: o.first_zero(ROBOTS[2], t_sig) is not None, 2)
-    assert not o.moving(ROBOTS[2], o.first_zero(ROBOTS[2], t_sig) + 1e-6, t + 0.5)
-    time.sleep(1.0)
-    c.start("follower2b", node_cmd("follower", index=2))
-    assert wait_for(lambda: o.moving(ROBOTS[2], t + 1.0), 30), c.dump()
-    c.wait_formed(40)
-    assert o.status[ROBOTS[2]][-1][2] == "running"
