@@ -3,9 +3,10 @@ each a real process started by the ``convoy`` runner, faster than real time.
 
 The checks use this test's own subscriptions, not the runner's figures: after the
 formation forms every robot's ‖x̃‖ (desired position against the true, simulated mocap
-position) is under 1 cm and no two robots come closer than 0.13 m. The same run
-with the simulators publishing random orientations gives the same result, which proves
-the robot nodes never read the orientation. Each run gets a DDS domain of its own.
+position) is under 0.5 mm, the RMS figures are the offline simulation's within 1 % and
+no two robots come closer than 0.13 m. The same run with the simulators publishing random
+orientations commands the same path, which proves the robot nodes never read the
+orientation. Each run gets a DDS domain of its own.
 """
 from __future__ import annotations
 
@@ -124,31 +125,33 @@ def heading_mismatch(m: np.ndarray) -> float:
 
 def check_formation(obs: Observer, result: dict):
     """|x~| = |x_d(t - tau) - x(t)| with x(t) the true (simulated mocap) position at the
-    step's stamp t, as the paper scores it; spacing from the true positions."""
+    step's stamp t, as the paper scores it; spacing from the true positions. Returns the
+    worst |x~| after formation, the closest spacing and each robot's RMS |x~| over the run."""
     t_start = result["t_start"]
     formed = t_start + FORMED_AFTER
     end = t_start + DURATION
-    worst = {}
+    worst, rms = {}, {}
     for r in ROBOTS:
         m = np.array(obs.mocap[r])
         d = np.array(obs.desired[r])
         sel = (d[:, 0] >= formed) & (d[:, 0] <= end)
-        # 50 steps/s nominal; under simulated time some steps come a tick late (measured:
-        # 8-17 % at 40 ms instead of 20 on a loaded machine, up to 40 % at load 10), so
-        # ask for 40 %: this only checks that the robot was controlled throughout, the
-        # accuracy is checked below
-        assert sel.sum() >= 0.4 * 50 * (DURATION - FORMED_AFTER), f"{r}: too few control steps"
+        # every step of the window was seen (measured: all 601 of them)
+        assert sel.sum() >= 0.9 * 50 * (DURATION - FORMED_AFTER), f"{r}: too few control steps"
         td = d[sel, 0]
         x = np.interp(td, m[:, 0], m[:, 1])
         y = np.interp(td, m[:, 0], m[:, 2])
         e = np.hypot(d[sel, 1] - x, d[sel, 2] - y)
         worst[r] = (float(e.max()), round(float(td[np.argmax(e)] - t_start), 3))
-        # the node's own x~ uses the newest sample it has, which under simulated time can
-        # be up to the clock's max_lag (60 ms) old: a sanity bound only
+        run = (d[:, 0] >= t_start) & (d[:, 0] <= end)
+        ex = np.hypot(d[run, 1] - np.interp(d[run, 0], m[:, 0], m[:, 1]),
+                      d[run, 2] - np.interp(d[run, 0], m[:, 0], m[:, 2]))
+        rms[r] = float(np.sqrt(np.mean(ex ** 2)))
+        # the node's own x~ (its newest sample, up to a clock tick old): 0.15 mm measured
         er = np.array(obs.err[r])
         er = er[(er[:, 0] >= formed) & (er[:, 0] <= end), 1]
-        assert er.size and er.max() < 0.02, f"{r}: its own |x~| reached {er.max():.4f} m"
-    assert max(w for w, _ in worst.values()) < 0.01, (
+        assert er.size and er.max() < 5e-4, f"{r}: its own |x~| reached {er.max():.6f} m"
+    # measured 0.14-0.16 mm for every robot, with true or random orientations
+    assert max(w for w, _ in worst.values()) < 5e-4, (
         f"|x~| after formation (worst, at t): {worst}; faults {result['faults']}")
     # spacing after formation (issue 3), on robot 0's mocap time base; the whole run's
     # minimum (the start, where the proximity guard works) is reported, not asserted
@@ -163,21 +166,45 @@ def check_formation(obs: Observer, result: dict):
         gaps.append(min(float(np.min(np.hypot(pos[i][0] - pos[k][0], pos[i][1] - pos[k][1])))
                         for i in range(3) for k in range(i + 1, 3)))
     assert gaps[1] >= 0.13, f"two robots came {gaps[1]:.3f} m close after formation"
-    return worst, gaps
+    return worst, gaps, rms
 
 
-@pytest.mark.parametrize("random_orientation", [False, True], ids=["true_orientation",
-                                                                   "random_orientation"])
-def test_convoy_forms_over_dds(tmp_path, random_orientation):
-    extra = ["--random-orientation"] if random_orientation else []
-    rc, text, result, obs, wall = run_convoy(tmp_path, *extra)
-    assert rc == 0, text
-    assert result["formed"] and all(c == 0 for c in result["exit_codes"].values()), text
-    mism = [heading_mismatch(np.array(obs.mocap[r])) for r in ROBOTS]
-    if random_orientation:
-        assert min(mism) > 0.5, f"the orientations were not random: {mism}"
-    else:
-        assert max(mism) < 0.15, f"the true orientation was not published: {mism}"
-    worst, gaps = check_formation(obs, result)
-    print(f"wall {wall:.1f} s; worst |x~| after formation {worst}; closest "
-          f"{gaps[1]:.3f} m after formation, {gaps[0]:.3f} m over the whole run")
+def desired_after_formation(obs: Observer, result: dict) -> dict:
+    t0 = result["t_start"]
+    return {r: {round(t - t0, 4): (x, y) for t, x, y in obs.desired[r]
+                if FORMED_AFTER <= t - t0 <= DURATION} for r in ROBOTS}
+
+
+def test_convoy_forms_over_dds_as_offline_and_never_reads_the_orientation(tmp_path):
+    """Two runs of the same set-up, the second with random mocap orientations: each forms,
+    scores the offline simulation's RMS |x~| within 1 %, and both command the same path."""
+    runs = {}
+    for random_orientation in (False, True):
+        extra = ["--random-orientation"] if random_orientation else []
+        rc, text, result, obs, wall = run_convoy(tmp_path / str(random_orientation), *extra)
+        assert rc == 0, text
+        assert result["formed"] and all(c == 0 for c in result["exit_codes"].values()), text
+        mism = [heading_mismatch(np.array(obs.mocap[r])) for r in ROBOTS]
+        if random_orientation:
+            assert min(mism) > 0.5, f"the orientations were not random: {mism}"
+        else:
+            assert max(mism) < 0.15, f"the true orientation was not published: {mism}"
+        worst, gaps, rms = check_formation(obs, result)
+        # the offline simulation of the same set-up (core.sim): 0.01-0.15 % apart measured
+        for r, off in zip(ROBOTS, result["offline"]):
+            assert rms[r] == pytest.approx(off["rms_distance"], rel=0.01), (r, rms, off)
+        runs[random_orientation] = desired_after_formation(obs, result), rms
+        print(f"wall {wall:.1f} s; worst |x~| after formation {worst}; closest "
+              f"{gaps[1]:.3f} m after formation, {gaps[0]:.3f} m over the whole run; "
+              f"RMS |x~| {rms}")
+    # the orientation is never read: the same desired path, step for step. Not bit for bit:
+    # the runner's simulated clock may run a tick ahead of a robot, whose step then uses a
+    # sample a tick old (measured: 9e-6 m apart at most after formation)
+    (d_true, _), (d_rand, _) = runs[False], runs[True]
+    gaps = {}
+    for r in ROBOTS:
+        common = sorted(set(d_true[r]) & set(d_rand[r]))
+        assert len(common) >= 0.9 * 50 * (DURATION - FORMED_AFTER), r
+        gaps[r] = max(math.dist(d_true[r][t], d_rand[r][t]) for t in common)
+    print(f"desired path, true against random orientation, after formation: {gaps}")
+    assert max(gaps.values()) < 3e-5, gaps
