@@ -38,6 +38,9 @@ os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line('markers', 'slow: long test (builds, installs or long DDS runs)')
     config.addinivalue_line('markers', 'dds: needs rclpy and a working DDS on loopback')
+    for name in ('linter', 'flake8', 'pep257'):
+        config.addinivalue_line('markers', f'{name}: a code style check (ament_{name})'
+                                if name != 'linter' else 'linter: a code style check')
 
 
 def pytest_report_header(config: pytest.Config) -> str:

@@ -51,10 +51,14 @@ def test_velocity_observer_matches_the_continuous_observer_for_small_steps():
     """The exact discretisation agrees with a fine RK4 integration of (28)."""
     kappa, zeta = 20.0, 5.0
     obs = VelocityObserver(kappa, zeta)
-    pos = lambda t: (math.sin(t), 0.5 * t * t)
+
+    def pos(t):
+        return math.sin(t), 0.5 * t * t
+
     obs.update(0.0, *pos(0.0))
     # reference: RK4 on the ODE with x(t) linear between the 10 ms samples
-    xh = list(pos(0.0)); mu = [0.0, 0.0]
+    xh = list(pos(0.0))
+    mu = [0.0, 0.0]
     h = 1e-4
     for k in range(1, 201):
         t0, t1 = (k - 1) * 0.01, k * 0.01

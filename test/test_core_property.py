@@ -16,7 +16,7 @@ from formation_ros.core.reference import Circle, ReferenceHistory
 from formation_ros.core.robot import KHEPERA_III
 
 coord = st.one_of(st.floats(-1e6, 1e6), st.sampled_from([math.nan, math.inf, -math.inf, 0.0, -0.0,
-                                                          5e-324, 1e6, -1e6]))
+                                                         5e-324, 1e6, -1e6]))
 step = st.one_of(st.floats(-1.0, 5.0), st.sampled_from([0.0, -0.0, 1e-9, 1e-6, 3.0, math.nan]))
 sample = st.tuples(step, coord, coord)
 streams = st.lists(sample, min_size=1, max_size=60)

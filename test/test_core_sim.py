@@ -156,7 +156,7 @@ def test_set_gains_keeps_the_state_and_uses_the_new_gains():
         x, y = 0.3 + 0.001 * k, -0.2 + 0.002 * k
         for ag in (a, b):
             ag.on_position(t, x, y)
-            out = ag.step(t, hist, (0.3, 0.0), lead)
+            ag.step(t, hist, (0.3, 0.0), lead)
     state = (a.attitude.c, a.controller.bx, a.delay_dyn.s, a.velocity.ex)
     new = Gains(k_o=5.0, k_beta=2.0, delay_a=4.0, kappa=15.0)
     a.set_gains(new)

@@ -111,7 +111,7 @@ def run_convoy(tmp_path, *extra):
 
 def heading_mismatch(m: np.ndarray) -> float:
     """Mean |yaw of the published orientation − direction of travel| while moving."""
-    t, x, y = m[:, 0], m[:, 1], m[:, 2]
+    x, y = m[:, 1], m[:, 2]
     qx, qy, qz, qw = m[:, 3], m[:, 4], m[:, 5], m[:, 6]
     yaw = np.arctan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
     k = 10                                   # 0.1 s apart at 100 Hz
