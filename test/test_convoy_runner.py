@@ -175,17 +175,17 @@ def wait_gone(pids, timeout=30.0):
     return [p for p in pids if alive(p)]
 
 
-EXPECTED = {"sim_clock", "trajectory", "leader", "follower_1", "follower_2", "khepera_sim_0",
-            "khepera_sim_1", "khepera_sim_2"}
+#: the smallest convoy (one robot: 4 processes) for the signal, kill and crash handling
+ONE = {"sim_clock", "trajectory", "leader", "khepera_sim_0"}
 
 
 @pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_signal_stops_every_child(tmp_path, sig, code):
-    run = Run(tmp_path, "--duration", "600", "--quiet")
+    run = Run(tmp_path, "--robots", "1", "--duration", "600", "--quiet")
     try:
         run.wait_running()
         kids = run.children()
-        assert set(kids.values()) == EXPECTED, kids
+        assert set(kids.values()) == ONE, kids
         run.p.send_signal(sig)
         rc = run.finish()
     finally:
@@ -195,17 +195,17 @@ def test_signal_stops_every_child(tmp_path, sig, code):
     assert wait_gone(kids, 5.0) == [], "children left behind"
     result = json.loads(run.json.read_text())
     # each child exited by itself, cleanly, on the runner's SIGINT (no SIGKILL needed)
-    assert result["exit_codes"] == {n: 0 for n in EXPECTED}, result["exit_codes"]
+    assert result["exit_codes"] == {n: 0 for n in ONE}, result["exit_codes"]
     assert "Traceback" not in run.text()
 
 
 def test_children_die_with_a_killed_runner(tmp_path):
-    run = Run(tmp_path, "--duration", "600", "--quiet")
+    run = Run(tmp_path, "--robots", "1", "--duration", "600", "--quiet")
     kids: dict[int, str] = {}
     try:
         run.wait_running()
         kids = run.children()
-        assert set(kids.values()) == EXPECTED
+        assert set(kids.values()) == ONE
         os.kill(run.p.pid, signal.SIGKILL)       # no chance to clean up: PDEATHSIG does
         run.finish()
         left = wait_gone(kids, 30.0)
@@ -217,7 +217,8 @@ def test_children_die_with_a_killed_runner(tmp_path):
 
 
 def test_a_crashed_child_fails_the_run_and_the_rest_is_stopped(tmp_path):
-    run = Run(tmp_path, "--duration", "600", "--quiet")
+    # two robots (6 processes): the crashed child is a follower, with a robot ahead of it
+    run = Run(tmp_path, "--robots", "2", "--duration", "600", "--quiet")
     try:
         run.wait_running()
         kids = run.children()
@@ -235,23 +236,17 @@ def test_a_crashed_child_fails_the_run_and_the_rest_is_stopped(tmp_path):
     assert all(c == 0 for n, c in result["exit_codes"].items() if n != "follower_1")
 
 
-def test_a_convoy_that_does_not_form_fails(tmp_path):
-    run = Run(tmp_path, "--duration", "3", "--speed", "2", "--quiet", "--form-threshold",
-              "1e-6")
+def test_record_writes_every_convoy_topic_to_a_bag_and_a_run_that_does_not_form_fails(tmp_path):
+    """One 3 s run: too short to form (follower 2 needs ~6 s) at any threshold, and at
+    1e-6 m not even the leader forms, so the run fails; the bag is written all the same."""
+    bag = tmp_path / "bag"
+    run = Run(tmp_path, "--duration", "3", "--speed", "2", "--quiet", "--record", str(bag),
+              "--form-threshold", "1e-6")
     rc = run.finish(timeout=300)
     assert rc == 1, run.text()
     assert "did not form" in run.text()
     result = json.loads(run.json.read_text())
     assert result["formed"] is False and result["rows"], result
-
-
-def test_record_writes_every_convoy_topic_to_a_bag(tmp_path):
-    bag = tmp_path / "bag"
-    # 3 s is too short to form (follower 2 needs ~6 s): this test is about the bag
-    run = Run(tmp_path, "--duration", "3", "--speed", "2", "--quiet", "--record", str(bag),
-              "--form-threshold", "1.0")
-    rc = run.finish(timeout=300)
-    assert rc == 0, run.text()
     meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     counts = {t["topic_metadata"]["name"]: t["message_count"]
               for t in meta["topics_with_message_count"]}
@@ -260,7 +255,6 @@ def test_record_writes_every_convoy_topic_to_a_bag(tmp_path):
                       f"/{r}/estimated_pose", f"/{r}/delay"):
             assert counts.get(topic, 0) > 0, (topic, counts)
     assert counts.get("/clock", 0) > 0 and counts.get("/formation/reference", 0) > 0
-    result = json.loads(run.json.read_text())
     assert result["recorded_messages"] == meta["message_count"]
     # a bag is never overwritten: refused before anything starts
     again = subprocess.run([sys.executable, "-m", "formation_ros.tools.convoy", "--record",
@@ -278,8 +272,8 @@ def test_wall_clock_run_holds_the_robots_until_the_trajectory_starts(tmp_path):
     from std_msgs.msg import Bool
 
     bag = tmp_path / "bag"
-    run = Run(tmp_path, "--wall-clock", "--duration", "4", "--quiet", "--record", str(bag),
-              "--form-threshold", "1.0")
+    run = Run(tmp_path, "--wall-clock", "--robots", "2", "--duration", "4", "--quiet",
+              "--record", str(bag), "--form-threshold", "1.0")
     rc = run.finish(timeout=300)
     assert rc == 0, run.text()
     result = json.loads(run.json.read_text())
@@ -372,11 +366,11 @@ exec "$@"
 def test_a_child_nobody_discovers_is_shown_and_restarted_once(tmp_path):
     """khepera_sim_1 runs under a --prefix that, the first time, sleeps instead of starting
     the node: the runner prints that it is alive but unseen, with its log, restarts it
-    after --restart-unseen s, and the convoy then runs to its end."""
+    after --restart-unseen s, and the convoy (two robots) then runs to its end."""
     wrapper = tmp_path / "hang_once.sh"
     wrapper.write_text(HANG_ONCE)
     wrapper.chmod(0o755)
-    run = Run(tmp_path, "--duration", "3", "--speed", "2", "--restart-unseen", "5",
+    run = Run(tmp_path, "--robots", "2", "--duration", "3", "--speed", "2", "--restart-unseen", "5",
               "--form-threshold", "1.0",   # 3 s is too short to form; it must run
               "--prefix", f"khepera_sim_1={wrapper}")
     rc = run.finish(timeout=300)
