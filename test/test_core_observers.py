@@ -92,8 +92,9 @@ def test_velocity_observer_bursty_stamps_stay_bounded():
         x, y, _, _ = circle_motion(t)
         obs.update(t, x + rng.gauss(0, 2e-4), y + rng.gauss(0, 2e-4))
         worst = max(worst, math.hypot(*obs.velocity))
-    # true speed 0.063 m/s; sub-millisecond noise bursts must not blow the estimate up
-    assert worst < 2.0
+    # true speed 0.063 m/s; sub-millisecond noise bursts must not blow the estimate up:
+    # 0.081 m/s at worst measured (0.078-0.082 over seeds 1-5)
+    assert worst < 0.25
 
 
 def test_velocity_observer_skips_and_counts_bad_steps_without_changing_state():

@@ -76,7 +76,8 @@ def test_noise_latency_dropout_still_converge_and_are_seeded():
     np.testing.assert_array_equal(r1.robots[2].x, r2.robots[2].x)
     assert r1.samples_dropped > 0
     for rs in r1.robots:
-        assert np.max(rs.distance_error[rs.t > 45]) < 0.02
+        # 1.2, 1.4 and 1.2 mm measured
+        assert np.max(rs.distance_error[rs.t > 45]) < 0.004
     other = simulate(SimConfig(followers=2, mocap_noise=0.0005, seed=5))
     assert not np.array_equal(other.robots[0].x, r1.robots[0].x)
 
