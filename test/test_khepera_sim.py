@@ -310,21 +310,7 @@ def run_sim(*ros_args, **kw):
                             stderr=subprocess.PIPE, text=True, **kw)
 
 
-@pytest.mark.parametrize("args, word", [
-    (["-p", "index:=3"], "index"),
-    (["-p", "index:=-1"], "index"),
-    (["-p", "robot_model:=khepera9"], "robot_model"),
-    (["-p", "mocap_rate:=0.0"], "mocap_rate"),
-    (["-p", "mocap_noise:=-0.1"], "mocap_noise"),
-    (["-p", "dropout:=1.0"], "dropout"),
-    (["-p", "cmd_timeout:=0.0"], "cmd_timeout"),
-    (["-p", "robots:=['a','b']", "-p", "index:=2"], "index"),
-])
-def test_bad_parameters_are_refused(args, word):
-    p = run_sim(*args)
-    out, err = p.communicate(timeout=60)
-    assert p.returncode == 2, (out, err)
-    assert word in err and "Traceback" not in err, err
+# bad parameters: test_nodes_params (through khepera_sim's main, and once as a process)
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])

@@ -1,4 +1,9 @@
-"""Refused start-up parameters: non-zero exit, one line naming the parameter, no traceback."""
+"""Refused start-up parameters: non-zero exit, one line naming the parameter, no traceback.
+
+Each refusal runs the executable's own ``main`` in the test process (the same ``run`` and
+rclpy start-up as the console script, without a process start per case); one case per
+executable also runs as a subprocess, as a user starts it.
+"""
 from __future__ import annotations
 
 import subprocess
@@ -11,6 +16,26 @@ from _nodes_support import env, node_cmd  # noqa: I100
 def run_node(cmd, tmp_path, timeout=30):
     return subprocess.run(cmd, capture_output=True, text=True, env=env(), cwd=tmp_path,
                           timeout=timeout)
+
+
+def run_in_process(cmd, capfd):
+    """``cmd`` (from :func:`node_cmd`) run through its module's ``main`` here: (code, stderr)."""
+    from formation_ros.nodes import khepera_sim, robot_node, trajectory_node
+
+    module = cmd[2]
+    argv = [module] + cmd[3:]
+    capfd.readouterr()
+    if module.endswith("robot_node"):
+        code = robot_node.main(argv)
+    else:
+        code = {"formation_ros.nodes.trajectory_node": trajectory_node.main,
+                "formation_ros.nodes.khepera_sim": khepera_sim.main}[module](argv)
+    return code, capfd.readouterr().err
+
+
+class _Result:
+    def __init__(self, returncode, stderr):
+        self.returncode, self.stderr, self.stdout = returncode, stderr, ""
 
 
 @pytest.mark.parametrize("role, index, params, name", [
@@ -32,9 +57,17 @@ def run_node(cmd, tmp_path, timeout=30):
      "waypoints_file"),
     ("trajectory", None, ["trajectory:=waypoints"], "waypoints_file"),
     ("trajectory", None, ["publish_rate:=0.0"], "publish_rate"),
+    ("khepera_sim", 3, [], "index"),
+    ("khepera_sim", -1, [], "index"),
+    ("khepera_sim", None, ["robot_model:=khepera9"], "robot_model"),
+    ("khepera_sim", None, ["mocap_rate:=0.0"], "mocap_rate"),
+    ("khepera_sim", None, ["mocap_noise:=-0.1"], "mocap_noise"),
+    ("khepera_sim", None, ["dropout:=1.0"], "dropout"),
+    ("khepera_sim", None, ["cmd_timeout:=0.0"], "cmd_timeout"),
+    ("khepera_sim", 2, ["robots:=['a','b']"], "index"),
 ])
-def test_refused_parameter(tmp_path, role, index, params, name):
-    r = run_node(node_cmd(role, *params, index=index), tmp_path)
+def test_refused_parameter(capfd, role, index, params, name):
+    r = _Result(*run_in_process(node_cmd(role, *params, index=index), capfd))
     assert r.returncode == 2, (r.returncode, r.stdout, r.stderr)
     err = r.stderr.strip()
     assert "Traceback" not in err
@@ -43,12 +76,27 @@ def test_refused_parameter(tmp_path, role, index, params, name):
     assert err.startswith(f"{role}: refused:"), err
 
 
-def test_a_waypoint_file_without_speed_names_speed(tmp_path):
+@pytest.mark.parametrize("role, index, params, name", [
+    ("follower", 1, ["k_a:=-1.0"], "k_a"),
+    ("leader", 1, [], "index"),
+    ("trajectory", None, ["publish_rate:=0.0"], "publish_rate"),
+    ("khepera_sim", None, ["mocap_rate:=0.0"], "mocap_rate"),
+])
+def test_refused_parameter_as_a_process(tmp_path, role, index, params, name):
+    """The executable as a user starts it: exit code 2 and the one line, from the process."""
+    r = run_node(node_cmd(role, *params, index=index), tmp_path)
+    assert r.returncode == 2, (r.returncode, r.stdout, r.stderr)
+    err = r.stderr.strip()
+    assert "Traceback" not in err and f"parameter '{name}'" in err, err
+    assert len(err.splitlines()) == 1, err
+
+
+def test_a_waypoint_file_without_speed_names_speed(tmp_path, capfd):
     wp = tmp_path / "p.csv"
     wp.write_text("x,y\n0,0\n1,0\n")
-    r = run_node(node_cmd("trajectory", "trajectory:=waypoints", f"waypoints_file:={wp}"),
-                 tmp_path)
-    assert r.returncode == 2 and "parameter 'speed'" in r.stderr, r.stderr
+    code, err = run_in_process(
+        node_cmd("trajectory", "trajectory:=waypoints", f"waypoints_file:={wp}"), capfd)
+    assert code == 2 and "parameter 'speed'" in err, err
 
 
 PARAMS = """/**:
@@ -60,12 +108,12 @@ PARAMS = """/**:
 """
 
 
-def test_a_params_file_is_checked_the_same_way(tmp_path):
+def test_a_params_file_is_checked_the_same_way(tmp_path, capfd):
     f = tmp_path / "convoy.yaml"
     f.write_text(PARAMS.format(k_eta="-4.0"))
     cmd = node_cmd("follower", index=1) + ["--params-file", str(f)]
-    r = run_node(cmd, tmp_path)
-    assert r.returncode == 2 and "parameter 'k_eta'" in r.stderr, r.stderr
+    code, err = run_in_process(cmd, capfd)
+    assert code == 2 and "parameter 'k_eta'" in err, err
 
 
 @pytest.mark.dds
