@@ -434,3 +434,49 @@ class LockstepWorld:
             self.step()
         assert pred(), f"{what}: not within {seconds} s of simulated time"
         return self.t
+
+
+class NodeUnderTest:
+    """One node of the package in this process on simulated time, beside a test node,
+    both spun here; :meth:`tick` sets the clock and runs that instant's timers. For nodes
+    whose whole world is the clock (the trajectory)."""
+
+    def __init__(self, factory, name: str = "lockstep_test"):
+        self.ctx = Context()
+        rclpy.init(context=self.ctx)
+        self.test = rclpy.create_node(f"{name}_{os.getpid()}", context=self.ctx)
+        self.node = factory(self.ctx)
+        self.clock = ClockDriver(self.test)
+        self.sent: dict[str, int] = {}
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.test)
+        self.ex.add_node(self.node)
+        self.timers = [tm for tm in self.node.timers
+                       if tm.clock.clock_type == ClockType.ROS_TIME]
+
+    def spin(self) -> None:
+        self.ex.spin_once(timeout_sec=0.002)
+
+    def count(self, pub, key: str) -> None:
+        """Count what ``pub`` sends, as ``self.sent[key]``."""
+        publish = pub.publish
+        self.sent[key] = 0
+
+        def counted(msg):
+            self.sent[key] += 1
+            publish(msg)
+        pub.publish = counted
+
+    def wait(self, pred, what: str) -> None:
+        wait_until(pred, what, self.spin, lambda: (self.clock.t_ns, dict(self.sent)))
+
+    def tick(self, t_ns: int) -> None:
+        self.clock.set(t_ns, [self.node.get_clock()], self.spin)
+        self.wait(lambda: all(tm.time_until_next_call() > 0 for tm in self.timers),
+                  f"the timers of t = {t_ns} ns")
+
+    def close(self) -> None:
+        self.ex.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        self.test.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)

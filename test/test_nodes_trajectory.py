@@ -1,4 +1,7 @@
-"""The trajectory node over DDS: reference stream, desired path, start service."""
+"""The trajectory node over DDS: reference stream, desired path, start service.
+
+On simulated time, the test owning /clock: the node in this process for the stream and
+the start service, as a process for the reference repeated while time is held."""
 from __future__ import annotations
 
 import math
@@ -6,12 +9,14 @@ import time
 
 import pytest
 
+from _lockstep import NS, NodeUnderTest  # noqa: I100
 from _nodes_support import NodeProcess, node_cmd, spin_in_thread, wait_for  # noqa: I100
 
 import rclpy  # noqa: E402
 from nav_msgs.msg import Path  # noqa: E402
 from rclpy.context import Context  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 from trajectory_msgs.msg import MultiDOFJointTrajectory  # noqa: E402
 
@@ -61,68 +66,99 @@ def point(m):
             p.time_from_start.sec + p.time_from_start.nanosec * 1e-9)
 
 
-def test_circle_stream_rate_content_and_late_joining_path(listener, tmp_path):
-    p = NodeProcess(node_cmd("trajectory"), tmp_path, "trajectory")
-    try:
-        assert wait_for(lambda: len(listener.refs) > 5, 25), p.output()
-        time.sleep(2.0)
-        got = [point(m) for _, m in list(listener.refs)]
-        recent = [g for g in got if g[0] > got[-1][0] - 1.5]
-        rate = (len(recent) - 1) / (recent[-1][0] - recent[0][0])
-        assert 40.0 < rate < 60.0, rate
-        c = Circle()
-        t_start = got[-1][0] - got[-1][7]        # stamp − time_from_start
-        for t, x, y, vx, vy, ax, ay, tfs in got[-20:]:
-            assert t - t_start == pytest.approx(tfs, abs=1e-6)
-            ex = c.sample(tfs)
-            assert (x, y, vx, vy) == pytest.approx(ex, abs=1e-9)
-            assert (ax, ay) == pytest.approx(c.acceleration(tfs), abs=1e-9)
-        stamps = [g[0] for g in got]
-        assert all(b > a for a, b in zip(stamps, stamps[1:]))
-        m = listener.refs[-1][1]
-        assert m.header.frame_id == "world" and len(m.points) == 1
-        listener.subscribe_path()
-        assert wait_for(lambda: listener.paths, 5)
-        path = listener.paths[0]
-        assert len(path.poses) == 400 and path.header.frame_id == "world"
-        radii = [math.hypot(ps.pose.position.x, ps.pose.position.y) for ps in path.poses]
-        assert min(radii) == pytest.approx(0.3) and max(radii) == pytest.approx(0.3)
-    finally:
-        p.stop()
+@pytest.fixture
+def traj():
+    """``traj(*params)`` → a TrajectoryNode on simulated time in this process, the test
+    owning /clock (:class:`NodeUnderTest`), its references collected in ``h.refs``."""
+    made = []
+
+    def make(*params):
+        from formation_ros.nodes.trajectory_node import TrajectoryNode
+
+        overrides = [Parameter("use_sim_time", value=True)] + [
+            Parameter(k, value=v) for k, v in params]
+        h = NodeUnderTest(lambda ctx: TrajectoryNode(context=ctx,
+                                                     parameter_overrides=overrides))
+        h.refs = []
+        h.got = [0]
+
+        def on_ref(m):
+            h.got[0] += 1
+            h.refs.append(m)
+        h.test.create_subscription(MultiDOFJointTrajectory, "/formation/reference", on_ref,
+                                   REFERENCE_QOS)
+        h.count(h.node.ref_pub, "ref")
+        h.wait(lambda: h.node.ref_pub.get_subscription_count() >= 1, "discovery")
+        made.append(h)
+        return h
+
+    yield make
+    for h in made:
+        h.close()
 
 
-def test_without_autostart_it_holds_the_first_point_until_start(listener, tmp_path):
+def run_clock(h, t0_ns: int, t1_ns: int, step_ns: int = 10_000_000):
+    """Step /clock from t0 to t1; after each instant, wait for what the node sent."""
+    for t in range(t0_ns, t1_ns + 1, step_ns):
+        h.tick(t)
+        h.wait(lambda: h.got[0] >= h.sent["ref"], "the references sent")
+
+
+def test_circle_stream_rate_content_and_late_joining_path(traj):
+    h = traj()
+    run_clock(h, 1 * NS, 3 * NS)
+    got = [point(m) for m in h.refs]
+    # 50 Hz of simulated time exactly: one reference per 20 ms instant, stamped with it
+    stamps = [round(g[0] * 1000) for g in got]
+    assert len(got) >= 100
+    assert all(b - a == 20 for a, b in zip(stamps, stamps[1:])), stamps
+    c = Circle()
+    t_start = got[-1][0] - got[-1][7]        # stamp − time_from_start
+    for t, x, y, vx, vy, ax, ay, tfs in got:
+        assert t - t_start == pytest.approx(tfs, abs=1e-6)
+        assert (x, y, vx, vy) == pytest.approx(c.sample(tfs), abs=1e-9)
+        assert (ax, ay) == pytest.approx(c.acceleration(tfs), abs=1e-9)
+    m = h.refs[-1]
+    assert m.header.frame_id == "world" and len(m.points) == 1
+    # a late joiner (after the path went out): transient local must still deliver it
+    paths = []
+    h.test.create_subscription(Path, "/formation/desired_path", paths.append, LATCHED_QOS)
+    h.wait(lambda: paths, "the latched path")
+    path = paths[0]
+    assert len(path.poses) == 400 and path.header.frame_id == "world"
+    radii = [math.hypot(ps.pose.position.x, ps.pose.position.y) for ps in path.poses]
+    assert min(radii) == pytest.approx(0.3) and max(radii) == pytest.approx(0.3)
+
+
+def test_without_autostart_it_holds_the_first_point_until_start(traj, tmp_path):
     wp = tmp_path / "path.yaml"
     wp.write_text("speed: 0.05\nwaypoints:\n  - [0.0, 0.0]\n  - [0.5, 0.0]\n  - [0.5, 0.5]\n")
-    p = NodeProcess(node_cmd("trajectory", "trajectory:=waypoints",
-                             f"waypoints_file:={wp}", "autostart:=false",
-                             "start_delay:=0.3"), tmp_path, "trajectory")
-    try:
-        assert wait_for(lambda: len(listener.refs) > 20, 25), p.output()
-        for _, m in list(listener.refs):
-            _, x, y, vx, vy, ax, ay, tfs = point(m)
-            assert (x, y, vx, vy, tfs) == (0.0, 0.0, 0.0, 0.0, 0.0)
-        cli = listener.node.create_client(Trigger, "/trajectory/start")
-        assert cli.wait_for_service(timeout_sec=10)
-        fut = cli.call_async(Trigger.Request())
-        assert wait_for(fut.done, 5)
-        assert fut.result().success, fut.result().message
-        t_call = time.monotonic()
-        fut2 = cli.call_async(Trigger.Request())
-        assert wait_for(fut2.done, 5)
-        assert not fut2.result().success and "already started" in fut2.result().message
-        # at rest during start_delay, then moving along the path at 0.05 m/s
-        assert wait_for(lambda: point(listener.refs[-1][1])[3] > 0.0, 3)
-        moving = [(mono, point(m)) for mono, m in list(listener.refs) if mono > t_call]
-        first_move = next(mono for mono, pt in moving if pt[3] > 0.0)
-        assert 0.2 < first_move - t_call < 0.3 + 0.15
-        time.sleep(1.0)
-        _, x, y, vx, vy, _, _, tfs = point(listener.refs[-1][1])
-        ref = Waypoints.from_file(wp)
-        assert (x, y, vx, vy) == pytest.approx(ref.sample(tfs), abs=1e-9)
-        assert math.hypot(vx, vy) == pytest.approx(0.05, rel=1e-6)
-    finally:
-        p.stop()
+    h = traj(("trajectory", "waypoints"), ("waypoints_file", str(wp)), ("autostart", False),
+             ("start_delay", 0.3))
+    run_clock(h, 1 * NS, 2 * NS)
+    assert len(h.refs) >= 50
+    for m in h.refs:
+        _, x, y, vx, vy, ax, ay, tfs = point(m)
+        assert (x, y, vx, vy, tfs) == (0.0, 0.0, 0.0, 0.0, 0.0)
+    cli = h.test.create_client(Trigger, "/trajectory/start")
+    h.wait(cli.service_is_ready, "the start service")
+    fut = cli.call_async(Trigger.Request())
+    h.wait(fut.done, "the start reply")
+    assert fut.result().success, fut.result().message
+    fut2 = cli.call_async(Trigger.Request())
+    h.wait(fut2.done, "the second start reply")
+    assert not fut2.result().success and "already started" in fut2.result().message
+    # at rest for start_delay (simulated), then along the path at 0.05 m/s
+    n = len(h.refs)
+    run_clock(h, 2 * NS + 10_000_000, 4 * NS)
+    after = [point(m) for m in h.refs[n:]]
+    first_move = next(pt[0] for pt in after if pt[3] > 0.0)
+    assert first_move - 2.0 == pytest.approx(0.3 + 0.02, abs=0.021)   # the next 20 ms tick
+    assert all(pt[3] == 0.0 for pt in after if pt[0] < 2.3 - 1e-9)
+    _, x, y, vx, vy, _, _, tfs = after[-1]
+    ref = Waypoints.from_file(wp)
+    assert (x, y, vx, vy) == pytest.approx(ref.sample(tfs), abs=1e-9)
+    assert math.hypot(vx, vy) == pytest.approx(0.05, rel=1e-6)
 
 
 def test_on_held_simulated_time_a_late_subscriber_still_gets_the_reference(listener, tmp_path):
