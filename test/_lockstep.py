@@ -158,6 +158,8 @@ class LockstepWorld:
         self.diag_count = 0
         self.logs: list[tuple[str, str]] = []
         self.resent = 0
+        # every input sent, in order: (kind, stamp [s] as the node converts it, values)
+        self.log: list[tuple] = []
         self.own_pub = n.create_publisher(PoseStamped, f"/vrpn_mocap/{self.name}/pose",
                                           RELIABLE_QOS)
         self.ref_pub = n.create_publisher(MultiDOFJointTrajectory, "/formation/reference",
@@ -246,7 +248,9 @@ class LockstepWorld:
 
     @property
     def t(self) -> float:
-        return self.t_ns / NS
+        """This instant [s], converted from its stamp as the nodes convert stamps."""
+        sec, nsec = divmod(self.t_ns, NS)
+        return sec + nsec * 1e-9
 
     def now_rel(self) -> float:
         return self.t - self.T0
@@ -278,22 +282,28 @@ class LockstepWorld:
                 expect[self.pred_status_pub.topic_name] = 1
             if self.pred_on:
                 px, py, _, _ = self.circle.sample(tr - 2.5 * (self.index - 1))
-                self.pred_pub.publish(self.pose_msg(px + self.pred_offset[0],
-                                                    py + self.pred_offset[1]))
+                px, py = px + self.pred_offset[0], py + self.pred_offset[1]
+                self.pred_pub.publish(self.pose_msg(px, py))
+                self.log.append(("pred", self.t, px, py))
                 expect[self.pred_pub.topic_name] = 1
             if self.delay_on and self.k % 2 == 0:
                 tau = 2.5 * (self.index - 1)
                 m = JointState(name=["tau", "s"], position=[tau, tau], velocity=[0.0, 0.0])
                 set_stamp(m.header, self.t_ns)
                 self.pred_delay_pub.publish(m)
+                self.log.append(("delay", self.t_ns * 1e-9, tau, 0.0, tau, 0.0))
                 expect[self.pred_delay_pub.topic_name] = 1
         if self.ref_on and self.k % 2 == 0:
             self.ref_pub.publish(self.reference_msg(tr))
+            self.log.append(("ref", self.t_ns * 1e-9, *self.circle.sample(tr)))
             expect[self.ref_pub.topic_name] = 1
+        # the instant's other inputs first, then the own pose that triggers the step: the
+        # node steps on the same inputs whatever order DDS delivers topics in
+        self.deliver(expect)
         if self.own_on:
             self.own_pub.publish(self.pose_msg(self.robot.x, self.robot.y))
-            expect[self.own_pub.topic_name] = 1
-        self.deliver(expect)
+            self.log.append(("own", self.t, self.robot.x, self.robot.y))
+            self.deliver({self.own_pub.topic_name: 1})
 
     def deliver(self, expect: dict[str, int]) -> None:
         """Wait until the node has taken ``expect[topic]`` more messages of each topic

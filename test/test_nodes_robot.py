@@ -359,3 +359,44 @@ def test_wall_clock_the_real_time_watchdog_stops_and_resumes(tmp_path):
     finally:
         p.stop()
         w.close()
+
+
+# ---------------------------------------------------------------- the node is the core
+
+@pytest.mark.parametrize("role, index", [("leader", 0), ("follower", 1)])
+def test_every_command_is_the_core_agents_bit_for_bit(world, role, index):
+    """The node is thin: its commands over 3 s of simulated time are those of a core
+    RobotAgent fed the same samples (reference, robot ahead, delay chain, own pose) in
+    the same order, compared exactly."""
+    from formation_ros.core.agent import Gains, RobotAgent
+    from formation_ros.core.delay import DelayInfo
+    from formation_ros.core.reference import ReferenceHistory
+    from formation_ros.core.robot import preset
+
+    w = world(role, index, run=False)
+    w.run(3.0)
+    n = w.node
+    agent = RobotAgent(index, Gains(), robot=preset("khepera3"),
+                       safety_distance=n.params["safety_distance"])
+    hist = ReferenceHistory(300.0)
+    pred, upstream = None, None
+    expected = []
+    for kind, t, *v in w.log:
+        if kind == "ref":
+            hist.add(t, *v)
+        elif kind == "pred":
+            pred = list(v)
+        elif kind == "delay":
+            upstream = DelayInfo(*v)
+        else:
+            agent.on_position(t, *v)
+            if agent.due(t):
+                out = agent.step(t, hist, pred, upstream)
+                expected.append((t, out.nu, out.omega))
+    # the zeros it sent while waiting for its inputs are no steps
+    got = [(round(t, 6), nu, om) for t, nu, om in w.cmds if (nu, om) != (0.0, 0.0)]
+    want = [(round(t, 6), nu, om) for t, nu, om in expected if (nu, om) != (0.0, 0.0)]
+    assert len(want) >= 80      # a follower's first commands are zero (no step count)
+    for a, b in zip(got, want):
+        assert a == b, (a, b)
+    assert len(got) == len(want)
