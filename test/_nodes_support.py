@@ -1,11 +1,11 @@
-"""Test support for the robot and trajectory nodes: a scripted world over real DDS.
+"""Test support for the nodes as processes: the command line, the process, and a
+wall-clock world.
 
-:class:`World` is the test's stand-in for everything around one robot node running in a
-subprocess: the mocap (it integrates the node's own commands with the core's unicycle
-model and publishes the pose at 100 Hz), the trajectory (the paper's circle at 50 Hz),
-and, for a follower, the robot ahead (its pose on the circle, an all-zero delay and an OK
-status, as a leader publishes). Every input can be stopped or corrupted from the test,
-and every command the node sends is recorded with its arrival time.
+:class:`World` is the stand-in for everything around one robot node running in a
+subprocess on wall time: the mocap (it integrates the node's own commands with the core's
+unicycle model and publishes the pose at 100 Hz), the trajectory (the paper's circle at
+50 Hz), and, for a follower, the robot ahead (its pose on the circle, an all-zero delay and
+an OK status). Only for wall-clock behaviour; the rest is in lock step (:mod:`_lockstep`).
 """
 from __future__ import annotations
 
@@ -23,18 +23,18 @@ from typing import Callable
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 import rclpy  # noqa: E402
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
-from geometry_msgs.msg import PoseStamped, Twist, TwistStamped  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticStatus  # noqa: E402
+from geometry_msgs.msg import PoseStamped, Twist  # noqa: E402
 from rclpy.context import Context  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
-from std_msgs.msg import Bool  # noqa: E402
-from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint  # noqa: E402
-from geometry_msgs.msg import Transform  # noqa: E402
+from trajectory_msgs.msg import MultiDOFJointTrajectory  # noqa: E402
 
 from formation_ros.core.reference import Circle  # noqa: E402
 from formation_ros.core.robot import KHEPERA_III, SimRobot  # noqa: E402
-from formation_ros.nodes.common import LATCHED_QOS, REFERENCE_QOS, RELIABLE_QOS  # noqa: E402
+from formation_ros.nodes.common import REFERENCE_QOS, RELIABLE_QOS  # noqa: E402
+
+from _lockstep import reference_msg  # noqa: E402,I100
 
 REPO = Path(__file__).resolve().parent.parent
 ROBOTS = ("khepera0", "khepera1", "khepera2")
@@ -134,18 +134,16 @@ class NodeProcess:
 
 
 class World:
-    """Mocap, trajectory, the robot ahead and an observer, for one robot node under test."""
+    """WALL CLOCK: mocap, trajectory and the robot ahead for one robot node in a process,
+    for the tests of what only exists on wall time (signals, the real-time watchdog).
+    Everything else runs in lock step (:mod:`_lockstep`)."""
 
     MOCAP_PERIOD = 0.01
     REF_EVERY = 2                  # reference and the robot ahead's delay at 50 Hz
 
-    def __init__(self, index: int = 0, lag: float = 2.5, frame: str = "world",
-                 stamped: bool = False):
+    def __init__(self, index: int = 0, lag: float = 2.5):
         self.index = index
-        self.stamped = stamped
-        self.cmd_stamps: deque = deque(maxlen=100000)   # (monotonic, header stamp [s])
         self.name = ROBOTS[index]
-        self.frame = frame
         self.circle = Circle()
         self.ctx = Context()
         rclpy.init(context=self.ctx)
@@ -155,34 +153,17 @@ class World:
         self.lock = threading.Lock()
         # the robot under test starts on the circle, `lag` seconds behind the leader's point
         # for a follower (about where its delay will put it), heading along the path
-        t_lag = -lag * index
-        x, y, vx, vy = self.circle.sample(t_lag)
+        x, y, vx, vy = self.circle.sample(-lag * index)
         self.robot = SimRobot(KHEPERA_III, x, y, math.atan2(vy, vx))
         self.t0 = self.now()
         self.last_tick = None
         self.ticks = 0
-        # switches the tests flip
-        self.own_on = True
-        self.pred_on = True
-        self.ref_on = True
-        self.delay_on = True
-        self.pred_status_level = DiagnosticStatus.OK
-        self.pred_offset = (0.0, 0.0)       # moves the robot ahead's pose (proximity tests)
-        self.last_own_pub = None            # monotonic time of the last own pose published
-        # records
+        self.own_on = True                          # the switch the tests flip
         self.cmds: deque = deque(maxlen=100000)     # (monotonic, nu, omega)
-        self.statuses: deque = deque(maxlen=10000)  # (monotonic, level, message)
-        self.diag: dict[str, dict[str, str]] = {}
-        self.diag_times: deque = deque(maxlen=1000)
-
         self.own_pub = n.create_publisher(PoseStamped, f"/vrpn_mocap/{self.name}/pose",
                                           RELIABLE_QOS)
         self.ref_pub = n.create_publisher(MultiDOFJointTrajectory, "/formation/reference",
                                           REFERENCE_QOS)
-        self.estop_pub = n.create_publisher(Bool, "/formation/estop", LATCHED_QOS)
-        # a second publisher on the own mocap topic, for scripted (bad) samples
-        self.inject_pub = n.create_publisher(PoseStamped, f"/vrpn_mocap/{self.name}/pose",
-                                             RELIABLE_QOS)
         if index > 0:
             pred = ROBOTS[index - 1]
             self.pred_pub = n.create_publisher(PoseStamped, f"/vrpn_mocap/{pred}/pose",
@@ -190,17 +171,11 @@ class World:
             self.pred_delay_pub = n.create_publisher(JointState, f"/{pred}/delay", RELIABLE_QOS)
             self.pred_status_pub = n.create_publisher(DiagnosticStatus, f"/{pred}/status",
                                                       RELIABLE_QOS)
-        n.create_subscription(TwistStamped if stamped else Twist, f"/{self.name}/cmd_vel",
-                              self._on_cmd, RELIABLE_QOS)
-        n.create_subscription(DiagnosticStatus, f"/{self.name}/status", self._on_status,
-                              RELIABLE_QOS)
-        n.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, RELIABLE_QOS)
+        n.create_subscription(Twist, f"/{self.name}/cmd_vel", self._on_cmd, RELIABLE_QOS)
         n.create_timer(self.MOCAP_PERIOD, self._tick)
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(n)
         self._thread = spin_in_thread(self.ctx, self.executor)
-
-    # ------------------------------------------------------------ plumbing
 
     def close(self) -> None:
         self.executor.shutdown(timeout_sec=1.0)
@@ -211,11 +186,9 @@ class World:
     def now(self) -> float:
         return self.clock.now().nanoseconds * 1e-9
 
-    # ------------------------------------------------------------ the world
-
-    def pose_msg(self, t: float, x: float, y: float, frame: str | None = None) -> PoseStamped:
+    def pose_msg(self, t: float, x: float, y: float) -> PoseStamped:
         m = PoseStamped()
-        m.header.frame_id = self.frame if frame is None else frame
+        m.header.frame_id = "world"
         ns = int(round(t * 1e9))
         m.header.stamp.sec, m.header.stamp.nanosec = divmod(ns, 1_000_000_000)
         m.pose.position.x = x
@@ -223,15 +196,7 @@ class World:
         m.pose.orientation.w = 1.0
         return m
 
-    def robot_xy(self) -> tuple[float, float]:
-        with self.lock:
-            return self.robot.x, self.robot.y
-
-    def inject(self, t: float, x: float, y: float, frame: str | None = None) -> None:
-        self.inject_pub.publish(self.pose_msg(t, x, y, frame))
-
     def _tick(self) -> None:
-        mono = time.monotonic()
         t = self.now()
         with self.lock:
             if self.last_tick is not None:
@@ -241,69 +206,26 @@ class World:
         self.ticks += 1
         if self.own_on:
             self.own_pub.publish(self.pose_msg(t, x, y))
-            self.last_own_pub = mono
         tr = t - self.t0
-        if self.index > 0 and self.pred_on:
+        if self.index > 0:
             px, py, _, _ = self.circle.sample(tr - 2.5 * (self.index - 1))
-            self.pred_pub.publish(self.pose_msg(t, px + self.pred_offset[0],
-                                                py + self.pred_offset[1]))
+            self.pred_pub.publish(self.pose_msg(t, px, py))
         if self.ticks % self.REF_EVERY:
             return
-        if self.ref_on:
-            self.ref_pub.publish(self.reference_msg(t, tr))
+        self.ref_pub.publish(reference_msg(int(round(t * 1e9)), *self.circle.sample(tr)))
         if self.index > 0:
-            if self.delay_on:
-                tau = 2.5 * (self.index - 1)
-                self.pred_delay_pub.publish(JointState(name=["tau", "s"], position=[tau, tau],
-                                                       velocity=[0.0, 0.0]))
+            tau = 2.5 * (self.index - 1)
+            self.pred_delay_pub.publish(JointState(name=["tau", "s"], position=[tau, tau],
+                                                   velocity=[0.0, 0.0]))
             if self.ticks % 50 == 0:
-                self.publish_pred_status(self.pred_status_level)
-
-    def publish_pred_status(self, level: bytes, message: str = "") -> None:
-        self.pred_status_level = level
-        self.pred_status_pub.publish(DiagnosticStatus(
-            level=level, name="fake_pred", message=message or
-            ("running" if level == DiagnosticStatus.OK else "fault: test"),
-            hardware_id=ROBOTS[self.index - 1]))
-
-    def reference_msg(self, t: float, tr: float) -> MultiDOFJointTrajectory:
-        x, y, vx, vy = self.circle.sample(tr)
-        m = MultiDOFJointTrajectory()
-        m.header.frame_id = "world"
-        ns = int(round(t * 1e9))
-        m.header.stamp.sec, m.header.stamp.nanosec = divmod(ns, 1_000_000_000)
-        p = MultiDOFJointTrajectoryPoint(transforms=[Transform()], velocities=[Twist()],
-                                         accelerations=[Twist()])
-        p.transforms[0].translation.x = x
-        p.transforms[0].translation.y = y
-        p.transforms[0].rotation.w = 1.0
-        p.velocities[0].linear.x = vx
-        p.velocities[0].linear.y = vy
-        m.points = [p]
-        return m
-
-    def estop(self, on: bool) -> None:
-        self.estop_pub.publish(Bool(data=on))
-
-    # ------------------------------------------------------------ records
+                self.pred_status_pub.publish(DiagnosticStatus(
+                    level=DiagnosticStatus.OK, name="fake_pred", message="running",
+                    hardware_id=ROBOTS[self.index - 1]))
 
     def _on_cmd(self, msg) -> None:
-        if self.stamped:
-            st = msg.header.stamp
-            self.cmd_stamps.append((time.monotonic(), st.sec + st.nanosec * 1e-9, self.now()))
-            msg = msg.twist
         with self.lock:
             self.robot.command(msg.linear.x, msg.angular.z)
         self.cmds.append((time.monotonic(), msg.linear.x, msg.angular.z))
-
-    def _on_status(self, msg: DiagnosticStatus) -> None:
-        self.statuses.append((time.monotonic(), msg.level, msg.message))
-
-    def _on_diag(self, msg: DiagnosticArray) -> None:
-        for st in msg.status:
-            if st.hardware_id == self.name:
-                self.diag = {kv.key: kv.value for kv in st.values}
-                self.diag_times.append(time.monotonic())
 
     def cmds_since(self, mono: float) -> list[tuple[float, float, float]]:
         return [c for c in list(self.cmds) if c[0] >= mono]
@@ -316,15 +238,6 @@ class World:
             if c[1] == 0.0 and c[2] == 0.0:
                 return c[0]
         return None
-
-    def status_now(self) -> tuple[bytes, str] | None:
-        return self.statuses[-1][1:] if self.statuses else None
-
-    def fresh_diag(self, after: float | None = None, timeout: float = 3.0) -> dict[str, str]:
-        """The first /diagnostics of the robot received after ``after`` (default: now)."""
-        after = time.monotonic() if after is None else after
-        wait_for(lambda: self.diag_times and self.diag_times[-1] > after, timeout)
-        return dict(self.diag)
 
     def wait_running(self, timeout: float = 20.0) -> bool:
         """Until the node publishes non-zero commands (it has every input and steps)."""

@@ -14,7 +14,7 @@ import time
 
 import pytest
 
-from _lockstep import LockstepWorld  # noqa: I100
+from _lockstep_world import LockstepWorld  # noqa: I100
 from _nodes_support import NodeProcess, World, node_cmd, wait_for  # noqa: I100
 
 from diagnostic_msgs.msg import DiagnosticStatus  # noqa: E402
