@@ -193,12 +193,13 @@ def test_replay_publishes_the_same_poses_in_order_at_the_rate_with_clock(tmp_pat
         assert [_stamp(m) for m in msgs] == [T0 + i * dt - lag for i in range(n)]  # original stamps
         np.testing.assert_allclose([quat_yaw(m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z,
                                              m.pose.orientation.w) for m in msgs], sign * 0.01 * np.arange(n), atol=1e-12)
+    # WALL CLOCK (the replay paces by wall time): a loaded machine delivers late, never
+    # early, so only "not ahead of stamps / 4" is asserted here; the schedule itself (rate,
+    # clock, loops) is test_timeline_rate_clock_and_loops, without DDS or wall time
     wall = np.array([w for w, _ in lst.got[M0]])
-    span = wall[-1] - wall[0]
-    assert 0.3 < span < 1.5, f'1.98 s of bag at rate 4 took {span:.3f} s'  # loose: the machine is noisy
-    # relative timing: arrival offsets follow the stamps / 4 (median error well under a period)
     ideal = (np.arange(n) * dt * 1e-9) / 4.0
-    assert np.median(np.abs((wall - wall[0]) - ideal)) < 0.05
+    ahead = ideal - (wall - wall[0])
+    assert ahead.max() < 0.05, f'a pose came {ahead.max():.3f} s before its time at rate 4'
     clock = np.array(lst.clock)
     assert len(clock) >= 50 and np.all(np.diff(clock) > 0)
     assert clock[0] == T0 and clock[-1] <= T0 + (n - 1) * dt + 5000
