@@ -30,7 +30,9 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from _lockstep import NS, ClockDriver, reference_msg, set_stamp, stamp_ns, wait_until  # noqa: I100
 from formation_ros.core.reference import Circle
 from formation_ros.core.robot import KHEPERA_III, SimRobot
+from formation_ros.bag.topics import ESTOP_STATE_TOPIC
 from formation_ros.nodes.common import LATCHED_QOS, REFERENCE_QOS, RELIABLE_QOS
+from formation_ros.nodes.estop import EstopRelay
 
 ROBOTS = ("khepera0", "khepera1", "khepera2")
 
@@ -109,6 +111,10 @@ class LockstepWorld:
             self.estop_pub = n.create_publisher(Bool, "/formation/estop", LATCHED_QOS)
             if estop is not None:
                 self.estop_pub.publish(Bool(data=estop))
+                # the nodes take the command volatile: a node started later learns the
+                # state from the latched state topic, held here as the convoy's nodes would
+                self.estop_state = EstopRelay(n, None, ESTOP_STATE_TOPIC)
+                self.estop_state.command(estop, force=True)
         if index > 0:
             pred = ROBOTS[index - 1]
             self.pred_pub = n.create_publisher(PoseStamped, f"/vrpn_mocap/{pred}/pose",
