@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from formation_ros.bag import synth
+import _synth as synth
 from formation_ros.bag.errors import BagError
 from formation_ros.bag.io import list_topics, open_bag, read_poses, read_series, salvage_mcap
 from formation_ros.bag.topics import (

@@ -19,7 +19,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 WRITER = textwrap.dedent('''
     import sys, time
-    from formation_ros.bag import synth
+    import _synth as synth
     from formation_ros.bag.writer import BagWriter
     ts = synth.ros2_store()
     w = BagWriter(sys.argv[1], flush_period=0.05)
@@ -42,7 +42,7 @@ def test_sigkill_mid_run_keeps_every_flushed_message(tmp_path):
     script = tmp_path / 'writer.py'
     script.write_text(WRITER)
     bag_dir = tmp_path / 'killed_run'
-    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get('PYTHONPATH', ''))
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO), str(REPO / 'test'), os.environ.get('PYTHONPATH', '')]))
     proc = subprocess.Popen([sys.executable, str(script), str(bag_dir)], stdout=subprocess.PIPE, text=True, env=env)
     last = 0
     deadline = time.monotonic() + 60

@@ -16,7 +16,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from formation_ros.bag import synth  # noqa: E402
+import _synth as synth  # noqa: E402
 from formation_ros.bag.errors import BagError  # noqa: E402
 from formation_ros.bag.io import open_bag, quat_yaw  # noqa: E402
 from formation_ros.bag.playback import Item, loop_period_ns, make_plan, parse_remaps, timeline  # noqa: E402

@@ -10,7 +10,8 @@ import struct
 import numpy as np
 import pytest
 
-from formation_ros.bag import synth
+import _synth as synth
+from _stream_bags import parse_foreign
 from formation_ros.bag.io import open_bag
 from formation_ros.bag.report import convoy_series, main as report_main, report
 from formation_ros.bag.topics import POSE_2D, TWIST
@@ -87,19 +88,21 @@ def test_foreign_ros1_pose2d_bursty_bag_offset_and_heading_rms(tmp_path):
     path = synth.write_ros1_bag(tmp_path / 'optitrack.bag', {'/Robot_1/ground_pose': POSE_2D, '/Robot_1/cmd_vel': TWIST}, msgs)
     out = tmp_path / 'rep'
     text = report([str(path), '--out', str(out)])  # topics and the omega source found in the bag
-    row = next(ln for ln in text.splitlines() if ln.startswith('/Robot_1/ground_pose'))
-    cols = row.split()
-    assert cols[1] == '4000' and cols[-1] == '/Robot_1/cmd_vel'
-    got_offset, rms_all, rms_after = float(cols[4]), float(cols[5]), float(cols[7])
-    assert abs(got_offset - offset) < 0.05, row
-    # theta_hat starts at 0 with the robot heading pi/2: the first second's transient is in the
-    # whole-run RMS (0.10 here over 130 s); once converged (t >= 5 s) the heading RMS is 0.03
-    assert rms_after < 0.1 and rms_all < 0.15, row
+    got = parse_foreign(text)['/Robot_1/ground_pose']
+    assert got['samples'] == 4000 and got['omega_topic'] == '/Robot_1/cmd_vel' and got['clock'] is None, text
+    assert abs(got['yaw_offset'] - offset) < 0.05, text
+    # a circle only: no straight segment and no turn in place, so the offset comes from the
+    # arcs with the pivot assumed on the axle (true here), and the lever arm is not seen
+    assert got['lever_arm'] is None and 'arcs, pivot assumed on the axle' in text, text
+    # theta_hat starts at the first reliable chord, from its direction; noise-free positions on
+    # the circle, omega commanded: measured paper 0.041, robust 0.002, finite differences 0.054
+    paper, robust = got['scores']['paper (28)+(8)'], got['scores']['robust (core.heading)']
+    assert paper[0] < 0.12 and paper[1] < 0.12 and robust[0] < 0.02, text
     for f in ('paths.png', 'heading.png', 'heading.csv'):
         assert (out / f).stat().st_size > 1000
     # naming the topics by flag gives the same numbers
     text2 = report([str(path), '--pose', '/Robot_1/ground_pose', '--omega-topic', '/Robot_1/cmd_vel'])
-    assert next(ln for ln in text2.splitlines() if ln.startswith('/Robot_1/ground_pose')) == row
+    assert text2.split('\n', 1)[1] == text.split('\n', 1)[1].rsplit('\nwrote ', 1)[0]
 
 
 def _error(capsys, *args):

@@ -28,12 +28,14 @@ from .errors import BagError
 from .topics import (
     BOOL,
     CLOCK,
+    IMU,
     JOINT_STATE,
     MULTI_DOF_TRAJECTORY,
     ODOMETRY,
     POSE_2D,
     POSE_STAMPED,
     POSE_TYPES,
+    RATE_TYPES,
     TWIST,
     TWIST_STAMPED,
     VECTOR3_STAMPED,
@@ -649,3 +651,79 @@ def fn_columns(typ: str) -> list[str]:
         MULTI_DOF_TRAJECTORY: ['x', 'y', 'vx', 'vy', 'ax', 'ay', 'time_from_start'],
         BOOL: ['data'], CLOCK: ['clock'],
     }[typ]
+
+
+# --------------------------------------------------------------------------- timed topics
+
+
+@dataclass(frozen=True)
+class Timed:
+    """A topic with both of its times in integer nanoseconds (epoch stamps as floats keep
+    only ~0.2 µs), its non-finite messages left out and counted."""
+
+    topic: str
+    msgtype: str
+    recv_ns: np.ndarray               # bag receive time (the recorder's clock)
+    stamp_ns: np.ndarray | None       # header stamp; None for a type without a header
+    columns: dict[str, np.ndarray]
+    rejected: int                     # messages with a NaN or inf value, left out
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.columns[name]
+
+    def __len__(self) -> int:
+        return len(self.recv_ns)
+
+
+def _timed(bag: Bag, topic: str, typ: str, row: Callable[[Any, int], tuple[int | None, tuple[float, ...]]],
+           names: Sequence[str]) -> Timed:
+    recv: list[int] = []
+    stamps: list[int] = []
+    vals: list[tuple[float, ...]] = []
+    rejected = 0
+    has_header = True
+    for m in bag.messages([topic]):
+        try:
+            st, v = row(m.msg, m.t_ns)
+        except (AttributeError, IndexError) as err:
+            raise BagError(f'a {typ} message on {topic} lacks a field ({_reason(err)})') from None
+        if not all(math.isfinite(a) for a in v):
+            rejected += 1
+            continue
+        has_header = st is not None
+        recv.append(m.t_ns)
+        stamps.append(m.t_ns if st is None else st)
+        vals.append(v)
+    arr = np.array(vals, dtype=float).reshape(-1, len(names))
+    return Timed(topic, typ, np.array(recv, dtype=np.int64),
+                 np.array(stamps, dtype=np.int64) if has_header else None,
+                 {k: arr[:, c] for c, k in enumerate(names)}, rejected)
+
+
+def read_timed_poses(bag: Bag, topic: str, frame_id: str = 'world') -> Timed:
+    """x, y, yaw of a PoseStamped, Pose2D (no header: ``stamp_ns`` None) or Odometry topic.
+    A sample with a NaN/inf position or yaw, or a zero quaternion, is rejected and counted."""
+    typ = bag.require(topic, POSE_TYPES)
+
+    def row(msg: Any, t: int) -> tuple[int | None, tuple[float, ...]]:
+        s = pose_sample(typ, msg, t, frame_id)
+        return (s.stamp_ns if s.has_header else None), (s.position[0], s.position[1], s.yaw)
+
+    return _timed(bag, topic, typ, row, ('x', 'y', 'yaw'))
+
+
+def read_rates(bag: Bag, topic: str) -> Timed:
+    """``omega`` (and ``nu``, NaN-free 0 for an IMU) of an Odometry, Imu, TwistStamped or
+    Twist (no header) topic. Non-finite messages are rejected and counted."""
+    typ = bag.require(topic, RATE_TYPES)
+
+    def row(m: Any, t: int) -> tuple[int | None, tuple[float, ...]]:
+        if typ == ODOMETRY:
+            return stamp_ns(m.header.stamp), (float(m.twist.twist.angular.z), float(m.twist.twist.linear.x))
+        if typ == IMU:
+            return stamp_ns(m.header.stamp), (float(m.angular_velocity.z), 0.0)
+        if typ == TWIST_STAMPED:
+            return stamp_ns(m.header.stamp), (float(m.twist.angular.z), float(m.twist.linear.x))
+        return None, (float(m.angular.z), float(m.linear.x))
+
+    return _timed(bag, topic, typ, row, ('omega', 'nu'))

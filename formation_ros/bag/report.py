@@ -7,10 +7,10 @@ Two kinds of bag:
   distance ``‖x̃‖``, orientation ``θ_d − θ``, observation ``θ − θ̂`` (θ from the cameras), and
   the minimum inter-robot distance;
 * a foreign bag (only mocap positions and the rigid body's orientation, someone else's
-  experiment, ``--pose``): ``core.scoring`` re-runs the velocity (28) and attitude (8)
-  observers offline from the positions, estimates the constant offset between the rigid
-  body's yaw and the direction of travel, and scores ``θ̂`` after removing it. The angular rate
-  comes from a command or odometry topic (``--omega-topic``, or found in the bag).
+  experiment, ``--pose``): :mod:`.foreign` puts every topic on the receive clock, estimates
+  the rigid body's yaw offset and lever arm, and scores the paper's observers, the robust
+  estimator and a finite-difference baseline side by side. The turn rate comes from an
+  odometry, IMU or command topic (``--omega-topic``, or found in the bag).
 
 No equation is implemented here: the math is the core's. This module reads, aligns, prints
 and draws (matplotlib, non-interactive Agg backend).
@@ -31,10 +31,11 @@ from typing import Any, Sequence
 import numpy as np
 
 from .errors import BagError
+from .foreign import format_foreign, pick_omega_topic, score_foreign, write_foreign_outputs
 from .io import Bag, open_bag, pose_sample, stamp_ns
 from .topics import (
-    COMMAND_TYPES, JOINT_STATE, MULTI_DOF_TRAJECTORY, ODOMETRY, POSE_STAMPED, POSE_TYPES, TWIST,
-    TWIST_STAMPED, mocap_topic,
+    COMMAND_TYPES, JOINT_STATE, MULTI_DOF_TRAJECTORY, ODOMETRY, POSE_STAMPED, POSE_TYPES, RATE_TYPES, TWIST,
+    mocap_topic,
 )
 
 NS = 1_000_000_000
@@ -63,50 +64,6 @@ def pose_arrays(bag: Bag, topic: str, frame: str = 'world') -> PoseArrays:
     ai = np.array(rows_i, dtype=np.int64).reshape(-1, 2)
     af = np.array(rows_f, dtype=float).reshape(-1, 3)
     return PoseArrays(ai[:, 0], ai[:, 1], af[:, 0], af[:, 1], af[:, 2])
-
-
-def rate_arrays(bag: Bag, topic: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(time_ns, nu, omega) of a command or odometry topic; Twist has no stamp: receive time."""
-    typ = bag.require(topic, COMMAND_TYPES + (ODOMETRY,))
-    t, nu, om = [], [], []
-    for m in bag.messages([topic]):
-        if typ == TWIST:
-            t.append(m.t_ns)
-            tw = m.msg
-        elif typ == TWIST_STAMPED:
-            t.append(stamp_ns(m.msg.header.stamp))
-            tw = m.msg.twist
-        else:
-            t.append(stamp_ns(m.msg.header.stamp))
-            tw = m.msg.twist.twist
-        nu.append(tw.linear.x)
-        om.append(tw.angular.z)
-    return np.array(t, dtype=np.int64), np.array(nu, dtype=float), np.array(om, dtype=float)
-
-
-def _nearest(src_t: np.ndarray, dst_t: np.ndarray) -> np.ndarray:
-    """Index of the sample of ``src_t`` (sorted) nearest to each ``dst_t``."""
-    if src_t.size == 0:
-        return np.full(dst_t.shape, -1)
-    i = np.searchsorted(src_t, dst_t)
-    i = np.clip(i, 1, src_t.size - 1) if src_t.size > 1 else np.zeros_like(i)
-    if src_t.size > 1:
-        left = src_t[i - 1]
-        right = src_t[i]
-        i = np.where(np.abs(dst_t - left) <= np.abs(right - dst_t), i - 1, i)
-    return i
-
-
-def _take(values: np.ndarray, idx: np.ndarray) -> np.ndarray:
-    out = np.full(idx.shape, math.nan)
-    ok = idx >= 0
-    out[ok] = values[idx[ok]]
-    return out
-
-
-def _sorted(t: np.ndarray, *cols: np.ndarray) -> tuple[np.ndarray, ...]:
-    order = np.argsort(t, kind='stable')
-    return (t[order], *(c[order] for c in cols))
 
 
 def find_robots(bag: Bag) -> list[str]:
@@ -222,83 +179,6 @@ def bag_topic(bag: Bag, topic: str, types: Sequence[str]) -> str:
     return topic
 
 
-# --------------------------------------------------------------------------- foreign bags
-
-
-@dataclass
-class ForeignScore:
-    topic: str
-    omega_topic: str | None
-    samples: int
-    burst_fraction: float  # share of steps < 1 ms
-    max_gap: float
-    offset: float          # rigid-body yaw minus direction of travel [rad]
-    rms: float             # heading RMS over the run [rad]
-    rms_after: float       # heading RMS from t_from on
-    t_from: float
-    skipped: int
-    t: np.ndarray
-    x: np.ndarray
-    y: np.ndarray
-    yaw: np.ndarray
-    theta_hat: np.ndarray
-
-
-def pick_omega_topic(bag: Bag, pose_topic: str) -> str | None:
-    """A command or odometry topic for ``pose_topic``'s robot, if the bag makes it unambiguous."""
-    if bag.topics.get(pose_topic) == ODOMETRY:
-        return pose_topic
-    cands = [n for n, t in bag.topics.items() if t in COMMAND_TYPES + (ODOMETRY,) and n != pose_topic]
-    ns = pose_topic.strip('/').split('/')[0]
-    same = [n for n in cands if n.strip('/').split('/')[0] == ns]
-    if len(same) == 1:
-        return same[0]
-    return cands[0] if len(cands) == 1 else None
-
-
-def score_foreign(bag: Bag, topic: str, omega_topic: str | None = None, *, t_from: float = 5.0,
-                  frame: str = 'world') -> ForeignScore:
-    """Re-run the core's observers over one recorded robot and score θ̂ (``core.scoring``)."""
-    from formation_ros.core.errors import FormationError
-    from formation_ros.core.scoring import observe_heading, score_heading
-
-    p = pose_arrays(bag, topic, frame)
-    if len(p.x) < 3:
-        raise BagError(f'{topic} has {len(p.x)} samples: too few to score')
-    if not np.isfinite(p.yaw).any():
-        raise BagError(f'{topic} has no orientation (zero quaternions): nothing to score θ̂ against')
-    t_ns, x, y, yaw = _sorted(p.stamp_ns, p.x, p.y, p.yaw)
-    t0 = int(t_ns[0])
-    t = (t_ns - t0) / 1e9
-    om_t = om = None
-    if omega_topic:
-        ot, _, ov = rate_arrays(bag, omega_topic)
-        om_t, om = (ot - t0) / 1e9, ov
-    try:
-        est = observe_heading(t, x, y, om_t, om)
-        rms_all, offset = score_heading(est, yaw)
-        rms_after, _ = score_heading(est, yaw, offset, t_from=t_from)
-    except FormationError as err:
-        raise BagError(f'{topic}: {err}') from None
-    dt = np.diff(t)
-    return ForeignScore(topic, omega_topic, len(t), float(np.mean(dt < 1e-3)) if dt.size else 0.0,
-                        float(dt.max()) if dt.size else 0.0, offset, rms_all, rms_after, t_from,
-                        int(est.skipped), t, x, y, yaw, est.theta_hat)
-
-
-def format_foreign(scores: Sequence[ForeignScore]) -> str:
-    head = (f"{'pose topic':<28} {'samples':>7} {'<1ms':>5} {'max gap[s]':>10} {'offset[rad]':>11} "
-            f"{'heading RMS[rad]':>16} {'after t0+':>9} {'[rad]':>7}  omega from")
-    lines = [head, '-' * len(head)]
-    for s in scores:
-        lines.append(f'{s.topic:<28} {s.samples:7d} {100 * s.burst_fraction:4.0f}% {s.max_gap:10.3f} '
-                     f'{s.offset:11.4f} {s.rms:16.4f} {s.t_from:8.1f}s {s.rms_after:7.4f}  '
-                     f'{s.omega_topic or "none (omega = 0)"}')
-    lines.append('offset: constant angle from the direction of travel to the rigid body\'s yaw, removed '
-                 'before scoring theta_hat (observers re-run offline from positions alone)')
-    return '\n'.join(lines)
-
-
 # --------------------------------------------------------------------------- output
 
 
@@ -402,55 +282,6 @@ def write_convoy_csv(series: Sequence[Any], names: Sequence[str], path: Path) ->
     return path
 
 
-def write_foreign_outputs(scores: Sequence[ForeignScore], out: Path) -> list[Path]:
-    plt = _plt()
-    paths = []
-    colors = plt.rcParams['axes.prop_cycle'].by_key()['color']
-    fig, ax = plt.subplots(figsize=(6.0, 6.0))
-    for j, s in enumerate(scores):
-        ax.plot(s.x, s.y, color=colors[j % len(colors)], lw=1.0, label=s.topic)
-    ax.set_aspect('equal', adjustable='datalim')
-    ax.set_xlabel('x [m]')
-    ax.set_ylabel('y [m]')
-    ax.set_title('Recorded paths')
-    ax.legend(fontsize=8)
-    ax.grid(True, alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(out / 'paths.png', dpi=120)
-    plt.close(fig)
-    paths.append(out / 'paths.png')
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7.0, 5.4), sharex=True)
-    for j, s in enumerate(scores):
-        c = colors[j % len(colors)]
-        truth = np.arctan2(np.sin(s.yaw - s.offset), np.cos(s.yaw - s.offset))
-        a1.plot(s.t, truth, color=c, lw=1.0, label=s.topic)
-        a1.plot(s.t, s.theta_hat, color=c, lw=1.0, ls='--')
-        err = np.arctan2(np.sin(truth - s.theta_hat), np.cos(truth - s.theta_hat))
-        a2.plot(s.t, err, color=c, lw=1.0, label=s.topic)
-    a1.set_ylabel('heading [rad]')
-    a1.set_title(r'Heading: recorded yaw − offset (solid), observer $\hat\theta$ (dashed)')
-    a1.legend(fontsize=7)
-    a2.set_ylabel(r'$\theta - \hat\theta$ [rad]')
-    a2.set_xlabel('t [s] (from the first sample)')
-    a2.legend(fontsize=7)
-    for a in (a1, a2):
-        a.grid(True, alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(out / 'heading.png', dpi=120)
-    plt.close(fig)
-    paths.append(out / 'heading.png')
-    p = out / 'heading.csv'
-    with p.open('w', newline='') as fh:
-        w = csv.writer(fh)
-        w.writerow(['topic', 't', 'x', 'y', 'yaw', 'yaw_minus_offset', 'theta_hat'])
-        for s in scores:
-            truth = np.arctan2(np.sin(s.yaw - s.offset), np.cos(s.yaw - s.offset))
-            for row in zip(s.t, s.x, s.y, s.yaw, truth, s.theta_hat):
-                w.writerow([s.topic, *(f'{v:.9g}' for v in row)])
-    paths.append(p)
-    return paths
-
-
 # --------------------------------------------------------------------------- CLI
 
 
@@ -467,7 +298,7 @@ def _parse(argv: Sequence[str]) -> argparse.Namespace:
                         "as `convoy --duration` does (default: every tick from the start on)")
     p.add_argument('--pose', nargs='+', default=[], metavar='TOPIC',
                    help='foreign bag: pose topic(s) with positions and true orientation to score')
-    p.add_argument('--omega-topic', default='', help='foreign bag: command or odometry topic giving omega')
+    p.add_argument('--omega-topic', default='', help='foreign bag: turn-rate topic (nav_msgs/Odometry, sensor_msgs/Imu, Twist[Stamped])')
     p.add_argument('--frame', default='world', help='frame for Pose2D topics (no header)')
     p.add_argument('--t-from', type=float, default=5.0,
                    help='foreign bag: also give the heading RMS from this many seconds on (default 5)')
@@ -503,19 +334,21 @@ def report(argv: Sequence[str]) -> str:
                 files.append(write_convoy_csv(series, names, out / 'timeseries.csv'))
                 text += '\nwrote ' + ', '.join(str(f) for f in files)
             return text
-        topics = opts.pose or [n for n, t in sorted(bag.topics.items()) if t in POSE_TYPES
-                               and not n.endswith(('/estimated_pose', '/desired_pose'))]
+        # mocap poses by default; an Odometry topic is a turn rate unless it is all there is
+        found = [n for n, t in sorted(bag.topics.items()) if t in POSE_TYPES
+                 and not n.endswith(('/estimated_pose', '/desired_pose'))]
+        topics = opts.pose or [n for n in found if bag.topics[n] != ODOMETRY] or found
         if not topics:
             raise BagError(f'{bag.path} has no pose topic to score; it has: {bag.describe_topics()}')
         scores = []
         for topic in topics:
             om = opts.omega_topic or pick_omega_topic(bag, topic)
             if opts.omega_topic:
-                bag.require(opts.omega_topic, COMMAND_TYPES + (ODOMETRY,))
+                bag.require(opts.omega_topic, RATE_TYPES)
             scores.append(score_foreign(bag, topic, om, t_from=opts.t_from, frame=opts.frame))
         text = '\n'.join([*notes, f'foreign bag {bag.path}:', format_foreign(scores)])
         if out is not None:
-            files = write_foreign_outputs(scores, out)
+            files = write_foreign_outputs(scores, out, _plt())
             text += '\nwrote ' + ', '.join(str(f) for f in files)
         return text
 

@@ -23,9 +23,13 @@ MULTI_DOF_TRAJECTORY = 'trajectory_msgs/msg/MultiDOFJointTrajectory'
 PATH = 'nav_msgs/msg/Path'
 BOOL = 'std_msgs/msg/Bool'
 CLOCK = 'rosgraph_msgs/msg/Clock'
+IMU = 'sensor_msgs/msg/Imu'
 
 POSE_TYPES = (POSE_STAMPED, POSE_2D, ODOMETRY)
 COMMAND_TYPES = (TWIST, TWIST_STAMPED)
+MEASURED_RATE_TYPES = (ODOMETRY, IMU)
+"""A robot's measured turn rate (``omega_topic``): header-stamped on the robot's clock."""
+RATE_TYPES = MEASURED_RATE_TYPES + COMMAND_TYPES
 
 
 @dataclass(frozen=True)

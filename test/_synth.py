@@ -1,4 +1,4 @@
-"""Make bags the way other labs' tools do, with rosbags' own writers (for tests and demos).
+"""Test fixture: bags made the way other labs' tools do, with rosbags' own writers.
 
 No rclpy. Messages are rosbags message objects built from a typestore, so the bytes in
 these bags are what rosbags (and therefore ROS) serializes, not something of our own.
@@ -12,7 +12,7 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
-from .topics import ODOMETRY, POSE_2D, POSE_STAMPED, TWIST
+from formation_ros.bag.topics import ODOMETRY, POSE_2D, POSE_STAMPED, TWIST
 
 
 def ros2_store() -> Any:
@@ -142,9 +142,9 @@ def write_convoy_bag(path: str | Path, series: Sequence[Any], names: Sequence[st
     ``/formation/reference`` with ``time_from_start`` = t. Stamps are ``origin_ns + t``, receive
     times ``recv_lag_ns`` later. Written with :class:`~formation_ros.bag.writer.BagWriter`.
     """
-    from .topics import (JOINT_STATE, MULTI_DOF_TRAJECTORY, POSE_STAMPED, TWIST, VECTOR3_STAMPED,
+    from formation_ros.bag.topics import (JOINT_STATE, MULTI_DOF_TRAJECTORY, POSE_STAMPED, TWIST, VECTOR3_STAMPED,
                          mocap_topic)
-    from .writer import BagWriter
+    from formation_ros.bag.writer import BagWriter
 
     ts = ros2_store()
     T = ts.types
