@@ -26,6 +26,9 @@ def run_node(cmd, tmp_path, timeout=30):
     ("leader", 0, ["robot_model:=roomba"], "robot_model"),
     ("leader", 0, ["pose_timeout:=0.0"], "pose_timeout"),
     ("follower", 1, ["delay_form:=sum"], "delay_form"),
+    ("leader", 0, ["attitude_observer:=ekf"], "attitude_observer"),
+    ("leader", 0, ["omega_type:=gps"], "omega_type"),
+    ("leader", 0, ["position_offset:=[0.1]"], "position_offset"),   # [x, y] or empty
     ("leader", None, ["index:=0.5"], "index"),      # wrong type
     ("trajectory", None, ["trajectory:=square"], "trajectory"),
     ("trajectory", None, ["trajectory:=waypoints", "waypoints_file:=/no/such/file.yaml"],

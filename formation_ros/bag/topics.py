@@ -46,6 +46,17 @@ class TopicSpec:
     depth: int = 10
 
 
+ODOM_TOPIC = '/{name}/odom'
+"""A robot's measured turn rate (``nav_msgs/Odometry``, header on the robot's clock): what
+``khepera_sim`` publishes under a lab stream and the robot nodes read with ``omega_topic``."""
+
+
+def odom_topics(robots: Sequence[str] = DEFAULT_ROBOTS, topic: str = ODOM_TOPIC) -> list[TopicSpec]:
+    """The robots' odometry topics, for a recorder of a lab-stream run (not in
+    :func:`convoy_topics`: a robot without odometry has none)."""
+    return [TopicSpec(topic.format(name=name), ODOMETRY, 'sensor', 10) for name in robots]
+
+
 def mocap_topic(robot: str) -> str:
     """The mocap pose topic of one rigid body (vrpn_mocap's naming)."""
     return f'/vrpn_mocap/{robot}/pose'

@@ -6,13 +6,11 @@ delay and jitter, so it is measured as the median of ``receive − stamp``, neve
 A topic whose difference is not constant (a clock that drifts, jumps or restarts) cannot be
 aligned, and that is an error to report, not a value to use.
 
-One estimator serves the ``report`` (a whole topic at once: :func:`fit_offset`) and the nodes
-(message by message: :class:`OffsetTracker`).
+This is the whole-topic fit with its check, for ``report``; nodes measure the same median
+message by message with ``core.streams.ClockAligner``.
 """
 from __future__ import annotations
 
-import math
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -64,29 +62,3 @@ def fit_offset(topic: str, recv_ns, stamp_ns, tolerance: float = DEFAULT_TOLERAN
             f'is {med / NS + first:.3f} s over the first tenth, {med / NS + last:.3f} s over the last, '
             f'5-95 % spread {hi - lo:.3f} s (tolerance {tolerance:g} s)')
     return fit
-
-
-class OffsetTracker:
-    """``receive − stamp`` measured message by message (a node's view of a stamped topic).
-
-    The offset is the median over the last ``window`` messages; :meth:`update` returns the
-    stamp on the receive clock. :attr:`changed` is set when the offset moves by more than
-    ``report_step`` from the one last reported, so a node can log it once, not per message.
-    """
-
-    def __init__(self, window: int = 51, report_step: float = 0.01):
-        self.window: deque[float] = deque(maxlen=max(1, int(window)))
-        self.report_step = float(report_step)
-        self.offset = math.nan
-        self.reported = math.nan
-        self.changed = False
-
-    def update(self, receive: float, stamp: float) -> float:
-        if not (math.isfinite(receive) and math.isfinite(stamp)):
-            raise ClockError(f'non-finite time: receive {receive}, stamp {stamp}')
-        self.window.append(receive - stamp)
-        self.offset = float(np.median(self.window))
-        self.changed = not (abs(self.offset - self.reported) <= self.report_step)
-        if self.changed:
-            self.reported = self.offset
-        return stamp + self.offset

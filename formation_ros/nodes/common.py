@@ -192,7 +192,10 @@ class Param:
         elif isinstance(dv, str):
             d.type = ParameterType.PARAMETER_STRING
         elif isinstance(dv, (list, tuple)):
-            if all(isinstance(x, str) for x in dv):
+            if not dv:
+                # an empty default means "not given": a YAML or -p list of any type replaces it
+                d.dynamic_typing = True
+            elif all(isinstance(x, str) for x in dv):
                 d.type = ParameterType.PARAMETER_STRING_ARRAY
             elif all(isinstance(x, float) for x in dv):
                 d.type = ParameterType.PARAMETER_DOUBLE_ARRAY

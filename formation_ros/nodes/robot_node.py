@@ -50,6 +50,7 @@ from .common import (LATCHED_QOS, RELIABLE_QOS, REFERENCE_QOS, SENSOR_QOS, Param
                      ParameterSet, any_number, index_from_args, int_at_least, name_list,
                      non_negative, one_of, positive, repeat_while_held, run,
                      stamp_to_sec)
+from .turn_rate import TurnRateInput, robust_config, turn_rate_params
 
 LEADER = "leader"
 FOLLOWER = "follower"
@@ -156,7 +157,7 @@ def control_params(body_diameter: float) -> list[Param]:
         Param("estop_required", False, "never move before a message on the e-stop topic "
               "has been heard (a latched false releases): for a convoy whose e-stop "
               "publisher always runs", read_only=True),
-    ]
+    ] + turn_rate_params()
 
 
 def _quat_z(msg_q, theta: float) -> None:
@@ -286,6 +287,11 @@ class RobotNode(Node):
                     PoseStamped, mocap.format(name=robots[index - 2 - k]),
                     lambda msg, k=k: self._on_other_pose(k, msg), SENSOR_QOS)
 
+        omega_topic = cp["omega_topic"].format(name=name)
+        self.turn_rate = (TurnRateInput(self, omega_topic, cp["omega_type"],
+                                        lambda t, w: self.agent.on_omega(t, w), self._now)
+                          if omega_topic else None)
+
         # ---- runtime parameter updates
         cp.on_change(GAIN_NAMES + ("safety_distance", "guard_clearance"), self._rebuild_agent,
                      validate=self._check_gains)
@@ -315,7 +321,8 @@ class RobotNode(Node):
         self.get_logger().info(
             f"{role} robot {index} '{name}' ({model_desc}, max wheel speed "
             f"{self.model.max_wheel_speed} m/s, safety distance {cp['safety_distance']} m): "
-            f"mocap {mocap.format(name=name)} -> {cmd_topic}"
+            f"mocap {mocap.format(name=name)} -> {cmd_topic}; heading: {cp['attitude_observer']}"
+            f" observer, omega {omega_topic or 'commanded'}"
             + (f"; follows '{self.pred_name}'" if self.pred is not None else ""))
         self._publish_status()
 
@@ -330,7 +337,9 @@ class RobotNode(Node):
                           control_period=values["control_period"],
                           init_heading=init_heading,
                           safety_distance=values["safety_distance"],
-                          clearance=values["guard_clearance"])
+                          clearance=values["guard_clearance"],
+                          attitude_observer=values["attitude_observer"],
+                          robust=robust_config(values))
 
     def _check_gains(self, values: dict) -> None:
         self._gains(values, 0.0)     # raises ParameterError naming the gain
@@ -405,6 +414,8 @@ class RobotNode(Node):
         own = self.own
         agent = self.agent
         agent.on_position(own.t, own.x, own.y)
+        if self.turn_rate is not None:
+            self.turn_rate.on_pose(own.t, now)
         self._own_stamp = msg.header.stamp
         t, stamp = self._step_time(now)
         if agent.due(t):
@@ -747,6 +758,8 @@ class RobotNode(Node):
             v[f"{key}.age"] = f"{w.age(now):.3f}"
             v[f"{key}.stale_count"] = str(w.stale_count)
         v["own_pose.stamp_age"] = f"{self._last_own_age:.4f}"
+        if self.turn_rate is not None:
+            v.update(self.turn_rate.diagnostic_values())
         d = self.agent.delay
         v["tau"] = f"{d.tau:.4f}"
         v["s"] = f"{d.s:.4f}"
