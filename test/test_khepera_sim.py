@@ -352,3 +352,67 @@ def test_clean_exit_on_signal(ros, sig):
         node.destroy_node()
     assert p.returncode == 0, err
     assert "Traceback" not in err, err
+
+
+def test_lab_stream_publishes_what_the_core_stream_model_delivers(harness):
+    """``stream:=lab``: the frames (pivot, glitches, noise, bursts) and odometry (robot clock)
+    of ``core.streams`` for this seed and robot, bit for bit, as ``formation_sim`` sees them."""
+    from nav_msgs.msg import Odometry
+
+    from formation_ros.core.streams import stream_preset
+    from formation_ros.nodes.sim_stream import SimStream
+
+    lab = stream_preset("lab")
+    h = harness(stream="lab", seed=3, index=1, x=0.1, y=-0.2, theta=0.5, cmd_timeout=100.0)
+    odom = []
+    h.test.create_subscription(Odometry, "/khepera1/odom", lambda m: odom.append((m, h.clock_ns)),
+                               QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+    wait_for(lambda: h.sim.odom_pub.get_subscription_count() >= 1, what="odometry discovery")
+    # the oracle: the same stream model, stepped at the node's instants (its capture instants
+    # every round(1e9 / 120) ns, and each clock value it integrates to)
+    ref = SimStream(lab, preset("khepera3"), 3, 1, 0.1, -0.2, 0.5)
+    period = int(round(NS / lab.capture_rate))
+    want_frames, want_odom, state = [], [], {}
+
+    def oracle(now):
+        if "t" not in state:
+            state["t"], state["next"] = now, -(-now // period) * period
+        while state["next"] <= now:
+            ref.robot.advance((state["next"] - state["t"]) / NS)
+            state["t"] = state["next"]
+            frames, w = ref.capture(state["t"] / NS)
+            want_frames.extend(frames)
+            if w is not None:
+                want_odom.append(w)
+            state["next"] += period
+        ref.robot.advance((now - state["t"]) / NS)
+        state["t"] = now
+
+    script = [(0.01, 1.0, None), (1.0, 3.0, (0.1, 0.4)), (3.0, 5.0, (0.0, 0.35))]
+    for t0, t1, cmd in script:
+        if cmd is not None:
+            h.command(*cmd)
+            ref.robot.command(*cmd)
+        for k in range(int(round(t0 / 0.01)) + (t0 > 0.01), int(round(t1 / 0.01)) + 1):
+            now = k * NS // 100
+            h.set_clock(now)
+            oracle(now)
+    h.wait_samples(len(want_frames))
+    wait_for(lambda: len(odom) >= len(want_odom), what="the odometry")
+    assert len(h.poses) == len(want_frames) and len(odom) == len(want_odom)
+    for (st, msg, _), f in zip(h.poses, want_frames):
+        assert st == int(round(f.stamp * NS))
+        assert (msg.pose.position.x, msg.pose.position.y) == (f.x, f.y)
+        assert math.remainder(yaw(msg.pose.orientation) - f.yaw, 2 * math.pi) == pytest.approx(0, abs=1e-9)
+    # the lab's shapes: unstamped frames (receive times) in bursts within 1 ms, 0.1 s apart
+    stamps = [st / NS for st, _, _ in h.poses]
+    steps = [b - a for a, b in zip(stamps, stamps[1:])]
+    assert sum(d < 1e-3 for d in steps) / len(steps) > 0.8
+    assert max(steps) >= 0.09
+    # odometry at 10 Hz stamped by the robot's own clock, its ω under-read by the model's scale
+    for (m, clock_ns), w in zip(odom, want_odom):
+        st = m.header.stamp.sec * NS + m.header.stamp.nanosec
+        assert st == int(round(w.stamp * NS)) and m.twist.twist.angular.z == w.omega
+        assert abs(st / NS - clock_ns / NS - lab.clock_offset) < 0.02   # jitter 1 ms std
+    turning = [m.twist.twist.angular.z for m, c in odom if c > 3.5 * NS]
+    assert turning and all(abs(w - 0.35 / lab.omega_scale) < 0.02 for w in turning)

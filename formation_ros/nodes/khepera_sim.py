@@ -19,6 +19,15 @@ Timing (all from the node clock, so ``use_sim_time`` works):
   capture time ``t``, like a mocap system with its own time stamps).
 * Commands older than ``cmd_timeout`` stop the robot from exactly ``t_cmd + cmd_timeout``,
   as the real robot drivers do.
+
+``stream``: ``ideal`` (default) is all of the above. ``lab`` (or another preset of
+``core.streams``) runs the robot, its mocap channel and its odometry on that stream model,
+as ``formation_sim`` / ``core.sim`` do offline (:mod:`.sim_stream`): captures at the model's
+rate, the rigid body's pivot (lever arm) with its noise and single-sample glitches, published
+in the model's bursts and gaps, stamped with the capture time or (unstamped model, as
+mocap_optitrack) the receive time; and ``nav_msgs/Odometry`` on ``odom_topic`` at the model's
+rate, stamped by the robot's own clock (the model's offset and jitter), its ω under-read
+and quantised. ``mocap_rate``, ``mocap_noise`` and ``dropout`` are then the model's.
 """
 from __future__ import annotations
 
@@ -30,15 +39,19 @@ from collections import deque
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
+from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.time import Time
 
 from formation_ros.core.errors import ParameterError
+from formation_ros.bag.topics import ODOM_TOPIC
 from formation_ros.core.robot import PRESETS, SimRobot, preset
+from formation_ros.core.streams import PRESETS as STREAMS, stream_preset
 from formation_ros.nodes.common import (RELIABLE_QOS, Param, ParameterSet, any_number,
                                         index_from_args, int_at_least, name_list,
                                         non_negative, one_of, positive, repeat_while_held,
                                         run)
+from formation_ros.nodes.sim_stream import SimStream
 
 NS = 1_000_000_000
 DEFAULT_ROBOTS = ["khepera0", "khepera1", "khepera2"]
@@ -102,6 +115,12 @@ def sim_params() -> list[Param]:
               read_only=True),
         Param("cmd_vel_topic", "/{name}/cmd_vel", "command topic; {name} = robots[index]",
               read_only=True),
+        Param("stream", "ideal", "mocap stream model (core.streams): ideal = exact samples "
+              "as above; lab = a real OptiTrack lab's bursts, gaps, pivot lever arm, noise, "
+              "glitches, motor lag, and odometry on the robot's own clock",
+              one_of(*sorted(STREAMS)), read_only=True),
+        Param("odom_topic", ODOM_TOPIC, "odometry topic under a stream model (ideal: none); "
+              "{name} = robots[index]", read_only=True),
     ]
 
 
@@ -125,7 +144,10 @@ class KheperaSim(Node):
         over = {k: p[k] for k in ("max_wheel_speed", "axle_length", "body_diameter") if p[k] > 0}
         self.model = dataclasses.replace(model, **over) if over else model
         self.frame = p["world_frame"]
-        self.rate = p["mocap_rate"]
+        model = stream_preset(p["stream"])
+        self.stream = None if model.name == "ideal" else SimStream(
+            model, self.model, p["seed"], self.index, p["x"], p["y"], p["theta"])
+        self.rate = model.capture_rate if self.stream else p["mocap_rate"]
         self.period_ns = max(1, int(round(NS / self.rate)))
         self.noise = p["mocap_noise"]
         self.latency_ns = int(round(p["latency"] * NS))
@@ -137,7 +159,7 @@ class KheperaSim(Node):
                     self._apply_runtime)
         # one stream of random numbers per robot, reproducible from (seed, index)
         self.rng = random.Random(p["seed"] * 1_000_003 + self.index)
-        self.robot = SimRobot(self.model, p["x"], p["y"], p["theta"])
+        self.robot = self.stream.robot if self.stream else SimRobot(self.model, p["x"], p["y"], p["theta"])
 
         self.t_state: int | None = None     # ns: the time self.robot's pose is at
         self.next_sample: int | None = None  # ns: the next mocap instant k * period
@@ -145,13 +167,16 @@ class KheperaSim(Node):
         self.outbox: deque[tuple[int, PoseStamped]] = deque()
         self.counters = {"samples": 0, "dropped": 0, "published": 0, "commands": 0,
                          "ignored_commands": 0, "stale_stops": 0, "clock_jumps_back": 0,
-                         "repeated": 0}
+                         "repeated": 0, "odometry": 0}
         self.stopped_stale = False
 
         name = self.robot_name
         self.pose_topic = p["mocap_topic"].format(name=name)
         self.cmd_topic = p["cmd_vel_topic"].format(name=name)
         self.pub = self.create_publisher(PoseStamped, self.pose_topic, MOCAP_PUB_QOS)
+        self.odom_topic = p["odom_topic"].format(name=name) if self.stream else ""
+        self.odom_pub = (self.create_publisher(Odometry, self.odom_topic, MOCAP_PUB_QOS)
+                         if self.stream else None)
         self.sub = self.create_subscription(TwistStamped if self.stamped else Twist,
                                             self.cmd_topic, self._on_cmd, RELIABLE_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE_QOS)
@@ -166,7 +191,8 @@ class KheperaSim(Node):
         self.get_logger().info(
             f"{name}: {self.model.name} at ({p['x']:.3f}, {p['y']:.3f}, {p['theta']:.3f}), "
             f"{self.cmd_topic} -> {self.pose_topic} at {self.rate:g} Hz"
-            + (", random orientation" if self.random_orientation else ""))
+            + (", random orientation" if self.random_orientation else "")
+            + (f"; stream {model.name}, odometry on {self.odom_topic}" if self.stream else ""))
 
     def _apply_runtime(self, v: dict) -> None:
         self.noise = v["mocap_noise"]
@@ -223,6 +249,9 @@ class KheperaSim(Node):
             self.counters["published"] += 1
 
     def _sample(self, t: int) -> None:
+        if self.stream is not None:
+            self._sample_stream(t)
+            return
         self.counters["samples"] += 1
         rng = self.rng
         if self.dropout and rng.random() < self.dropout:
@@ -246,6 +275,37 @@ class KheperaSim(Node):
             self.pub.publish(msg)
             self.last_msg = msg
             self.counters["published"] += 1
+
+    def _sample_stream(self, t: int) -> None:
+        """Capture instant ``t`` under the stream model: publish the frames and odometry it
+        delivers (the robot is at ``t``)."""
+        self.counters["samples"] += 1
+        frames, w = self.stream.capture(t / NS)
+        for f in frames:
+            msg = PoseStamped()
+            msg.header.stamp = Time(nanoseconds=int(round(f.stamp * NS))).to_msg()
+            msg.header.frame_id = self.frame
+            msg.pose.position.x, msg.pose.position.y = f.x, f.y
+            q = random_quaternion(self.rng) if self.random_orientation else yaw_quaternion(f.yaw)
+            o = msg.pose.orientation
+            o.x, o.y, o.z, o.w = q
+            if self.latency_ns:
+                self.outbox.append((t + self.latency_ns, msg))
+            else:
+                self.pub.publish(msg)
+                self.last_msg = msg
+                self.counters["published"] += 1
+        self.counters["dropped"] = self.stream.lost
+        if w is not None:
+            od = Odometry()
+            od.header.stamp = Time(nanoseconds=int(round(w.stamp * NS))).to_msg()
+            od.header.frame_id = "odom"
+            od.child_frame_id = "base_link"
+            od.pose.pose.orientation.w = 1.0
+            od.twist.twist.linear.x = self.robot.true_nu
+            od.twist.twist.angular.z = w.omega
+            self.odom_pub.publish(od)
+            self.counters["odometry"] += 1
 
     def _repeat_sample(self) -> None:
         if self.last_msg is not None:
