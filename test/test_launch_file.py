@@ -94,7 +94,7 @@ def launch(monkeypatch: pytest.MonkeyPatch, **argv: str) -> list[Node]:
 
     description = module.generate_launch_description()
     declared = {e.name: e for e in description.entities if isinstance(e, DeclareLaunchArgument)}
-    assert set(declared) == {'sim', 'params_file', 'trajectory', 'use_sim_time'}
+    assert set(declared) == {'sim', 'params_file', 'trajectory', 'use_sim_time', 'lab'}
     assert set(argv) <= set(declared), f'unknown launch arguments {set(argv) - set(declared)}'
     context = types.SimpleNamespace(
         launch_configurations={n: argv.get(n, d.default_value) for n, d in declared.items()})
@@ -152,6 +152,23 @@ def test_five_robot_simulation_with_overrides(monkeypatch: pytest.MonkeyPatch,
     assert nodes[0].overrides['trajectory'] == 'lemniscate'
     assert all(n.overrides['use_sim_time'] is True for n in nodes)
     assert len({n.name for n in nodes}) == len(nodes)
+
+
+def test_lab_streams(monkeypatch: pytest.MonkeyPatch) -> None:
+    """lab:=true: the simulators on the lab stream model, the robots on the robust estimator
+    fed each robot's odometry (the parameters convoy --lab sets); off by default."""
+    nodes = launch(monkeypatch, lab='true')
+    for n in nodes:
+        o = n.overrides
+        if n.executable == 'khepera_sim':
+            assert o['stream'] == 'lab' and 'attitude_observer' not in o
+        elif n.executable in ('leader', 'follower'):
+            assert (o['attitude_observer'], o['omega_topic'], o['omega_type']) == (
+                'robust', '/{name}/odom', 'odometry') and 'stream' not in o
+        else:
+            assert not {'stream', 'attitude_observer', 'omega_topic'} & set(o)
+    for n in launch(monkeypatch):
+        assert not {'stream', 'attitude_observer', 'omega_topic'} & set(n.overrides)
 
 
 def test_params_file_without_robots_is_refused(monkeypatch: pytest.MonkeyPatch,

@@ -43,7 +43,7 @@ from formation_ros.core.agent import Gains
 from formation_ros.core.metrics import format_table, score
 from formation_ros.core.reference import make_trajectory
 from formation_ros.core.sim import default_layout
-from formation_ros.tools import dds, domains
+from formation_ros.tools import dds, domains, lab
 from formation_ros.tools.series import build_series, robot_label, yaw_from_quaternion
 
 NS = 1_000_000_000
@@ -94,6 +94,8 @@ def pace_lag(a: argparse.Namespace, control_period: float, reference_rate: float
     if a.pace_lag is not None:
         return a.pace_lag
     period = max(control_period, 1.0 / reference_rate)
+    if getattr(a, "lab", False):
+        return lab.pace_lag(period, a.clock_step)
     if a.dropout:
         return 3.0 * period
     step = a.clock_step
@@ -248,11 +250,12 @@ def make_plan(a: argparse.Namespace, workdir: Path) -> Plan:
                 float(merged.get("publish_rate", 50.0)))
     children.append(Child("trajectory", "trajectory",
                           {} if not a.wall_clock else {"autostart": False}))
+    robot_lab = dict(lab.ROBOT_PARAMS) if a.lab else {}
     for j in range(len(robots)):
         if j == 0:
-            children.append(Child("leader", "leader", {"index": 0}))
+            children.append(Child("leader", "leader", {"index": 0, **robot_lab}))
         else:
-            children.append(Child(f"follower_{j}", "follower", {"index": j}))
+            children.append(Child(f"follower_{j}", "follower", {"index": j, **robot_lab}))
     for j, (x, y, th) in enumerate(initial):
         p = {"index": j, "x": float(x), "y": float(y), "theta": float(th),
              "seed": int(a.seed), "mocap_noise": float(a.noise)}
@@ -262,6 +265,8 @@ def make_plan(a: argparse.Namespace, workdir: Path) -> Plan:
             p["latency"] = float(a.latency)
         if a.dropout:
             p["dropout"] = float(a.dropout)
+        if a.lab:
+            p.update(lab.SIM_PARAMS)
         children.append(Child(f"khepera_sim_{j}", "khepera_sim", p, group="sim"))
     if not a.wall_clock:
         # the clock also holds until its own publisher has matched every node's /clock
@@ -703,6 +708,10 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     ap.add_argument("--save-series", default=None, metavar="FILE.npz",
                     help="save every robot's scored series (numpy .npz) for plotting")
     ap.add_argument("--quiet", action="store_true", help="no progress lines")
+    ap.add_argument("--lab", action="store_true", help="real-lab streams: the simulated robots "
+                    "on the stream preset 'lab' (bursts, gaps, pivot off the axle, glitches, "
+                    "odometry on the robot's clock), the robots on the robust estimator with "
+                    "that odometry")
     a = ap.parse_args(argv)
     if a.robots is not None and not 1 <= a.robots <= 200:
         ap.error(f"--robots must be in 1..200, got {a.robots}")
@@ -1345,7 +1354,8 @@ def offline_prediction(plan: Plan, a: argparse.Namespace):
                     mocap_rate=float(m.get("mocap_rate", 100.0)), mocap_noise=a.noise,
                     mocap_dropout=a.dropout, latency=0.0, seed=a.seed,
                     initial=plan.initial, heading_guess=float(m.get("init_heading", 0.0)),
-                    gains=gains, delay_form=str(m.get("delay_form", "chain")))
+                    gains=gains, delay_form=str(m.get("delay_form", "chain")),
+                    **(lab.OFFLINE if getattr(a, "lab", False) else {}))
     return simulate(cfg)
 
 
