@@ -258,15 +258,19 @@ class KheperaSim(Node):
             self.counters["dropped"] += 1
             return
         rb = self.robot
-        msg = PoseStamped()
-        msg.header.stamp = Time(nanoseconds=t).to_msg()
-        msg.header.frame_id = self.frame
-        pos = msg.pose.position
         if self.noise:
-            pos.x, pos.y = rb.x + rng.gauss(0.0, self.noise), rb.y + rng.gauss(0.0, self.noise)
+            x, y = rb.x + rng.gauss(0.0, self.noise), rb.y + rng.gauss(0.0, self.noise)
         else:
-            pos.x, pos.y = rb.x, rb.y
-        q = random_quaternion(rng) if self.random_orientation else yaw_quaternion(rb.theta)
+            x, y = rb.x, rb.y
+        self._emit(t, t, x, y, rb.theta)
+
+    def _emit(self, t: int, stamp: int, x: float, y: float, yaw: float) -> None:
+        """Publish one mocap sample captured at ``t`` [ns] (now, or after ``latency``)."""
+        msg = PoseStamped()
+        msg.header.stamp = Time(nanoseconds=stamp).to_msg()
+        msg.header.frame_id = self.frame
+        msg.pose.position.x, msg.pose.position.y = x, y
+        q = random_quaternion(self.rng) if self.random_orientation else yaw_quaternion(yaw)
         o = msg.pose.orientation
         o.x, o.y, o.z, o.w = q
         if self.latency_ns:
@@ -282,19 +286,7 @@ class KheperaSim(Node):
         self.counters["samples"] += 1
         frames, w = self.stream.capture(t / NS)
         for f in frames:
-            msg = PoseStamped()
-            msg.header.stamp = Time(nanoseconds=int(round(f.stamp * NS))).to_msg()
-            msg.header.frame_id = self.frame
-            msg.pose.position.x, msg.pose.position.y = f.x, f.y
-            q = random_quaternion(self.rng) if self.random_orientation else yaw_quaternion(f.yaw)
-            o = msg.pose.orientation
-            o.x, o.y, o.z, o.w = q
-            if self.latency_ns:
-                self.outbox.append((t + self.latency_ns, msg))
-            else:
-                self.pub.publish(msg)
-                self.last_msg = msg
-                self.counters["published"] += 1
+            self._emit(t, int(round(f.stamp * NS)), f.x, f.y, f.yaw)
         self.counters["dropped"] = self.stream.lost
         if w is not None:
             od = Odometry()
