@@ -1,6 +1,6 @@
 """``convoy --lab``: the plan puts the simulators on the lab stream model and the robots on
-the robust estimator with their odometry; the lock-step clock may run one mocap burst ahead
-of the robots (they step once per burst); the offline comparison runs the same set-up."""
+the robust estimator with their odometry; the lock-step clock may run two mocap bursts ahead
+of the robots (they step once per burst, a follower waits for its predecessor's next one); the offline comparison runs the same set-up."""
 from __future__ import annotations
 
 import argparse
@@ -20,7 +20,7 @@ def test_lab_plan(tmp_path):
     assert all(s["stream"] == "lab" for s in sims)
     assert all((r["attitude_observer"], r["omega_topic"]) == ("robust", "/{name}/odom") for r in robots)
     clock = plan.children[0].params
-    assert clock["max_lag"] == pytest.approx(stream_preset("lab").burst_period + 0.02 + a.clock_step)
+    assert clock["max_lag"] == pytest.approx(2 * stream_preset("lab").burst_period + 0.02 + a.clock_step)
     plain = convoy.make_plan(convoy.parse_args(["--speed", "4"]), tmp_path)
     assert not any({"stream", "attitude_observer", "omega_topic"} & set(c.params) for c in plain.children)
     assert plain.children[0].params["max_lag"] < 0.02

@@ -14,14 +14,17 @@ SIM_PARAMS = {"stream": STREAM}
 """khepera_sim: bursts, gaps, pivot lever arm, glitches, noise, motor lag; odometry on
 ``/{name}/odom`` stamped by the robot's clock."""
 ROBOT_PARAMS = {"attitude_observer": "robust", "omega_topic": ODOM_TOPIC, "omega_type": "odometry"}
-"""leader / follower: the robust estimator, fed the measured turn rate."""
+"""leader / follower: the robust estimator, fed the measured turn rate (watchdogs as by
+default: 0.2 s, the pose timeout ``core.sim`` holds a robot at under a stream model)."""
 OFFLINE = {"stream": STREAM, "attitude_observer": "robust", "measured_omega": True}
 """``core.sim.SimConfig`` fields of the same set-up offline."""
 
 
 def pace_lag(control_period: float, clock_step: float) -> float:
-    """The lock-step clock's ``max_lag`` under lab streams: the robots step once per mocap
-    burst (an unstamped burst's frames share one receive instant), so the clock may run one
-    burst period and one control period ahead of them; a delivery gap (1-5 s) silences a
-    robot, and the clock stops waiting for it after ``silent_after``."""
-    return stream_preset(STREAM).burst_period + control_period + clock_step
+    """The lock-step clock's ``max_lag`` under lab streams: a robot steps once per mocap burst
+    (an unstamped burst's frames share one receive instant), and a follower's step at its
+    burst waits for its predecessor's data of that instant, which comes with the
+    predecessor's next burst (another phase) or, failing that, is taken at its own next
+    burst: two burst periods, plus a control period and a clock step. A delivery gap
+    (1-5 s) silences a robot; the clock stops waiting for it after ``silent_after``."""
+    return 2.0 * stream_preset(STREAM).burst_period + control_period + clock_step
