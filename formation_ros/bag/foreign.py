@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
+from typing import Sequence
 
 import numpy as np
 
@@ -96,8 +96,6 @@ def _on_receive_clock(data: Timed) -> tuple[np.ndarray, ClockFit | None]:
 def _short(msgtype: str) -> str:
     return msgtype.rsplit('/', 1)[-1]
 
-
-Estimator = Callable[..., np.ndarray]
 
 
 def estimators(t, x, y, rates, start: int, heading0: float, omega=None) -> tuple[dict[str, np.ndarray], object]:
