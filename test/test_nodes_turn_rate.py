@@ -133,8 +133,10 @@ def test_turn_rate_on_the_robots_clock_reaches_the_agent_on_the_mocap_clock(ros,
         agent = h.node.agent
         robust = agent.heading_est
         assert (robust is not None) == (params.get("attitude_observer") == "robust")
-        if robust is not None:   # a known lever arm goes to the estimator as given
-            assert robust.config.lever_arm == (0.12, -0.113)
+        if robust is not None:   # a known lever arm goes to the agent and its estimator as given
+            assert agent.offset == robust.config.lever_arm == (0.12, -0.113)
+        else:
+            assert agent.offset is None
         t, k, sent = 1.0, 0, 0
         # poses at 100 Hz, rates at 10 Hz stamped by the robot's clock; a NaN every 7th rate
         while tr.msgtype == "" or tr.counts["delivered"] < 30:

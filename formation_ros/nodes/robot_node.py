@@ -50,7 +50,7 @@ from .common import (LATCHED_QOS, RELIABLE_QOS, REFERENCE_QOS, SENSOR_QOS, Param
                      ParameterSet, any_number, index_from_args, int_at_least, name_list,
                      non_negative, one_of, positive, repeat_while_held, run,
                      stamp_to_sec)
-from .turn_rate import TurnRateInput, robust_config, turn_rate_params
+from .turn_rate import TurnRateInput, agent_options, turn_rate_params
 
 LEADER = "leader"
 FOLLOWER = "follower"
@@ -338,8 +338,7 @@ class RobotNode(Node):
                           init_heading=init_heading,
                           safety_distance=values["safety_distance"],
                           clearance=values["guard_clearance"],
-                          attitude_observer=values["attitude_observer"],
-                          robust=robust_config(values))
+                          **agent_options(values))
 
     def _check_gains(self, values: dict) -> None:
         self._gains(values, 0.0)     # raises ParameterError naming the gain

@@ -8,7 +8,8 @@ Parameters (read only, in the robot node's table):
 - ``omega_type``: ``auto`` (the type the graph shows for the topic, looked up until the
   topic appears), ``odometry`` or ``imu``;
 - ``position_offset``: the pivot's lever arm ``[x, y]`` in the robot frame [m] when known
-  (robust estimator); empty = estimated online;
+  (the agent then controls the axle centre ``p − R(θ̂) d`` and the robust estimator does not
+  estimate ``d``); empty = the pivot is taken as the axle (paper) or estimated (robust);
 - ``attitude_observer``: ``paper`` (observers (8), (28) as published) or ``robust``
   (``core.heading``), passed to the core agent.
 
@@ -29,7 +30,6 @@ from sensor_msgs.msg import Imu
 
 from ..bag.topics import IMU, ODOMETRY
 from ..core.agent import ATTITUDE_OBSERVERS
-from ..core.heading import RobustConfig
 from ..core.streams import ClockAligner
 from .common import SENSOR_QOS, Param, one_of, stamp_to_sec
 
@@ -55,17 +55,16 @@ def turn_rate_params() -> list[Param]:
         Param("omega_type", "auto", "type of omega_topic: auto = as the graph shows it",
               one_of("auto", *OMEGA_TYPES), read_only=True),
         Param("position_offset", [], "the mocap pivot's lever arm [x, y] in the robot frame "
-              "[m] when known (robust estimator); empty = estimated", lever_arm,
-              read_only=True),
+              "[m] when known (the axle centre is controlled); empty = estimated by the "
+              "robust estimator, on the axle for the paper's", lever_arm, read_only=True),
     ]
 
 
-def robust_config(values: dict) -> RobustConfig | None:
-    """The robust estimator's configuration from the parameters (None: the paper's)."""
-    if values["attitude_observer"] != "robust":
-        return None
+def agent_options(values: dict) -> dict:
+    """The core agent's heading estimator and known pivot offset, from the parameters."""
     off = values["position_offset"]
-    return RobustConfig(lever_arm=(off[0], off[1])) if off else RobustConfig()
+    return {"attitude_observer": values["attitude_observer"],
+            "position_offset": (off[0], off[1]) if off else None}
 
 
 class TurnRateInput:
