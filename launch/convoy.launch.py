@@ -6,6 +6,7 @@ and, with sim:=true (the default), one simulated Khepera per robot.
     ros2 launch formation_ros convoy.launch.py params_file:=my.yaml trajectory:=lemniscate
     ros2 launch formation_ros convoy.launch.py trajectory:=waypoints waypoints_file:=path.yaml
     ros2 launch formation_ros convoy.launch.py use_sim_time:=true clock_speed:=4.0
+    ros2 launch formation_ros convoy.launch.py lab:=true            # real-lab streams
 
 The nodes and their parameters come from formation_ros.tools.plan.convoy_plan, the same
 plan the `convoy` runner runs: the robots from the params file's `robots` (robots[0]
@@ -41,7 +42,8 @@ def _nodes(context: Any) -> list[Node]:
     plan = convoy_plan(params_file=arg('params_file'), trajectory=arg('trajectory') or None,
                        sim=_is_true(arg('sim')), use_sim_time=sim_time,
                        clock=ClockOptions(speed=float(arg('clock_speed'))) if sim_time else None,
-                       waypoints_file=arg('waypoints_file') or None)
+                       waypoints_file=arg('waypoints_file') or None,
+                       lab=_is_true(arg('lab')))
     env = plan.extra_env(os.environ) or None
     return [Node(package=PACKAGE, executable=n.exe, name=n.name, output='screen',
                  parameters=([] if n.exe == 'sim_clock' else [plan.params_file])
@@ -65,5 +67,8 @@ def generate_launch_description() -> LaunchDescription:
                               description='run every node on /clock, published by sim_clock'),
         DeclareLaunchArgument('clock_speed', default_value='1.0',
                               description='simulated seconds per wall second (use_sim_time)'),
+        DeclareLaunchArgument('lab', default_value='false', choices=['true', 'false'],
+                              description='real-lab streams: khepera_sim stream:=lab, robots on '
+                                          'the robust estimator with /<name>/odom'),
         OpaqueFunction(function=_nodes),
     ])

@@ -23,6 +23,7 @@ MULTI_DOF_TRAJECTORY = 'trajectory_msgs/msg/MultiDOFJointTrajectory'
 PATH = 'nav_msgs/msg/Path'
 BOOL = 'std_msgs/msg/Bool'
 CLOCK = 'rosgraph_msgs/msg/Clock'
+IMU = 'sensor_msgs/msg/Imu'
 
 #: The lab's e-stop command (std_msgs/Bool; nodes subscribe reliable + volatile, which
 #: matches volatile and transient-local publishers alike).
@@ -33,6 +34,9 @@ ESTOP_STATE_TOPIC = '/formation/estop_state'
 
 POSE_TYPES = (POSE_STAMPED, POSE_2D, ODOMETRY)
 COMMAND_TYPES = (TWIST, TWIST_STAMPED)
+MEASURED_RATE_TYPES = (ODOMETRY, IMU)
+"""A robot's measured turn rate (``omega_topic``): header-stamped on the robot's clock."""
+RATE_TYPES = MEASURED_RATE_TYPES + COMMAND_TYPES
 
 
 @dataclass(frozen=True)
@@ -47,6 +51,17 @@ class TopicSpec:
     msgtype: str
     qos: str = 'reliable'
     depth: int = 10
+
+
+ODOM_TOPIC = '/{name}/odom'
+"""A robot's measured turn rate (``nav_msgs/Odometry``, header on the robot's clock): what
+``khepera_sim`` publishes under a lab stream and the robot nodes read with ``omega_topic``."""
+
+
+def odom_topics(robots: Sequence[str] = DEFAULT_ROBOTS, topic: str = ODOM_TOPIC) -> list[TopicSpec]:
+    """The robots' odometry topics, for a recorder of a lab-stream run (not in
+    :func:`convoy_topics`: a robot without odometry has none)."""
+    return [TopicSpec(topic.format(name=name), ODOMETRY, 'sensor', 10) for name in robots]
 
 
 def mocap_topic(robot: str) -> str:

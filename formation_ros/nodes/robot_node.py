@@ -54,6 +54,7 @@ from .common import (LATCHED_QOS, RELIABLE_QOS, REFERENCE_QOS, SENSOR_QOS, Param
                      stamp_to_sec)
 from .source_watch import ABSENT, GONE, watch_source
 from .estop import EstopRelay, status_values
+from .turn_rate import TurnRateInput, agent_options, turn_rate_params
 
 LEADER = "leader"
 FOLLOWER = "follower"
@@ -162,7 +163,7 @@ def control_params(body_diameter: float) -> list[Param]:
         Param("estop_required", False, "never move before the e-stop state is known (a "
               "command or a passed-on state, e.g. a release): for a convoy whose e-stop "
               "publisher always runs", read_only=True),
-    ]
+    ] + turn_rate_params()
 
 
 def _quat_z(msg_q, theta: float) -> None:
@@ -298,6 +299,11 @@ class RobotNode(Node):
                     PoseStamped, mocap.format(name=robots[index - 2 - k]),
                     lambda msg, k=k: self._on_other_pose(k, msg), SENSOR_QOS)
 
+        omega_topic = cp["omega_topic"].format(name=name)
+        self.turn_rate = (TurnRateInput(self, omega_topic, cp["omega_type"],
+                                        lambda t, w: self.agent.on_omega(t, w), self._now)
+                          if omega_topic else None)
+
         # ---- runtime parameter updates
         cp.on_change(GAIN_NAMES + ("safety_distance", "guard_clearance"), self._rebuild_agent,
                      validate=self._check_gains)
@@ -328,7 +334,8 @@ class RobotNode(Node):
         self.get_logger().info(
             f"{role} robot {index} '{name}' ({model_desc}, max wheel speed "
             f"{self.model.max_wheel_speed} m/s, safety distance {cp['safety_distance']} m): "
-            f"mocap {mocap.format(name=name)} -> {cmd_topic}"
+            f"mocap {mocap.format(name=name)} -> {cmd_topic}; heading: {cp['attitude_observer']}"
+            f" observer, omega {omega_topic or 'commanded'}"
             + (f"; follows '{self.pred_name}'" if self.pred is not None else ""))
         self._publish_status()
 
@@ -343,7 +350,8 @@ class RobotNode(Node):
                           control_period=values["control_period"],
                           init_heading=init_heading,
                           safety_distance=values["safety_distance"],
-                          clearance=values["guard_clearance"])
+                          clearance=values["guard_clearance"],
+                          **agent_options(values))
 
     def _check_gains(self, values: dict) -> None:
         self._gains(values, 0.0)     # raises ParameterError naming the gain
@@ -418,6 +426,8 @@ class RobotNode(Node):
         own = self.own
         agent = self.agent
         agent.on_position(own.t, own.x, own.y)
+        if self.turn_rate is not None:
+            self.turn_rate.on_pose(own.t, now)
         self._own_stamp = msg.header.stamp
         t, stamp = self._step_time(now)
         if agent.due(t):
@@ -794,6 +804,8 @@ class RobotNode(Node):
         if self.starving is not None:
             v["starvations"] = str(self.starving.starvations)
             v["starved_s"] = f"{self.starving.starved:.3f}"
+        if self.turn_rate is not None:
+            v.update(self.turn_rate.diagnostic_values())
         d = self.agent.delay
         v["tau"] = f"{d.tau:.4f}"
         v["s"] = f"{d.s:.4f}"

@@ -41,7 +41,7 @@ import yaml
 from formation_ros.core.agent import Gains
 from formation_ros.core.metrics import format_table, score
 from formation_ros.core.reference import make_trajectory
-from formation_ros.tools import dds, domains
+from formation_ros.tools import dds, domains, lab
 from formation_ros.tools.plan import (DEFAULT_ROBOTS, PACKAGE_ROOT, ClockOptions, ConvoyPlan,
                                       NodeSpec, convoy_plan)
 from formation_ros.bag.topics import RECORD_PROGRESS_TOPIC
@@ -168,7 +168,7 @@ def runner_plan(a: argparse.Namespace) -> ConvoyPlan:
                        sim=True, use_sim_time=not a.wall_clock, clock=clock,
                        waypoints_file=a.waypoints, spacing=a.spacing, seed=a.seed,
                        sim_options=sim_options, common=extra, observers=1,
-                       default_robots=DEFAULT_ROBOTS)
+                       default_robots=DEFAULT_ROBOTS, lab=a.lab)
     if a.wall_clock:
         plan.nodes[0].params["autostart"] = False
     return plan
@@ -623,6 +623,10 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     ap.add_argument("--save-series", default=None, metavar="FILE.npz",
                     help="save every robot's scored series (numpy .npz) for plotting")
     ap.add_argument("--quiet", action="store_true", help="no progress lines")
+    ap.add_argument("--lab", action="store_true", help="real-lab streams: the simulated robots "
+                    "on the stream preset 'lab' (bursts, gaps, pivot off the axle, glitches, "
+                    "odometry on the robot's clock), the robots on the robust estimator with "
+                    "that odometry")
     a = ap.parse_args(argv)
     if a.robots is not None and not 1 <= a.robots <= 200:
         ap.error(f"--robots must be in 1..200, got {a.robots}")
@@ -1274,7 +1278,8 @@ def offline_prediction(plan: Plan, a: argparse.Namespace):
                     mocap_rate=float(m.get("mocap_rate", 100.0)), mocap_noise=a.noise,
                     mocap_dropout=a.dropout, latency=0.0, seed=a.seed,
                     initial=plan.initial, heading_guess=float(m.get("init_heading", 0.0)),
-                    gains=gains, delay_form=str(m.get("delay_form", "chain")))
+                    gains=gains, delay_form=str(m.get("delay_form", "chain")),
+                    **(lab.OFFLINE if getattr(a, "lab", False) else {}))
     return simulate(cfg)
 
 

@@ -23,6 +23,7 @@ import yaml
 from ..core.reference import make_trajectory
 from ..core.sim import default_layout
 from . import dds
+from . import lab as lab_streams
 
 PACKAGE = "formation_ros"
 PACKAGE_ROOT = Path(__file__).resolve().parents[2]   # the folder holding formation_ros/
@@ -157,7 +158,7 @@ def convoy_plan(*, params_file: str | None = None, trajectory: str | None = None
                 waypoints_file: str | None = None, spacing: float = 0.2, seed: int = 0,
                 sim_options: Mapping[str, Any] | None = None,
                 common: Mapping[str, Any] | None = None, observers: int = 0,
-                default_robots: list[str] | None = None) -> ConvoyPlan:
+                default_robots: list[str] | None = None, lab: bool = False) -> ConvoyPlan:
     """The convoy's nodes: ``sim_clock`` (if ``clock``), ``trajectory``, ``leader``,
     ``follower_<j>`` and, with ``sim``, ``khepera_sim_<j>`` placed by
     :func:`~formation_ros.core.sim.default_layout` (``spacing``, ``seed``).
@@ -167,7 +168,8 @@ def convoy_plan(*, params_file: str | None = None, trajectory: str | None = None
     ``default_robots``; neither: ValueError). ``trajectory``/``waypoints_file``: None = the
     file's. ``sim_options``: further parameters of every simulator (noise, latency...);
     ``common``: further parameters of every node (they win); ``observers``: participants
-    besides these nodes (for the DDS profile and the clock's subscriber count)."""
+    besides these nodes (for the DDS profile and the clock's subscriber count); ``lab``:
+    real-lab streams (:mod:`formation_ros.tools.lab`) on the simulators and the robots."""
     base = params_file or default_params_file()
     user = file_params(base)
     if isinstance(robots, list):
@@ -201,8 +203,10 @@ def convoy_plan(*, params_file: str | None = None, trajectory: str | None = None
     merged = {**user, **shared}
 
     nodes = [NodeSpec("trajectory", "trajectory")]
-    nodes.append(NodeSpec("leader", "leader", {"index": 0}))
-    nodes += [NodeSpec(f"follower_{j}", "follower", {"index": j}) for j in range(1, len(names))]
+    robot_lab = dict(lab_streams.ROBOT_PARAMS) if lab else {}
+    nodes.append(NodeSpec("leader", "leader", {"index": 0, **robot_lab}))
+    nodes += [NodeSpec(f"follower_{j}", "follower", {"index": j, **robot_lab})
+              for j in range(1, len(names))]
     initial: list[tuple[float, float, float]] = []
     if sim:
         ref = make_trajectory(traj, wp)
@@ -211,13 +215,17 @@ def convoy_plan(*, params_file: str | None = None, trajectory: str | None = None
         for j, (x, y, th) in enumerate(initial):
             p = {"index": j, "x": x, "y": y, "theta": th, "seed": int(seed)}
             p.update(sim_options or {})
+            if lab:
+                p.update(lab_streams.SIM_PARAMS)
             nodes.append(NodeSpec(f"khepera_sim_{j}", "khepera_sim", p, group="sim"))
     if clock is not None:
-        nodes.insert(0, _clock_node(clock, names, merged, len(nodes) + clock.extra_subscribers))
+        nodes.insert(0, _clock_node(clock, names, merged, len(nodes) + clock.extra_subscribers,
+                                    lab))
     return ConvoyPlan(names, traj, base, shared, nodes, initial, merged, observers)
 
 
-def _clock_node(c: ClockOptions, robots: list[str], merged: dict, subscribers: int) -> NodeSpec:
+def _clock_node(c: ClockOptions, robots: list[str], merged: dict, subscribers: int,
+                lab: bool = False) -> NodeSpec:
     period = float(merged.get("control_period", 0.02))
     step = float(c.step if c.step is not None else period)
     p: dict[str, Any] = {"use_sim_time": False, "speed": float(c.speed), "paused": bool(c.paused),
@@ -226,8 +234,14 @@ def _clock_node(c: ClockOptions, robots: list[str], merged: dict, subscribers: i
         p["pace_topics"] = ([f"geometry_msgs/msg/PoseStamped:/{r}/desired_pose" for r in robots]
                             + [REFERENCE_TOPIC] + list(c.extra_pace))
         p["wait_for_first"] = True      # every robot starts together
-        p["max_lag"] = c.pace_lag if c.pace_lag is not None else pace_lag(
-            period, float(merged.get("publish_rate", 50.0)), step, c.latency, c.dropout)
+        if c.pace_lag is not None:
+            p["max_lag"] = c.pace_lag
+        elif lab:
+            p["max_lag"] = lab_streams.pace_lag(
+                max(period, 1.0 / float(merged.get("publish_rate", 50.0))), step)
+        else:
+            p["max_lag"] = pace_lag(period, float(merged.get("publish_rate", 50.0)), step,
+                                    c.latency, c.dropout)
     # hold until the clock's publisher has matched every node's /clock subscription
     p["min_subscribers"] = subscribers
     return NodeSpec("sim_clock", "sim_clock", p, group="clock")
