@@ -111,14 +111,14 @@ def parse_foreign(text: str) -> dict[str, dict]:
     out: dict[str, dict] = {}
     cur: dict = {}
     for line in text.splitlines():
-        m = re.match(rf'^(/\S+) \((\w+), (\d+) samples, (\d+) rejected NaN/inf\): (.*)$', line)
+        m = re.match(r'^(/\S+) \((\w+), (\d+) samples, (\d+) rejected NaN/inf\): (.*)$', line)
         if m:
             cur = out.setdefault(m.group(1), {'type': m.group(2), 'samples': int(m.group(3)),
                                               'rejected': int(m.group(4)), 'scores': {}})
             c = re.search(rf'header stamp {_NUM} s', m.group(5))
             cur['clock'] = float(c.group(1)) if c else None
             continue
-        m = re.match(rf'^  omega (\S+) \((\w+), (\d+) samples, (\d+) rejected NaN/inf\): (.*)$', line)
+        m = re.match(r'^  omega (\S+) \((\w+), (\d+) samples, (\d+) rejected NaN/inf\): (.*)$', line)
         if m:
             c = re.search(rf'header stamp {_NUM} s', m.group(5))
             cur.update(omega_topic=m.group(1), omega_rejected=int(m.group(4)),

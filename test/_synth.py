@@ -142,8 +142,8 @@ def write_convoy_bag(path: str | Path, series: Sequence[Any], names: Sequence[st
     ``/formation/reference`` with ``time_from_start`` = t. Stamps are ``origin_ns + t``, receive
     times ``recv_lag_ns`` later. Written with :class:`~formation_ros.bag.writer.BagWriter`.
     """
-    from formation_ros.bag.topics import (JOINT_STATE, MULTI_DOF_TRAJECTORY, POSE_STAMPED, TWIST, VECTOR3_STAMPED,
-                         mocap_topic)
+    from formation_ros.bag.topics import (JOINT_STATE, MULTI_DOF_TRAJECTORY, POSE_STAMPED,
+                                          TWIST, VECTOR3_STAMPED, mocap_topic)
     from formation_ros.bag.writer import BagWriter
 
     ts = ros2_store()

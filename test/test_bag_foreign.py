@@ -47,7 +47,7 @@ def test_report_gives_back_the_generators_offsets_and_lever_arm(tmp_path, pose, 
     # observer and finite differences (measured 1.5-1.7 rad), not the robust estimator
     # (measured 0.01-0.05 rad); scored from the first reliable chord, by time
     paper, robust, fd = (got['scores'][k] for k in ('paper (28)+(8)', 'robust (core.heading)',
-                                                      'finite differences 0.2 s'))
+                                                    'finite differences 0.2 s'))
     assert robust[1] <= 0.10 and robust[0] <= 0.15, text
     assert paper[1] > 3 * robust[1] and fd[1] > 3 * robust[1], text
 

@@ -50,4 +50,3 @@ def test_a_clock_publisher_silences_it(tmp_path):
         pub_node.destroy_node()
     finally:
         rclpy.try_shutdown(context=ctx)
-

@@ -51,7 +51,7 @@ def test_pivot_circles_the_axle_in_a_turn_in_place():
 
 def test_robot_side_lag_quantisation_slip():
     run = generate([Segment(2.0, 0.1, 0.0)], IDEAL.replace(motor_tau=0.05, wheel_quant=0.001,
-                                                             slip=0.02), seed=0)
+                                                           slip=0.02), seed=0)
     speed = np.hypot(np.diff(run.x), np.diff(run.y)) * 50.0
     assert speed[0] < 0.05                     # the wheels lag the step command
     assert abs(np.median(speed[10:]) - 0.1) < 0.01

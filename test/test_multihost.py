@@ -173,7 +173,7 @@ def check_like_offline(result: dict, duration: float, text: str) -> None:
 
 
 # ---------------------------------------------------------------- the harness
-def test_hosts_are_torn_down_and_stale_ones_cleaned_up(hosts):
+def test_hosts_are_torn_down_and_stale_ones_cleaned_up(hosts):  # noqa: F811 (the fixture)
     def ours():
         names = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout
         links = subprocess.run(["ip", "-o", "link"], capture_output=True, text=True).stdout
@@ -211,7 +211,7 @@ print(sorted({m for m in maps if m.startswith("/dev/shm/fastrtps")}))
     UDP_ONLY, {"FASTRTPS_DEFAULT_PROFILES_FILE": os.path.join(ROOT, "config",
                                                               "fastdds_udp_only.xml")}],
     ids=["env", "profile"])
-def test_udp_only_leaves_fast_dds_no_shared_memory(hosts, domain, udp_only):
+def test_udp_only_leaves_fast_dds_no_shared_memory(hosts, domain, udp_only):  # noqa: F811 (the fixture)
     """What the hosts use (the env variable) and the lab's profile: Fast DDS maps none of
     its shared-memory segments, which it does with its default transports."""
     h = hosts(["a"])
@@ -227,7 +227,7 @@ def test_udp_only_leaves_fast_dds_no_shared_memory(hosts, domain, udp_only):
 
 
 # ---------------------------------------------------------------- lock step, multicast
-def test_convoy_across_four_hosts_forms_as_the_offline_simulation(hosts, domain, tmp_path):
+def test_convoy_across_four_hosts_forms_as_the_offline_simulation(hosts, domain, tmp_path):  # noqa: F811 (the fixture)
     h = hosts(["a", "b", "c", "d"])
     c = Convoy(h, tmp_path, host_env(domain), "--duration", "10", "--speed", "8")
     try:
@@ -263,7 +263,7 @@ def closest(pos: dict, t0: float) -> float:
     return best
 
 
-def test_wifi_dropout_of_a_follower_host_and_loss_of_the_leader_host(hosts, domain, tmp_path):
+def test_wifi_dropout_of_a_follower_host_and_loss_of_the_leader_host(hosts, domain, tmp_path):  # noqa: F811 (the fixture)
     """Wall clock (a link drop is a wall-time event; the robot nodes' watchdogs are on
     their own clocks). Host D's clock is 50 ms ahead of the others' (clock_offset.py):
     follower 2 forms all the same, and shows the offset. Then host C (follower 1) is off
@@ -351,8 +351,8 @@ def test_wifi_dropout_of_a_follower_host_and_loss_of_the_leader_host(hosts, doma
           f"{closest(a['pos'], t_c - 0.5):.3f} m")
     assert z1 is not None and z1 - t_b <= DELAY_TIMEOUT + late, (z1, t_b)
     assert z2 is not None and z2 - t_b <= DELAY_TIMEOUT + PERIOD + late, (z2, t_b)
-    assert not moving(cc["cmd"][k1], z1 + 1e-6, t_end) and not moving(d["cmd"][k2], z2 + 1e-6,
-                                                                     t_end)
+    assert not moving(cc["cmd"][k1], z1 + 1e-6, t_end)
+    assert not moving(d["cmd"][k2], z2 + 1e-6, t_end)
     err1 = [m for t, lvl, m in cc["status"][k1] if t_b < t < t_end and lvl == 2]
     err2 = [m for t, lvl, m in d["status"][k2] if t_b < t < t_end and lvl == 2]
     assert err1 and all("delay chain stale" in m for m in err1), cc["status"][k1][-5:]
@@ -362,7 +362,7 @@ def test_wifi_dropout_of_a_follower_host_and_loss_of_the_leader_host(hosts, doma
 
 
 # ---------------------------------------------------------------- discovery server
-def test_multicast_blocked_the_convoy_forms_only_through_a_discovery_server(hosts, domain,
+def test_multicast_blocked_the_convoy_forms_only_through_a_discovery_server(hosts, domain,  # noqa: F811 (the fixture)
                                                                             tmp_path):
     """Two networks of four hosts, multicast blocked on both bridges, run at once: one
     without a discovery server (the convoy must not form), one with a server on A."""

@@ -97,7 +97,6 @@ def _short(msgtype: str) -> str:
     return msgtype.rsplit('/', 1)[-1]
 
 
-
 def estimators(t, x, y, rates, start: int, heading0: float, omega=None) -> tuple[dict[str, np.ndarray], object]:
     """θ̂ of each estimator scored side by side, from sample ``start`` with ``θ̂ = heading0``;
     ``omega``: (stamps, ω, ν or None, measured?) of the turn-rate topic on the poses' clock.

@@ -45,8 +45,9 @@ class RobustConfig:
 
     chord: float = 0.03             # m: a translation chord at least this long
     rot_chord: float = 0.3          # rad: a rotation chord turns at least this much
-    rot_sigma: float = 0.15         # rad: σ_θ below which rotation chords, ω scale and lever
-                                    # arm are updated (before, a wrong θ̂ linearises them wrongly)
+    # rad: σ_θ below which rotation chords, ω scale and lever arm are updated (before, a
+    # wrong θ̂ linearises them wrongly)
+    rot_sigma: float = 0.15
     chord_turn: float = 0.5         # rad: a translation chord turns at most this much
     lever_max: float = 0.3          # m: |d| is kept below this (bigger than any tracked robot)
     chord_max_time: float = 3.0     # s: a chord older than this is dropped unused

@@ -48,6 +48,7 @@ class ClockOptions:
     :func:`pace_lag` (a busy machine slows simulated time down instead of making the
     convoy's inputs look stale); ``extra_pace`` / ``extra_subscribers``: further streams to
     pace on and /clock subscribers to wait for (the runner's monitor)."""
+
     speed: float = 1.0
     step: float | None = None            # default: the control period
     paused: bool = False
