@@ -19,6 +19,8 @@ from collections import deque
 import pytest
 
 from _nodes_support import NodeProcess, World, node_cmd, wait_for  # noqa: I100
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: I100
+from formation_ros.nodes.common import RELIABLE_QOS  # noqa: I100
 
 pytestmark = pytest.mark.dds
 
@@ -28,15 +30,42 @@ STOP_S = 0.3
 
 class TimedWorld(World):
     """The World, with the time of each of its publishing ticks (to tell a stall of this
-    test process, which would silence the inputs for real, from the node's own stop)."""
+    test process, which would silence the inputs for real, from the node's own stop), of
+    its last own-mocap sample, and the node's status and /diagnostics as they arrive."""
 
     def __init__(self, *args, **kwargs):
         self.tick_times: deque = deque(maxlen=100000)
+        self.last_own_pub = None
+        self.statuses: deque = deque(maxlen=10000)  # (monotonic, level, message)
+        self.diag: dict[str, str] = {}
+        self.diag_times: deque = deque(maxlen=1000)
         super().__init__(*args, **kwargs)
+        n = self.node
+        n.create_subscription(DiagnosticStatus, f"/{self.name}/status", self._on_status,
+                              RELIABLE_QOS)
+        n.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, RELIABLE_QOS)
 
     def _tick(self) -> None:
-        self.tick_times.append(time.monotonic())
+        mono = time.monotonic()
+        self.tick_times.append(mono)
         super()._tick()
+        if self.own_on:
+            self.last_own_pub = mono
+
+    def _on_status(self, msg: DiagnosticStatus) -> None:
+        self.statuses.append((time.monotonic(), msg.level, msg.message))
+
+    def _on_diag(self, msg: DiagnosticArray) -> None:
+        for st in msg.status:
+            if st.hardware_id == self.name:
+                self.diag = {kv.key: kv.value for kv in st.values}
+                self.diag_times.append(time.monotonic())
+
+    def fresh_diag(self, after: float | None = None, timeout: float = 3.0) -> dict[str, str]:
+        """The first /diagnostics of the robot received after ``after`` (default: now)."""
+        after = time.monotonic() if after is None else after
+        wait_for(lambda: self.diag_times and self.diag_times[-1] > after, timeout)
+        return dict(self.diag)
 
     def largest_gap(self, t0: float, t1: float) -> float:
         ts = [t for t in list(self.tick_times) if t0 <= t <= t1]
