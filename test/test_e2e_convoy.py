@@ -189,13 +189,15 @@ def test_convoy_forms_over_dds_as_offline_and_never_reads_the_orientation(tmp_pa
         else:
             assert max(mism) < 0.15, f"the true orientation was not published: {mism}"
         worst, gaps, rms = check_formation(obs, result)
-        # against the offline simulation of the same set-up (core.sim), reported only: the
-        # runner's clock may run max_lag ahead of a robot, so the run is not in strict lock
-        # step and its start transient differs with the load (0.01-1.1 % apart on single
-        # runs, up to 23 % for the leader in a full suite)
+        # against the offline simulation of the same set-up (core.sim): lock step makes
+        # the run the offline one, so long as the clock never let go of a robot
+        # (measured 0.00 % with true orientations, 0.58 % with random ones, whose
+        # observer sees the start a sample differently)
+        assert result["lock_step_let_go"] == [], text
         off = {r: o["rms_distance"] for r, o in zip(ROBOTS, result["offline"])}
-        print(f"RMS |x~| over the run against offline: "
-              f"{ {r: round(rms[r] / off[r] - 1, 4) for r in ROBOTS} }")
+        apart = {r: round(rms[r] / off[r] - 1, 4) for r in ROBOTS}
+        print(f"RMS |x~| over the run against offline: {apart}")
+        assert all(abs(x) <= 0.01 for x in apart.values()), (apart, text)
         runs[random_orientation] = desired_after_formation(obs, result), rms
         print(f"wall {wall:.1f} s; worst |x~| after formation {worst}; closest "
               f"{gaps[1]:.3f} m after formation, {gaps[0]:.3f} m over the whole run; "

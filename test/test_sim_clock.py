@@ -12,7 +12,7 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 import pytest  # noqa: E402
 
 from formation_ros.nodes.sim_clock import (ClockSchedule, PaceStream, behind,  # noqa: E402
-                                           header_stamp_ns, pace_list)
+                                           header_stamp_ns, let_go, pace_list)
 
 NS = 1_000_000_000
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -123,6 +123,26 @@ def test_behind_waits_only_for_live_streams():
     # wait_for_first: a stream that never published is waited for, for a while
     assert behind(streams, 990_000_000, 60_000_000, 500, 200, 100, 1000) == [c]
     assert behind(streams, 990_000_000, 60_000_000, 500, 1200, 100, 1000) == []
+
+
+def test_let_go_names_every_stream_that_behind_stopped_waiting_for():
+    """What :func:`behind` drops for being quiet is what lock step let go of; a stream
+    that keeps up, or is quiet but not behind, is not."""
+    a, b, c = PaceStream("/a"), PaceStream("/b"), PaceStream("/never")
+    a.stamp_ns, a.wall_ns = 1_000_000_000, 100
+    b.stamp_ns, b.wall_ns = 930_000_000, 100
+    streams = [a, b, c]
+    assert let_go(streams, 1_000_000_000, 60_000_000, 500, 200) == []      # b waited for
+    assert let_go(streams, 1_000_000_000, 60_000_000, 500, 700) == [b]     # b quiet, behind
+    assert let_go(streams, 990_000_000, 60_000_000, 500, 700) == []        # quiet, in step
+    assert let_go(streams, 990_000_000, 60_000_000, 500, 200, 100, 1000) == []
+    assert let_go(streams, 990_000_000, 60_000_000, 500, 1200, 100, 1000) == [c]
+    for wall in (200, 700, 1200):      # every stream is either waited for or let go of
+        for sim in (990_000_000, 1_000_000_000):
+            held = behind(streams, sim, 60_000_000, 500, wall, 100, 1000)
+            gone = let_go(streams, sim, 60_000_000, 500, wall, 100, 1000)
+            late = [s for s in streams if s.stamp_ns is None or sim - s.stamp_ns > 60_000_000]
+            assert sorted(map(id, held + gone)) == sorted(map(id, late)), (wall, sim)
 
 
 def test_pace_topic_list_is_checked():

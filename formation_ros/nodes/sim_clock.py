@@ -277,6 +277,23 @@ def behind(streams, sim_ns: int, max_lag_ns: int, silent_ns: int, wall_ns: int,
     return out
 
 
+def let_go(streams, sim_ns: int, max_lag_ns: int, silent_ns: int, wall_ns: int,
+           first_since_ns: int | None = None, first_wait_ns: int = 0):
+    """The streams that lock step has let go of: more than their lag behind ``sim_ns``
+    but quiet for ``silent`` wall time, or (``first_since_ns`` given) never heard once
+    ``first_wait_ns`` has passed. :func:`behind` no longer waits for them, so simulated
+    time runs on without them and the run is no longer the offline one."""
+    out = []
+    for s in streams:
+        if s.stamp_ns is None:
+            if first_since_ns is not None and wall_ns - first_since_ns >= first_wait_ns:
+                out.append(s)
+        elif wall_ns - s.wall_ns >= silent_ns and sim_ns - s.stamp_ns > (
+                max_lag_ns if s.lag_ns is None else s.lag_ns):
+            out.append(s)
+    return out
+
+
 class SimClock(Node):
     """The clock node; the publishing loop runs in its own thread from construction until
     :meth:`on_shutdown` (called by :func:`~formation_ros.nodes.common.run`)."""
@@ -322,6 +339,8 @@ class SimClock(Node):
         self.held_wall_ns = 0  # wall time the pace streams held the clock
         self.holds = 0
         self.held_by: dict[str, int] = {}    # pace topic -> holds it was behind at
+        self.let_go_topics: set[str] = set()       # pace topics lock step runs on without now
+        self.let_go_count = 0
         self.published = 0
         self.late_max_ns = 0
         self.run_wall_ns = 0   # wall time spent running (not paused)
@@ -359,9 +378,24 @@ class SimClock(Node):
             f"{self.late_max_ns / 1e6:.2f} ms late"
             + (f"; held {self.holds} time(s), {self.held_wall_ns / NS:.3f} s wall in all, "
                f"waiting for {len(self.streams)} pace stream(s)" if self.streams else "")
+            + (f"; lock step let go {self.let_go_count} time(s)" if self.let_go_count else "")
             + (" (behind at a hold: " + ", ".join(
                 f"{t} {n}" for t, n in sorted(self.held_by.items(), key=lambda kv: -kv[1]))
                + ")" if self.held_by else ""))
+
+    def _note_let_go(self, streams, sim_ns: int) -> None:
+        """One warning each time lock step lets go of a stream (the convoy runner reports
+        these lines: the run is then not the offline one)."""
+        topics = {s.topic for s in streams}
+        for s in streams:
+            if s.topic not in self.let_go_topics:
+                self.let_go_count += 1
+                why = ("never heard" if s.stamp_ns is None else
+                       f"quiet for {self.silent_ns / NS:g} s wall, "
+                       f"{(sim_ns - s.stamp_ns) / NS:.3f} s simulated behind")
+                self.get_logger().warning(
+                    f"lock step let go of {s.topic} at {sim_ns / NS:.3f} s simulated: {why}")
+        self.let_go_topics = topics
 
     def _pace_matched(self) -> bool:
         """With ``wait_for_first``: every pace subscription has matched its publisher
@@ -406,6 +440,9 @@ class SimClock(Node):
                     waiting = behind(self.streams, sched.last, self.max_lag_ns,
                                      self.silent_ns, now, first, self.first_wait_ns)
                     held = bool(waiting)
+                    self._note_let_go(let_go(self.streams, sched.last, self.max_lag_ns,
+                                             self.silent_ns, now, first, self.first_wait_ns),
+                                      sched.last)
                 if running and prev_wall is not None:
                     if sched.paused and was_held:
                         self.held_wall_ns += now - prev_wall

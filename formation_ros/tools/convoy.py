@@ -881,6 +881,17 @@ class Runner:
                         include_clock=self.plan.sim_time,
                         progress_topic=RECORD_PROGRESS_TOPIC if paced else "")
 
+    def _lock_step_let_go(self) -> list[str]:
+        """The sim_clock's 'lock step let go of ...' warnings (simulated time ran on without
+        a pace stream: a robot, the reference or this monitor), from its log."""
+        log = self.procs.logs.get("sim_clock")
+        try:
+            text = log.read_text(errors="replace") if log is not None else ""
+        except OSError:
+            return []
+        return [ln.split("lock step let go of ", 1)[1].strip()
+                for ln in text.splitlines() if "lock step let go of " in ln]
+
     def _close_recorder(self) -> None:
         if self.recorder is not None:
             self.recorder.close()
@@ -1222,6 +1233,12 @@ class Runner:
             self.result["node_counts"] = {n: {"steps": st, "mocap_accepted": acc}
                                           for n, st, acc in own}
         formed = all(r.final_distance < a.form_threshold for r in m.robots)
+        if plan.sim_time:
+            let_go = self._lock_step_let_go()
+            self.result["lock_step_let_go"] = let_go
+            self.say("lock step: held throughout" if not let_go else
+                     f"lock step: LET GO {len(let_go)} time(s), so this run is not the offline "
+                     "one: " + "; ".join(let_go))
         self.say("faults seen (status ERROR): " + ", ".join(
             f"{plan.robots[j]} {k}" for j, k in enumerate(mon.faults)))
         cpu = dict(self.procs.cpu)
