@@ -42,6 +42,10 @@ from ..core.errors import FormationError, ParameterError
 from .clock_watch import watch_clock
 from .teardown import TEARDOWN_TIMEOUT, StopRequest, TeardownGuard  # noqa: F401 - re-exported
 
+#: Wall seconds a node's own shutdown work (zero command and its acknowledgement, a
+#: clock thread's join) may take before the teardown; the robot nodes' takes 0.7 s at most
+HOOK_TIMEOUT = 3.0
+
 SENSOR_QOS = qos_profile_sensor_data
 RELIABLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                           reliability=ReliabilityPolicy.RELIABLE,
@@ -408,9 +412,14 @@ def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None,
         pass
     finally:
         stop.shutting_down()      # a second Ctrl-C from here on is ignored, not raised
+        # armed before any shutdown work: Fast DDS's teardown deadlock can start while the
+        # hook runs, in a thread that holds the GIL, and then nothing could arm it later
+        guard = TeardownGuard(HOOK_TIMEOUT + TEARDOWN_TIMEOUT, EXIT_OK)
         if node is not None:
             code = _shutdown_hook(node, prog)
-        guard = TeardownGuard(TEARDOWN_TIMEOUT, code)
+        if code != EXIT_OK:       # the exit code it must leave with, should it fire
+            guard.cancel()
+            guard = TeardownGuard(TEARDOWN_TIMEOUT, code)
         try:
             if node is not None:
                 try:

@@ -24,6 +24,7 @@ import ctypes
 import json
 import math
 import os
+import re
 import shlex
 import shutil
 import signal
@@ -881,16 +882,21 @@ class Runner:
                         include_clock=self.plan.sim_time,
                         progress_topic=RECORD_PROGRESS_TOPIC if paced else "")
 
-    def _lock_step_let_go(self) -> list[str]:
-        """The sim_clock's 'lock step let go of ...' warnings (simulated time ran on without
-        a pace stream: a robot, the reference or this monitor), from its log."""
+    def _lock_step_let_go(self, t_end: float) -> list[str]:
+        """The sim_clock's 'lock step let go of <topic> at <t> s simulated' warnings up to
+        ``t_end`` (simulated time ran on without a pace stream: a robot, the reference or
+        this monitor), from its log; later ones are the robots being stopped."""
         log = self.procs.logs.get("sim_clock")
         try:
             text = log.read_text(errors="replace") if log is not None else ""
         except OSError:
             return []
-        return [ln.split("lock step let go of ", 1)[1].strip()
-                for ln in text.splitlines() if "lock step let go of " in ln]
+        out = []
+        for ln in text.splitlines():
+            m = re.search(r"lock step let go of (\S+) at ([0-9.]+) s simulated: (.*)$", ln)
+            if m and float(m.group(2)) <= t_end + 1e-6:
+                out.append(f"{m.group(1)} at {m.group(2)} s simulated: {m.group(3).strip()}")
+        return out
 
     def _close_recorder(self) -> None:
         if self.recorder is not None:
@@ -1234,7 +1240,7 @@ class Runner:
                                           for n, st, acc in own}
         formed = all(r.final_distance < a.form_threshold for r in m.robots)
         if plan.sim_time:
-            let_go = self._lock_step_let_go()
+            let_go = self._lock_step_let_go(t0 + a.duration)
             self.result["lock_step_let_go"] = let_go
             self.say("lock step: held throughout" if not let_go else
                      f"lock step: LET GO {len(let_go)} time(s), so this run is not the offline "

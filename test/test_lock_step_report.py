@@ -1,0 +1,44 @@
+"""The runner reports what the clock says when lock step lets go: the sim_clock's own
+warning lines, read back from its log, up to the end of the scored run."""
+from __future__ import annotations
+
+from pathlib import Path
+from types import SimpleNamespace
+
+from formation_ros.nodes.sim_clock import NS, PaceStream, SimClock
+from formation_ros.tools.convoy import Runner
+
+
+def _clock_log(path: Path, events: list[tuple[int, PaceStream]]) -> None:
+    """Write the warnings SimClock._note_let_go logs for ``events`` (sim ns, stream)."""
+    lines: list[str] = []
+    fake = SimpleNamespace(let_go_topics=set(), let_go_count=0, silent_ns=3 * NS,
+                           get_logger=lambda: SimpleNamespace(
+                               warning=lambda m: lines.append(f"[WARN] [1.0] [sim_clock]: {m}")))
+    for sim_ns, s in events:
+        SimClock._note_let_go(fake, [s], sim_ns)
+    path.write_text("\n".join(["[INFO] [0.5] [sim_clock]: running at 4x"] + lines) + "\n")
+    assert fake.let_go_count == len(events)
+
+
+def test_let_go_lines_up_to_the_end_of_the_run_are_reported(tmp_path: Path) -> None:
+    robot, ref = PaceStream("/khepera1/desired_pose"), PaceStream("/formation/reference")
+    robot.stamp_ns, ref.stamp_ns = 12_300_000_000, None
+    early = (12_340_000_000, robot)
+    never = (20_000_000, ref)
+    robot2 = PaceStream("/khepera2/desired_pose")
+    robot2.stamp_ns = 60_700_000_000
+    late = (60_720_000_000, robot2)             # the robots being stopped after the run
+    log = tmp_path / "sim_clock.log"
+    _clock_log(log, [early, never, late])
+    fake = SimpleNamespace(procs=SimpleNamespace(logs={"sim_clock": log}))
+    got = Runner._lock_step_let_go(fake, 60.02)
+    assert got == ["/khepera1/desired_pose at 12.340 s simulated: quiet for 3 s wall, "
+                   "0.040 s simulated behind",
+                   "/formation/reference at 0.020 s simulated: never heard"], got
+    assert Runner._lock_step_let_go(fake, 70.0)[-1].startswith("/khepera2/desired_pose at 60.720")
+
+
+def test_no_clock_log_no_report(tmp_path: Path) -> None:
+    fake = SimpleNamespace(procs=SimpleNamespace(logs={}))
+    assert Runner._lock_step_let_go(fake, 10.0) == []
