@@ -88,6 +88,10 @@ def follower(tmp_path):
                 break
         else:
             pytest.fail(f"the node never ran 1 s without a fault:\n{p.output()}")
+        # what the tests judge starts here: a start-up under load can have a fault of its
+        # own (an own pose 0.22 s old before the first step, once beside a busy loop)
+        p.clean_from = len(p.output())
+        p.base_diag = w.fresh_diag(after=time.monotonic(), timeout=5)
         yield w, p
     finally:
         if p.alive():
@@ -134,10 +138,11 @@ def test_sigstop_of_the_node_is_not_an_input_blackout(follower):
     assert int(d["starvations"]) >= attempts, d
     assert float(d["starved_s"]) >= attempts * (STOP_S - 0.05), d
     if attempts == 3:                            # every cycle counted: not one stale input
-        assert "stale" not in p.output(), p.output()[-3000:]
+        assert "stale" not in p.output()[p.clean_from:], p.output()[-3000:]
+        b = p.base_diag
         for key in ("own_pose", "predecessor_pose", "reference", "delay_chain"):
-            assert d[f"{key}.stale_count"] == "0", (key, d)
-        assert d["faults"] == "0", d
+            assert d[f"{key}.stale_count"] == b[f"{key}.stale_count"], (key, b, d)
+        assert d["faults"] == b["faults"], (b, d)
 
 
 def test_a_real_0_3_s_mocap_blackout_is_still_caught(follower):
@@ -163,4 +168,5 @@ def test_a_real_0_3_s_mocap_blackout_is_still_caught(follower):
     assert POSE_TIMEOUT - 0.005 <= z - t_last <= POSE_TIMEOUT + 0.15, (z - t_last, z - t_b)
     # and it resumes once the mocap is back
     assert wait_for(lambda: _commands_after(w, t_back, 10), 10), p.output()[-3000:]
-    assert sum("fault: own pose stale" in ln for ln in p.output().splitlines()) == 1
+    assert sum("fault: own pose stale" in ln
+               for ln in p.output()[p.clean_from:].splitlines()) == 1
