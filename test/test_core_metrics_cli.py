@@ -28,6 +28,19 @@ def test_rms_table_from_known_series():
     assert "leader" in format_table(m, "circle") and "0.0330" in format_table(m, "circle")
 
 
+def test_converge_time_ignores_steps_without_a_measurement():
+    """A run's last steps past its last mocap sample have no |x~| (NaN): they neither
+    keep nor break the convergence (a multi-host run scored 'never' for that)."""
+    t = np.arange(10.0)
+    e = np.array([3, 3, 0.5, 0.5, 0.5, 0.5, 0.5, 0.5, np.nan, np.nan])
+    assert converge_time(t, e, 1.0) == 2.0
+    e[4] = np.nan
+    assert converge_time(t, e, 1.0) == 2.0
+    e[6] = 2.0
+    assert converge_time(t, e, 1.0) == 7.0
+    assert converge_time(t, np.full(10, np.nan), 1.0) != converge_time(t, np.full(10, 0.5), 1.0)
+
+
 def test_converge_time_and_spacing():
     t = np.arange(10.0)
     e = np.array([5, 4, 3, 0.5, 2, 0.5, 0.4, 0.3, 0.2, 0.1])

@@ -86,7 +86,11 @@ def rms(a: np.ndarray) -> float:
 
 
 def converge_time(t: np.ndarray, err: np.ndarray, threshold: float) -> float:
-    """The first time after which ``err`` stays below ``threshold`` to the end."""
+    """The first time after which ``err`` stays below ``threshold`` to the end. A NaN
+    (no measurement at that step, e.g. the last steps of a run past its last mocap
+    sample) says nothing either way."""
+    ok = np.isfinite(err)
+    t, err = t[ok], err[ok]
     above = np.nonzero(~(err < threshold))[0]
     if above.size == 0:
         return float(t[0]) if t.size else math.nan
