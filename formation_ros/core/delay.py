@@ -80,7 +80,7 @@ def combine_delay(form: str, upstream: DelayInfo, s: float, s_dot: float) -> Del
       sits one ``s`` behind the one ahead, for any convoy length.
     - ``paper``: (19b) ``τ_j = s_j + s_{j−1}`` with ``s_0 = 0``. Identical for one or two
       followers; for three or more ``τ_3 − τ_2 = s_3 − s_1 → 0`` and followers 2 and 3 are
-      driven onto the same point (see ``shared/design/equations.md``).
+      driven onto the same point (the one change a convoy of more than two followers needs).
     """
     if form == "chain":
         return DelayInfo(upstream.tau + s, upstream.tau_dot + s_dot, s, s_dot)

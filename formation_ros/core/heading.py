@@ -3,7 +3,7 @@
 Equations: ``docs/heading.md``. The paper's observers (8) and (28) stay in ``observers.py``
 (``attitude_observer: paper``); this one replaces them when streams are real: bursty
 receive times, a pivot off the axle, turns in place, reversing, an imperfect measured ω and
-single-sample glitches (``/work/shared/design/real_streams.md``).
+single-sample glitches (docs/heading.md, "What real streams look like").
 
 API (stable; the nodes and ``report`` build on it):
 

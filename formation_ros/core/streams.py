@@ -2,7 +2,7 @@
 
 One model used everywhere (``core.sim``, the numpy batch via ``core.timeline``, the
 ``khepera_sim`` node and the seeded bag generator), so every consumer sees the same shapes.
-The facts behind each field are in ``/work/shared/design/real_streams.md`` and issue 13.
+The facts behind each field are in docs/heading.md ("What real streams look like").
 
 API (kept stable; the bag generator and ``khepera_sim`` build on it):
 
