@@ -447,9 +447,10 @@ class RobotNode(Node):
         return now, None
 
     def _wait_for_predecessor(self, t: float) -> bool:
-        """Simulated time: a follower steps at ``t`` with its predecessor's position and
-        delay of the same instant, as the offline simulation does (on wall time it takes
-        the newest it has: waiting would add the predecessor's latency to its own)."""
+        """Simulated time: a robot steps at ``t`` only once it has the reference of that
+        instant, and a follower also its predecessor's position and delay of it, as the
+        offline simulation does (on wall time it takes the newest it has: waiting would
+        add the sources' latency to its own)."""
         if not self._sim_time:
             return False
         span = self.history.span
