@@ -176,8 +176,14 @@ def _take_quats(node, ex, robots, quats, att_err, t_sim) -> None:
                                      lambda m, r=r: got[r].append(m), 10) for r in robots]
     subs += [node.create_subscription(PoseStamped, f"/vrpn_mocap/{r}/pose",
                                       lambda m, r=r: mocap[r].append(m), 50) for r in robots]
-    end = time.monotonic() + 1.0
-    while time.monotonic() < end and any(len(v) < 3 for v in got.values()):
+    def paired(r: str) -> bool:      # an estimate whose own mocap sample is here too
+        stamps = {(m.header.stamp.sec, m.header.stamp.nanosec) for m in mocap[r]}
+        return any((m.header.stamp.sec, m.header.stamp.nanosec) in stamps for m in got[r])
+
+    # a few estimates each, and one of them with its mocap sample (the attitude error needs
+    # that pair; three estimates alone left a robot without one, once, in a full suite)
+    end = time.monotonic() + 2.0
+    while time.monotonic() < end and not all(len(got[r]) >= 3 and paired(r) for r in robots):
         ex.spin_once(timeout_sec=0.02)
     for s in subs:
         node.destroy_subscription(s)
