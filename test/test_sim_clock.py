@@ -4,6 +4,7 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
+import re
 import sys
 import time
 
@@ -221,7 +222,11 @@ def stop(p):
     return p.returncode, err
 
 
-def test_clock_runs_at_speed_on_a_step_grid(ros):
+def test_wall_clock_the_clock_runs_at_speed_on_a_step_grid(ros):
+    """Wall clock (free-running speed exists only on wall time). The speed is judged
+    from the clock's own account, not from this test's receive times, which a loaded
+    machine stalls and bunches: never faster than asked, and the time it did not run is
+    the slips it reports."""
     w = ClockWatch(ros)
     p = start_clock("-p", "speed:=5.0", "-p", "min_subscribers:=1")
     try:
@@ -234,17 +239,17 @@ def test_clock_runs_at_speed_on_a_step_grid(ros):
     run = [(a, b) for a, b in w.samples if b > 0]
     assert all(b % 5_000_000 == 0 for _, b in run), "steps of speed/max_rate = 5 ms"
     assert all(b2 >= b1 for (_, b1), (_, b2) in zip(run, run[1:])), "never backwards"
-    # slope of simulated against wall time, least squares over ~2 s of samples
-    n = len(run)
-    assert n > 200
-    mw = sum(a for a, _ in run) / n
-    ms = sum(b for _, b in run) / n
-    slope = sum((a - mw) * (b - ms) for a, b in run) / sum((a - mw) ** 2 for a, _ in run)
-    # never faster than asked; slower only by the slips of a loaded machine
-    assert 3.0 < slope < 5.0 * 1.03
+    assert len(run) > 200
     steps = [b2 - b1 for (_, b1), (_, b2) in zip(run, run[1:])]
     assert sum(d == 5_000_000 for d in steps) >= 0.95 * len(steps), "no jumps"
-    assert "running at 5x real time" in err and "x real time achieved" in err
+    assert "running at 5x real time" in err
+    m = re.search(r"stopped at ([\d.]+) s simulated: \d+ messages, ([\d.]+)x real time "
+                  r"achieved \(5x asked\), \d+ slip\(s\) losing ([\d.]+) s simulated", err)
+    assert m, err
+    sim, achieved, lost = (float(g) for g in m.groups())
+    # measured 4.99x (quiet), 2.3x beside two busy workers with the slips making up the rest
+    assert achieved <= 5.0 * 1.01, err
+    assert achieved * (1.0 + lost / sim) == pytest.approx(5.0, rel=0.03), err
 
 
 def test_clock_holds_for_subscribers_and_while_paused(ros):
