@@ -23,7 +23,7 @@ import pytest  # noqa: E402
 
 from _sim_support import free_domain  # noqa: E402
 
-pytestmark = pytest.mark.dds
+pytestmark = [pytest.mark.dds, pytest.mark.slow]
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ROBOTS = ["khepera0", "khepera1", "khepera2"]
 DURATION = 24.0      # simulated seconds
@@ -133,7 +133,10 @@ def check_formation(obs: Observer, result: dict):
     for r in ROBOTS:
         m = np.array(obs.mocap[r])
         d = np.array(obs.desired[r])
-        sel = (d[:, 0] >= formed) & (d[:, 0] <= end)
+        # up to this unpaced observer's last mocap sample: under load the run can end
+        # before it has the last ones (np.interp would hold the last position)
+        end_r = min(end, m[-1, 0])
+        sel = (d[:, 0] >= formed) & (d[:, 0] <= end_r)
         # every step of the window was seen (measured: all 601 of them)
         assert sel.sum() >= 0.9 * 50 * (DURATION - FORMED_AFTER), f"{r}: too few control steps"
         td = d[sel, 0]
@@ -141,7 +144,7 @@ def check_formation(obs: Observer, result: dict):
         y = np.interp(td, m[:, 0], m[:, 2])
         e = np.hypot(d[sel, 1] - x, d[sel, 2] - y)
         worst[r] = (float(e.max()), round(float(td[np.argmax(e)] - t_start), 3))
-        run = (d[:, 0] >= t_start) & (d[:, 0] <= end)
+        run = (d[:, 0] >= max(t_start, m[0, 0])) & (d[:, 0] <= end_r)
         ex = np.hypot(d[run, 1] - np.interp(d[run, 0], m[:, 0], m[:, 1]),
                       d[run, 2] - np.interp(d[run, 0], m[:, 0], m[:, 2]))
         rms[r] = float(np.sqrt(np.mean(ex ** 2)))
