@@ -46,3 +46,22 @@ def pytest_configure(config: pytest.Config) -> None:
 def pytest_report_header(config: pytest.Config) -> str:
     return (f"ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']} "
             f"ROS_AUTOMATIC_DISCOVERY_RANGE={os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE']}")
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list) -> None:
+    """Order and group the tests for pytest-xdist (pytest.ini runs two workers).
+
+    - A module whose tests share a module-scoped fixture (one convoy run, one bag) stays on
+      one worker (``--dist loadgroup``), so that fixture runs once, not once per worker.
+    - Tests marked ``slow`` go first: a long convoy started last would leave one worker
+      running it alone at the end.
+    Both are no-ops for a plain ``-p no:xdist`` run, apart from the order.
+    """
+    for item in items:
+        defs = getattr(item, '_fixtureinfo', None)
+        if defs is None:
+            continue
+        if any(fd and fd[-1].scope in ('module', 'package', 'class')
+               for fd in defs.name2fixturedefs.values()):
+            item.add_marker(pytest.mark.xdist_group(item.module.__name__))
+    items.sort(key=lambda it: it.get_closest_marker('slow') is None)

@@ -236,6 +236,7 @@ def test_a_crashed_child_fails_the_run_and_the_rest_is_stopped(tmp_path):
     assert all(c == 0 for n, c in result["exit_codes"].items() if n != "follower_1")
 
 
+@pytest.mark.slow
 def test_record_writes_every_convoy_topic_to_a_bag_and_a_run_that_does_not_form_fails(tmp_path):
     """One 3 s run: too short to form (follower 2 needs ~6 s) at any threshold, and at
     1e-6 m not even the leader forms, so the run fails; the bag is written all the same."""
@@ -270,6 +271,7 @@ def test_record_writes_every_convoy_topic_to_a_bag_and_a_run_that_does_not_form_
     assert again.returncode == 2 and "exists already" in again.stderr
 
 
+@pytest.mark.slow
 def test_wall_clock_run_holds_the_robots_until_the_trajectory_starts(tmp_path):
     """Without simulated time the robots are up before the trajectory starts; the runner's
     e-stop keeps them at their initial postures until then."""
@@ -304,6 +306,7 @@ def test_wall_clock_run_holds_the_robots_until_the_trajectory_starts(tmp_path):
         assert all(abs(x - x0) < 1e-9 and abs(y - y0) < 1e-9 for x, y in before[r]), r
 
 
+@pytest.mark.slow
 def test_a_convoy_that_does_not_start_says_why(tmp_path):
     """follower_1 (only it, from a node section of the params file) expects another world
     frame, so it rejects every mocap sample and never runs; follower_2 then never gets a
@@ -370,6 +373,7 @@ exec "$@"
 """
 
 
+@pytest.mark.slow
 def test_a_child_nobody_discovers_is_shown_and_restarted_once(tmp_path):
     """khepera_sim_1 runs under a --prefix that, the first time, sleeps instead of starting
     the node: the runner prints that it is alive but unseen, with its log, restarts it
@@ -404,6 +408,7 @@ def test_prefix_for_an_unknown_child_is_refused(tmp_path):
     assert "--prefix for ['follower_9']" in p.stderr and "follower_2" in p.stderr
 
 
+@pytest.mark.slow
 def test_a_monitor_slower_than_the_convoy_holds_the_clock_and_misses_nothing(tmp_path):
     """Regression (found with two busy loops on 2 cores): the runner's monitor fell
     seconds behind the convoy, saw the end of the run on /clock before the data, and

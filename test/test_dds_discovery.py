@@ -59,6 +59,7 @@ def _probe(env: dict, settle: float) -> dict:
 
 
 @pytest.mark.dds
+@pytest.mark.slow
 @pytest.mark.timeout(320)
 def test_localhost_discovery_past_32_participants_needs_the_profile():
     base = {k: v for k, v in os.environ.items() if k not in dds.PROFILE_VARS}

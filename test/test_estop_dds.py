@@ -36,7 +36,7 @@ from formation_ros.core.sim import default_layout  # noqa: E402
 from formation_ros.nodes.common import RELIABLE_QOS  # noqa: E402
 from formation_ros.nodes.estop import LATCHED_SUB_QOS, parse_status  # noqa: E402
 
-pytestmark = [pytest.mark.dds]
+pytestmark = [pytest.mark.dds, pytest.mark.slow]
 
 NS = 1_000_000_000
 PERIOD_NS = 20_000_000            # the control period (default 0.02 s)

@@ -29,7 +29,7 @@ from formation_ros.nodes.clock_offset import ENV as CLOCK_OFFSET_ENV
 from formation_ros.tools import domains
 from formation_ros.tools.dds import PROFILE_VARS
 
-pytestmark = [pytest.mark.dds]
+pytestmark = [pytest.mark.dds, pytest.mark.slow]
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROBOTS = ["khepera0", "khepera1", "khepera2"]

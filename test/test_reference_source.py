@@ -18,6 +18,7 @@ import threading
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
+import pytest  # noqa: E402
 import rclpy  # noqa: E402
 from _nodes_support import NodeProcess, node_cmd, wait_for  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticStatus  # noqa: E402
@@ -159,6 +160,7 @@ def test_a_trajectory_node_that_exits_stops_the_running_leader(tmp_path):
         h.close()
 
 
+@pytest.mark.slow
 def test_a_refused_trajectory_node_is_reported_by_the_leader(tmp_path):
     h = Harness()
     robot = leader(tmp_path)

@@ -22,6 +22,7 @@ ROBOTS = ("khepera0", "khepera1", "khepera2")
 PERIOD_NS = 20_000_000
 #: control instants in t = 0..60 s at 50 Hz, both ends included (measured: 3001 each)
 STEPS = 3001
+pytestmark = pytest.mark.slow      # a report of each 60 s bag
 
 
 def _code_block(text: str, after: str) -> list[str]:
