@@ -55,7 +55,7 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list) -> None:
       one worker (``--dist loadgroup``), so that fixture runs once, not once per worker.
     - Tests marked ``slow`` go first: a long convoy started last would leave one worker
       running it alone at the end.
-    Both are no-ops for a plain ``-p no:xdist`` run, apart from the order.
+    Both are no-ops for a one-process run (``-n 0``), apart from the order.
     """
     for item in items:
         defs = getattr(item, '_fixtureinfo', None)
