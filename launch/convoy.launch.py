@@ -69,6 +69,6 @@ def generate_launch_description() -> LaunchDescription:
                               description='simulated seconds per wall second (use_sim_time)'),
         DeclareLaunchArgument('lab', default_value='false', choices=['true', 'false'],
                               description='real-lab streams: khepera_sim stream:=lab, robots on '
-                                          'the robust estimator with /<name>/odom'),
+                                          'the robust estimator, speed_law:=aligned'),
         OpaqueFunction(function=_nodes),
     ])

@@ -114,3 +114,42 @@ def test_a_residual_desired_speed_does_not_turn_the_robot():
     # a desired speed of 2 mm/s to the north is followed
     nu, om, tdx, tdy, _, _ = c.step(4.0, 0.0, 0.0, 0.0, 0.002, 1.0, 0.0, 0.0, ch, sh)
     assert nu > 1e-3 and tdy > 0.99
+
+
+def test_aligned_speed_law_scales_nu_by_the_heading_alignment_only():
+    """speed_law="aligned": ν = ‖u‖ max(0, cos(θ_d − θ̂)); ω and Θ_d as the paper's (17)."""
+    out = {}
+    for law in ("paper", "aligned"):
+        for name, th in (("on", 0.0), ("60deg", math.pi / 3), ("behind", 2.5)):
+            ctl = TrackingController(speed_law=law)
+            out[law, name] = ctl.step(0.0, 0.0, 0.0, 0.1, 0.0, 1.0, 0.0, 0.0,
+                                      math.cos(th), math.sin(th))
+    for name in ("on", "60deg", "behind"):
+        p, a = out["paper", name], out["aligned", name]
+        assert a[1:] == p[1:]
+    assert out["aligned", "on"][0] == out["paper", "on"][0] == pytest.approx(0.1)
+    assert out["aligned", "60deg"][0] == pytest.approx(0.05)
+    assert out["aligned", "behind"][0] == 0.0
+    with pytest.raises(FormationError, match="speed_law"):
+        TrackingController(speed_law="fast")
+
+
+def _overshoot(law: str, dt: float = 0.1, steps: int = 50) -> float:
+    """A unicycle 5 mm past a reference at rest, facing away from it, controlled at the 10 Hz
+    of bursty lab streams with the true heading: its farthest distance over 5 s."""
+    ctl = TrackingController(speed_law=law)
+    x, y, th = 0.0, 0.0, 0.0
+    worst = 0.0
+    for k in range(steps):
+        nu, om, *_, ex, ey = ctl.step(k * dt, -0.005, 0.0005, 0.0, 0.0, 1.0, x, y,
+                                      math.cos(th), math.sin(th))
+        x, y, th = x + nu * math.cos(th) * dt, y + nu * math.sin(th) * dt, th + om * dt
+        worst = max(worst, math.hypot(ex, ey))
+    return worst
+
+
+def test_aligned_speed_law_turns_before_it_drives_off():
+    # measured: paper drives off to 0.0186 m before it comes round; aligned 0.0050 (its start)
+    aligned = _overshoot("aligned")
+    assert aligned < 0.0055
+    assert _overshoot("paper") > 2.0 * aligned

@@ -161,15 +161,15 @@ def test_five_robot_simulation_with_overrides(monkeypatch: pytest.MonkeyPatch,
 
 def test_lab_streams(monkeypatch: pytest.MonkeyPatch) -> None:
     """lab:=true: the simulators on the lab stream model, the robots on the robust estimator
-    fed each robot's odometry (the parameters convoy --lab sets); off by default."""
+    and the aligned speed law (the parameters convoy --lab sets); off by default."""
     nodes = launch(monkeypatch, lab='true')
     for n in nodes:
         o = n.overrides
         if n.executable == 'khepera_sim':
             assert o['stream'] == 'lab' and 'attitude_observer' not in o
         elif n.executable in ('leader', 'follower'):
-            assert (o['attitude_observer'], o['omega_topic'], o['omega_type']) == (
-                'robust', '/{name}/odom', 'odometry') and 'stream' not in o
+            assert (o['attitude_observer'], o['speed_law']) == ('robust', 'aligned') \
+                and 'stream' not in o and 'omega_topic' not in o
         else:
             assert not {'stream', 'attitude_observer', 'omega_topic'} & set(o)
     for n in launch(monkeypatch):

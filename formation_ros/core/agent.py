@@ -97,6 +97,7 @@ class RobotAgent:
     docs/heading.md), configured by ``robust``. The robust estimator is scalar only.
     ``position_offset``: the tracked pivot in the robot frame when known (the robust
     estimator then does not estimate it; the axle centre is what is controlled).
+    ``speed_law``: ``"paper"`` (17) or ``"aligned"`` (``controller.SPEED_LAWS``).
     """
 
     def __init__(self, index: int, gains: Gains | None = None, robot: RobotModel | None = None,
@@ -104,7 +105,8 @@ class RobotAgent:
                  init_heading=0.0, safety_distance: float = 0.0,
                  clearance: float = 0.02, xp=math, attitude_observer: str = "paper",
                  robust: RobustConfig | None = None,
-                 position_offset: tuple[float, float] | None = None):
+                 position_offset: tuple[float, float] | None = None,
+                 speed_law: str = "paper"):
         if int(index) != index or index < 0:
             raise ParameterError(f"index must be an integer >= 0, got {index!r}")
         if delay_form not in DELAY_FORMS:
@@ -136,7 +138,9 @@ class RobotAgent:
         self.omega_measured = 0.0
         self.omega_t = -math.inf
         self.omega_rejected = 0
-        self.controller = TrackingController(g.k_eta, g.k_beta, g.k_o, g.lambda_c, xp=xp)
+        self.speed_law = speed_law
+        self.controller = TrackingController(g.k_eta, g.k_beta, g.k_o, g.lambda_c, xp=xp,
+                                             speed_law=speed_law)
         self.delay_dyn = DelayDynamics(g.delay_a, g.delay_b, g.delay_gamma, g.delay_s0, xp) \
             if self.index > 0 else None
         self.delay = LEADER_DELAY

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import math
 
-from .errors import finite, positive
+from .errors import ParameterError, finite, positive
 
 
 #: Below this desired speed ‖u‖ [m/s] the desired heading Θ_d is held and ν = 0. ``Θ_d =
@@ -16,6 +16,13 @@ from .errors import finite, positive
 #: followers' RMS orientation to 0.37 and 0.23 rad; at 1 mm/s: 0.10 m, 0.12 and 0.13 rad. A
 #: Khepera cannot execute 1 mm/s, and a moving reference (the paper's 6 cm/s) is never near it.
 MIN_DESIRED_SPEED = 1e-3
+
+SPEED_LAWS = ("paper", "aligned")
+"""``paper``: (17) as published, ``ν = ‖u‖``. ``aligned``: ``ν = ‖u‖ max(0, cos(θ_d − θ̂))``,
+the same once ``θ̂`` is on ``θ_d``; when ``Θ_d`` flips behind the robot (an overshoot of a
+reference at rest, at the 10 Hz of bursty lab streams) the robot turns before it drives
+instead of driving off pointing away, where ``k_o sin(θ_d − θ̂)`` hardly turns it
+(docs/heading.md, "The controller under bursts")."""
 
 
 class TrackingController:
@@ -33,7 +40,9 @@ class TrackingController:
     - ``Θ̇_d`` by the dirty derivative ``λ s/(s + λ)`` (the paper's low-pass filter), exactly
       discretised with ``Θ_d`` linear over the step (a zero-order hold would overstate
       ``ω_d`` by ``λΔt/2``, 10 % at the paper's 20 ms and λ = 10);
-    - (23): ``ω_d = Θ_dᵀ Sᵀ Θ̇_d``; (22b)/(24b): ``ω = ω_d + k_o Θ_dᵀ S Θ̂``.
+    - (23): ``ω_d = Θ_dᵀ Sᵀ Θ̇_d``; (22b)/(24b): ``ω = ω_d + k_o Θ_dᵀ S Θ̂``;
+    - ``speed_law="aligned"`` (not the paper's, :data:`SPEED_LAWS`): ``ν`` scaled by
+      ``max(0, Θ_dᵀ Θ̂)``.
 
     The sign of ``K_β β`` in (22a) is the one that makes (26) hold; with the other sign the
     position loop is a saddle (``beta_sign=+1`` builds that controller for
@@ -45,11 +54,14 @@ class TrackingController:
 
     __slots__ = ("k_eta", "k_beta", "k_o", "lam", "nu_eps", "bx", "by", "wx", "wy",
                  "tdx", "tdy", "t", "initialized", "_dt", "_decay_b", "_decay_l", "xp",
-                 "beta_sign")
+                 "beta_sign", "aligned")
 
     def __init__(self, k_eta: float = 4.0, k_beta: float = 3.5, k_o: float = 3.0,
                  lam: float = 10.0, nu_eps: float = MIN_DESIRED_SPEED, xp=math,
-                 beta_sign: float = -1.0):
+                 beta_sign: float = -1.0, speed_law: str = "paper"):
+        if speed_law not in SPEED_LAWS:
+            raise ParameterError(f"speed_law must be one of {SPEED_LAWS}, got {speed_law!r}")
+        self.aligned = speed_law == "aligned"
         self.k_eta = positive("k_eta", k_eta)
         self.k_beta = positive("k_beta", k_beta)
         self.k_o = positive("k_o", k_o)
@@ -141,4 +153,7 @@ class TrackingController:
         dtdy = lam * (tdy - self.wy)
         omega_d = tdx * dtdy - tdy * dtdx                       # (23): Θ_dᵀ Sᵀ Θ̇_d
         omega = omega_d + self.k_o * (tdy * ch - tdx * sh)      # (22b): k_o sin(θ_d − θ̂)
+        if self.aligned:
+            c = tdx * ch + tdy * sh                             # cos(θ_d − θ̂)
+            nu = nu * 0.5 * (c + abs(c))
         return nu, omega, tdx, tdy, ex, ey

@@ -54,6 +54,7 @@ class SimConfig:
     stream: str | StreamModel | None = None     # None or "ideal": the fields above; "lab" or a model
     attitude_observer: str = "paper"    # "paper" (8), (28) or "robust" (core.heading)
     measured_omega: bool = False        # feed the robots' measured ω (stream model) to the agents
+    speed_law: str = "paper"            # "paper" (17) or "aligned" (controller.SPEED_LAWS)
 
     @property
     def stream_model(self) -> StreamModel | None:
@@ -119,7 +120,7 @@ def simulate(cfg: SimConfig) -> SimResult:
     guard = cfg.robot.body_diameter + 0.03 if cfg.safety_distance is None else cfg.safety_distance
     agents = [RobotAgent(j, cfg.gains, cfg.robot, cfg.delay_form, cfg.control_period,
                          p[2] if cfg.heading_guess is None else cfg.heading_guess, guard,
-                         attitude_observer=cfg.attitude_observer)
+                         attitude_observer=cfg.attitude_observer, speed_law=cfg.speed_law)
               for j, p in enumerate(poses)]
     history = ReferenceHistory(max(300.0, 2.0 * cfg.duration))
     if model is None:                      # today's stream: cfg's rate, noise and dropout

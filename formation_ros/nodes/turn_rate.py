@@ -11,7 +11,9 @@ Parameters (read only, in the robot node's table):
   (the agent then controls the axle centre ``p − R(θ̂) d`` and the robust estimator does not
   estimate ``d``); empty = the pivot is taken as the axle (paper) or estimated (robust);
 - ``attitude_observer``: ``paper`` (observers (8), (28) as published) or ``robust``
-  (``core.heading``), passed to the core agent.
+  (``core.heading``), passed to the core agent;
+- ``speed_law``: ``paper`` (17) ``ν = ‖u‖``, or ``aligned`` ``ν = ‖u‖ max(0, cos(θ_d − θ̂))``
+  (``core.controller.SPEED_LAWS``; what ``--lab`` runs).
 
 One clock: the robot stamps its odometry with its own clock, the mocap PC its poses with
 another. Both offsets ``receive − stamp`` against this node's clock are measured
@@ -30,6 +32,7 @@ from sensor_msgs.msg import Imu
 
 from ..bag.topics import IMU, ODOMETRY
 from ..core.agent import ATTITUDE_OBSERVERS
+from ..core.controller import SPEED_LAWS
 from ..core.streams import ClockAligner
 from .common import SENSOR_QOS, Param, one_of, stamp_to_sec
 
@@ -57,6 +60,9 @@ def turn_rate_params() -> list[Param]:
         Param("position_offset", [], "the mocap pivot's lever arm [x, y] in the robot frame "
               "[m] when known (the axle centre is controlled); empty = estimated by the "
               "robust estimator, on the axle for the paper's", lever_arm, read_only=True),
+        Param("speed_law", "paper", "forward speed: paper = (17) nu = |u|; aligned = |u| "
+              "max(0, cos(theta_d - theta_hat)), turn before driving when the desired heading "
+              "is behind", one_of(*SPEED_LAWS), read_only=True),
     ]
 
 
@@ -64,7 +70,8 @@ def agent_options(values: dict) -> dict:
     """The core agent's heading estimator and known pivot offset, from the parameters."""
     off = values["position_offset"]
     return {"attitude_observer": values["attitude_observer"],
-            "position_offset": (off[0], off[1]) if off else None}
+            "position_offset": (off[0], off[1]) if off else None,
+            "speed_law": values["speed_law"]}
 
 
 class TurnRateInput:

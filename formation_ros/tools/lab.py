@@ -1,22 +1,25 @@
 """``--lab`` for the simulated convoy (``convoy --lab``, ``convoy.launch.py lab:=true``): the
-simulated robots on the ``lab`` stream model, the robots on the robust heading estimator
-with their measured odometry (issue 13).
+simulated robots on the ``lab`` stream model, the robots on the robust heading estimator and
+the aligned speed law (issue 13; figures in docs/heading.md, "The convoy under --lab").
 
 Data only, so the runner and the launch file set the same parameters.
 """
 from __future__ import annotations
 
-from formation_ros.bag.topics import ODOM_TOPIC
 from formation_ros.core.streams import stream_preset
 
 STREAM = "lab"
 SIM_PARAMS = {"stream": STREAM}
 """khepera_sim: bursts, gaps, pivot lever arm, glitches, noise, motor lag; odometry on
 ``/{name}/odom`` stamped by the robot's clock."""
-ROBOT_PARAMS = {"attitude_observer": "robust", "omega_topic": ODOM_TOPIC, "omega_type": "odometry"}
-"""leader / follower: the robust estimator, fed the measured turn rate (watchdogs as by
-default: 0.2 s, the pose timeout ``core.sim`` holds a robot at under a stream model)."""
-OFFLINE = {"stream": STREAM, "attitude_observer": "robust", "measured_omega": True}
+ROBOT_PARAMS = {"attitude_observer": "robust", "speed_law": "aligned"}
+"""leader / follower: the robust estimator on the commanded ω (in this closed loop the
+simulated robot does what it is told, and the 10 Hz odometry lags the controller's steps:
+measured ω doubled the followers' heading error and let two of ten runs diverge, see
+docs/heading.md), ν scaled by the heading's alignment; watchdogs as by default (0.2 s, the
+pose timeout ``core.sim`` holds a robot at under a stream model)."""
+OFFLINE = {"stream": STREAM, "attitude_observer": "robust", "measured_omega": False,
+           "speed_law": "aligned"}
 """``core.sim.SimConfig`` fields of the same set-up offline."""
 
 
