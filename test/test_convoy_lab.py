@@ -5,8 +5,10 @@ from __future__ import annotations
 
 import argparse
 
+import numpy as np
 import pytest
 
+from formation_ros.core.metrics import PAPER_TABLES, score
 from formation_ros.core.streams import stream_preset
 from formation_ros.tools import convoy, lab
 
@@ -39,3 +41,33 @@ def test_lab_offline_prediction_is_the_lab_set_up(tmp_path, monkeypatch):
     cfg = seen["cfg"]
     assert (cfg.stream, cfg.attitude_observer, cfg.measured_omega, cfg.speed_law) == (
         lab.OFFLINE["stream"], "robust", False, "aligned")
+
+
+def _offline(trajectory: str, tmp_path):
+    a = convoy.parse_args(["--lab", "--trajectory", trajectory])
+    return convoy.offline_prediction(convoy.make_plan(a, tmp_path), a).robots
+
+
+@pytest.mark.parametrize("trajectory", ["circle", "lemniscate"])
+def test_lab_offline_figures_against_the_paper_tables(trajectory, tmp_path):
+    """``convoy --lab --duration 60``'s offline prediction (seed 0): the leader and follower 1
+    within the paper's Table 2 / 3 distance over the whole run, every robot once formed, no
+    runaway. Follower 2 is not, over the whole run: the layout starts it 0.4 m from its
+    reference, and on ideal streams with the true heading it scores 0.061 m as well
+    (docs/heading.md, "The convoy under --lab")."""
+    robots = _offline(trajectory, tmp_path)
+    table = [row[1] for row in PAPER_TABLES[trajectory]]
+    late = score(robots, t_from=10.0).robots
+    # measured from 10 s: circle 0.0231 0.0236 0.0309, lemniscate 0.0340 0.0243 0.0183 (the
+    # rest is delivery gaps: without them 0.006-0.013; the true heading gives the same)
+    for r, paper in zip(late, table):
+        assert r.rms_distance <= paper, (r.name, r.rms_distance, paper)
+    # no runaway (measured worst 0.21 m, after a delivery gap held the robot while its
+    # reference moved on; the runaways of the paper's speed law reached 3.5 m)
+    for r in robots:
+        assert float(np.max(r.distance_error[r.t >= 10.0])) < 0.4, r.name
+    whole = score(robots).robots
+    # measured over the run: circle 0.0240 0.0327 0.0682, lemniscate 0.0317 0.0315 0.0592
+    assert whole[0].rms_distance <= table[0]
+    assert whole[1].rms_distance <= table[1]
+    assert whole[2].rms_distance <= 2.5 * table[2]

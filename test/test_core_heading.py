@@ -85,7 +85,7 @@ def _paper_at_rest(seed, gate):
 def test_paper_and_robust_drift_at_rest_within_005_rad_over_10_s():
     nu_cmd = 0.0
     gate = 1.0 * (abs(nu_cmd) >= Gains().min_speed)      # the agent's rule
-    for seed in range(5):
+    for seed in range(10):
         assert _paper_at_rest(seed, gate) <= 0.05        # measured 0.0
         run = _rest_stream(seed)
         est = HeadingEstimator(1.0)

@@ -269,7 +269,10 @@ class HeadingEstimator:
             elif len(self.held_rot) < 8:
                 self.held_rot.append([dpx, dpy, self._omega_int, self._cmd_int, 0.0, 0.0, t - t1])
             self._new_anchor(t, x, y)
-        elif t - t1 > cfg.chord_max_time or not (forward or backward or still):
+        elif t - t1 > cfg.chord_max_time or not (forward or backward or still) \
+                or (not still and abs(turn) > cfg.chord_turn):
+            # unusable, and it would stay so (a translation chord that turned too far before
+            # it was long enough, e.g. a spin-up at start): start a new one here
             self._new_anchor(t, x, y)
 
     def _mid_back(self, turn: float) -> float:
