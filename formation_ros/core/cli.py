@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 from .agent import Gains
+from .controller import SPEED_LAWS
 from .errors import FormationError
 from .metrics import PAPER_TABLES, format_table, score
 from .reference import make_trajectory
@@ -70,6 +71,9 @@ def _args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--attitude-observer", default="paper", choices=("paper", "robust"))
     p.add_argument("--measured-omega", action="store_true",
                    help="give the agents the robots' measured turn rate (stream model)")
+    p.add_argument("--speed-law", default=None, choices=SPEED_LAWS,
+                   help="nu = |u| (paper, (17)) or |u| max(0, cos(theta_d - theta_hat)) "
+                        "(aligned); default paper, aligned with --lab")
     return p.parse_args(argv)
 
 
@@ -97,8 +101,10 @@ def run_one(cfg: SimConfig, threshold: float, paper: str | None) -> str:
 def lab_tables(a: argparse.Namespace) -> str:
     """The paper's two runs on lab streams: paper observer and robust estimator side by side
     with the paper's Tables 2 and 3 (RMS over the whole run)."""
+    law = a.speed_law or "aligned"
     out = [f"Lab streams (stream preset 'lab', {a.duration:g} s, seed {a.seed}, "
-           f"30 ms command latency, measured omega {'on' if a.measured_omega else 'off'}):",
+           f"30 ms command latency, measured omega {'on' if a.measured_omega else 'off'}, "
+           f"speed law {law}):",
            "RMS distance [m] / observation [rad], whole run\n"]
     for name, aa in PAPER_RUNS:
         table = "Table 2" if name == "circle" else "Table 3"
@@ -106,7 +112,8 @@ def lab_tables(a: argparse.Namespace) -> str:
         for obs in ("paper", "robust"):
             cfg = SimConfig(trajectory=name, followers=2, duration=a.duration, seed=a.seed,
                             gains=Gains(delay_a=aa, k_o=a.k_o), stream="lab", latency=0.03,
-                            attitude_observer=obs, measured_omega=a.measured_omega)
+                            attitude_observer=obs, measured_omega=a.measured_omega,
+                            speed_law=law)
             scores[obs] = score(simulate(cfg).robots, a.threshold)
         out.append(f"== {name}, a = {aa:g}")
         out.append(f"{'robot':<12} {'paper obs':>17} {'robust':>17} | {'paper ' + table:>17}")
@@ -146,7 +153,8 @@ def main(argv: list[str] | None = None) -> int:
                         seed=a.seed, delay_form=a.delay_form, robot=preset(a.robot),
                         gains=Gains(delay_a=aa, k_o=a.k_o), guard_ahead=a.guard_ahead,
                         stream="lab" if a.lab else None, attitude_observer=a.attitude_observer,
-                        measured_omega=a.measured_omega)
+                        measured_omega=a.measured_omega,
+                        speed_law=a.speed_law or ("aligned" if a.lab else "paper"))
         paper = a.trajectory if a.followers == 2 and a.trajectory in ("circle", "lemniscate") else None
         text, result = run_one(cfg, a.threshold, paper)
         print(text)

@@ -15,7 +15,7 @@ SIM_PARAMS = {"stream": STREAM}
 ROBOT_PARAMS = {"attitude_observer": "robust", "speed_law": "aligned"}
 """leader / follower: the robust estimator on the commanded ω (in this closed loop the
 simulated robot does what it is told, and the 10 Hz odometry lags the controller's steps:
-measured ω doubled the followers' heading error and let two of ten runs diverge, see
+measured ω raised the median RMS distance and heading error over 10 seeds, see
 docs/heading.md), ν scaled by the heading's alignment; watchdogs as by default (0.2 s, the
 pose timeout ``core.sim`` holds a robot at under a stream model)."""
 OFFLINE = {"stream": STREAM, "attitude_observer": "robust", "measured_omega": False,
