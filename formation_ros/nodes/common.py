@@ -373,13 +373,23 @@ def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None,
         prog: str | None = None) -> int:
     """Run one node until SIGINT, SIGTERM, an external shutdown or the node's own
     ``shutdown_requested`` (the ``shutdown`` parameter); returns the exit code.
+    :func:`run_nodes` with a single node."""
+    return run_nodes(lambda: [node_factory()], args, prog)
+
+
+def run_nodes(nodes_factory: Callable[[], Sequence[Node]], args: Sequence[str] | None = None,
+              prog: str | None = None, executor=None) -> int:
+    """Run the nodes ``nodes_factory()`` makes on one executor (:func:`make_executor`
+    unless ``executor`` is given) until SIGINT, SIGTERM or an external shutdown; a node
+    whose ``shutdown_requested`` is set (the ``shutdown`` parameter) is stopped and removed
+    alone, and the process ends when none is left. Returns the exit code.
 
     1. ``rclpy.init(args)`` without rclpy's signal handlers (see the module docstring);
-    2. ``node_factory()``: a :class:`FormationError` or rclpy parameter error here is a
+    2. ``nodes_factory()``: a :class:`FormationError` or rclpy parameter error here is a
        refused configuration: one line on stderr naming the parameter, exit code 2;
     3. spin until a signal arrives (checked at least every :data:`SPIN_SLICE` s);
-    4. ``node.on_shutdown()`` while the context is alive (robot nodes publish their zero
-       command and wait, bounded, for it to be acknowledged), ``destroy_node()``,
+    4. :func:`shutdown_hooks` while the context is alive (robot nodes publish their zero
+       commands and wait, bounded, for them to be acknowledged), ``destroy_node()``,
        ``rclpy.try_shutdown()`` under a :class:`TeardownGuard`; exit code 0.
     """
     prog = prog or Path(sys.argv[0]).name
@@ -393,19 +403,30 @@ def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None,
         return EXIT_REFUSED
     stop = StopRequest()
     stop.install()
-    node = None
+    nodes: list[Node] = []
     code = EXIT_OK
     try:
         try:
-            node = node_factory()
+            nodes = list(nodes_factory())
         except (FormationError, ParameterException) as e:
             print(f"{prog}: refused: {e}", file=sys.stderr)
             return EXIT_REFUSED
-        watch_clock(node)         # on simulated time: one line saying whether /clock runs
-        executor = make_executor(node)
-        executor.add_node(node)
-        while not stop and rclpy.ok() and not getattr(node, "shutdown_requested", False):
+        if executor is None:
+            executor = make_executor()
+        for node in nodes:
+            watch_clock(node)     # on simulated time: one line saying whether /clock runs
+            executor.add_node(node)
+        while not stop and rclpy.ok() and nodes:
             executor.spin_once(timeout_sec=SPIN_SLICE)
+            done = [n for n in nodes if getattr(n, "shutdown_requested", False)]
+            if done and len(done) < len(nodes):
+                code = max(code, shutdown_hooks(done, prog))
+                for node in done:
+                    nodes.remove(node)
+                    executor.remove_node(node)
+                    node.destroy_node()
+            elif done:
+                break
     except KeyboardInterrupt:
         pass
     except ExternalShutdownException:
@@ -415,13 +436,12 @@ def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None,
         # armed before any shutdown work: Fast DDS's teardown deadlock can start while the
         # hook runs, in a thread that holds the GIL, and then nothing could arm it later
         guard = TeardownGuard(HOOK_TIMEOUT + TEARDOWN_TIMEOUT, EXIT_OK)
-        if node is not None:
-            code = _shutdown_hook(node, prog)
+        code = max(code, shutdown_hooks(nodes, prog))
         if code != EXIT_OK:       # the exit code it must leave with, should it fire
             guard.cancel()
             guard = TeardownGuard(TEARDOWN_TIMEOUT, code)
         try:
-            if node is not None:
+            for node in nodes:
                 try:
                     node.destroy_node()
                 except Exception:  # noqa: BLE001 - the context may be gone already
@@ -432,19 +452,36 @@ def run(node_factory: Callable[[], Node], args: Sequence[str] | None = None,
     return code
 
 
-def _shutdown_hook(node: Node, prog: str) -> int:
+def shutdown_hooks(nodes: Sequence[Node], prog: str) -> int:
+    """Every node's shutdown work while the context is alive: first every node's
+    ``send_shutdown()`` (or ``on_shutdown()``), so that all zero commands go out at once,
+    then every ``wait_shutdown_acked()``, so the waits for acknowledgement overlap.
+    EXIT_OK, or EXIT_ERROR if a hook failed or the context was already gone."""
     code = EXIT_OK
-    hook = getattr(node, "on_shutdown", None)
-    if hook is not None:
-        if node.context.ok():
-            try:
-                hook()
-            except Exception as e:  # noqa: BLE001 - report, still destroy and shut down
-                print(f"{prog}: shutdown hook failed: {e!r}", file=sys.stderr)
-                code = EXIT_ERROR
-        else:
+    waits = []
+    for node in nodes:
+        send = getattr(node, "send_shutdown", None) or getattr(node, "on_shutdown", None)
+        if send is None:
+            continue
+        if not node.context.ok():
             print(f"{prog}: rclpy context already shut down, could not run the shutdown "
-                  "hook (no zero command sent)", file=sys.stderr)
+                  f"hook of {node.get_name()} (no zero command sent)", file=sys.stderr)
+            code = EXIT_ERROR
+            continue
+        try:
+            send()
+        except Exception as e:  # noqa: BLE001 - report, keep stopping the others
+            print(f"{prog}: shutdown hook of {node.get_name()} failed: {e!r}", file=sys.stderr)
+            code = EXIT_ERROR
+            continue
+        wait = getattr(node, "wait_shutdown_acked", None)
+        if wait is not None and send != getattr(node, "on_shutdown", None):
+            waits.append((node, wait))
+    for node, wait in waits:
+        try:
+            wait()
+        except Exception as e:  # noqa: BLE001
+            print(f"{prog}: shutdown hook of {node.get_name()} failed: {e!r}", file=sys.stderr)
             code = EXIT_ERROR
     return code
 

@@ -825,10 +825,18 @@ class RobotNode(Node):
     def on_shutdown(self) -> None:
         """Zero command first, then tell the robot behind (status ERROR) so it stops at once
         instead of after its delay timeout; wait (bounded) until both are acknowledged."""
+        self.send_shutdown()
+        self.wait_shutdown_acked()
+
+    def send_shutdown(self) -> None:
+        """The zero command and the ERROR status of :meth:`on_shutdown`, without the wait
+        (a host stops all its robots first, then waits for them together)."""
         self.publish_zero()
         self.status_pub.publish(DiagnosticStatus(
             level=DiagnosticStatus.ERROR, name=self.get_fully_qualified_name(),
             message="fault: node shutting down", hardware_id=self.name_))
+
+    def wait_shutdown_acked(self) -> None:
         self.cmd_pub.wait_for_all_acked(Duration(seconds=0.5))
         self.status_pub.wait_for_all_acked(Duration(seconds=0.2))
         self.get_logger().info("shut down: zero command sent")

@@ -159,6 +159,7 @@ class Host:
         from formation_ros.nodes.khepera_sim import KheperaSim
         from formation_ros.nodes.robot_node import FOLLOWER, LEADER, RobotNode
         from formation_ros.nodes.trajectory_node import TrajectoryNode
+        from formation_ros.tools.plan import robot_node_name
 
         self.cfg = cfg
         self.rclpy = rclpy
@@ -201,7 +202,7 @@ class Host:
                                "seed": int(cfg.seed)}, cfg.sim_params), **kw))
             for j in cfg.robot_indices:
                 role = LEADER if j == 0 else FOLLOWER
-                name = "leader" if j == 0 else f"follower_{j}"
+                name = robot_node_name(j)
                 node = RobotNode(role, name, parameter_overrides=overrides(
                     base, {"index": j}, cfg.robot_params), **kw)
                 self.robot_nodes.append(node)
@@ -269,20 +270,9 @@ class Host:
     def shutdown_hooks(self) -> int:
         """Every robot node's zero command and ERROR status (on_shutdown), while every
         node in this process still exists. 0, or 1 if a hook failed."""
-        code = 0
-        for node in self.robot_nodes:
-            if not node.context.ok():
-                print(f"host: context already shut down, no zero command from "
-                      f"{node.get_name()}", file=sys.stderr)
-                code = 1
-                continue
-            try:
-                node.on_shutdown()
-            except Exception as e:  # noqa: BLE001 - report, keep stopping the others
-                print(f"host: shutdown hook of {node.get_name()} failed: {e!r}",
-                      file=sys.stderr)
-                code = 1
-        return code
+        from formation_ros.nodes.common import shutdown_hooks
+
+        return shutdown_hooks(self.robot_nodes, "host")
 
     def destroy(self) -> None:
         ex = getattr(self, "executor", None)

@@ -30,6 +30,8 @@ PACKAGE_ROOT = Path(__file__).resolve().parents[2]   # the folder holding format
 DEFAULT_ROBOTS = ["khepera0", "khepera1", "khepera2"]
 #: the paper's delay gain a_j per trajectory, where it differs from config/convoy.yaml's
 TRAJECTORY_DEFAULTS: dict[str, dict[str, Any]] = {"lemniscate": {"delay_a": 5.0}}
+#: the executables of one robot node each, and the one that hosts several
+ROBOT_EXES = ("leader", "follower")
 REFERENCE_TOPIC = "trajectory_msgs/msg/MultiDOFJointTrajectory:/formation/reference"
 
 
@@ -85,6 +87,24 @@ class ConvoyPlan:
         env = dict(environ)
         profile = dds.localhost_profile_env(env, participants=self.participants)
         return {dds.PROFILE_VARS[0]: profile} if profile else {}
+
+
+def robot_node_name(index: int) -> str:
+    """The node name of robot ``index``, in its own process or hosted: ``leader`` or
+    ``follower_<index>``."""
+    return "leader" if index == 0 else f"follower_{index}"
+
+
+def robot_nodes(nodes: list[NodeSpec]) -> list[tuple[str, int, NodeSpec]]:
+    """(node name, index, the process's spec) of every robot node of ``nodes``, in its
+    own process or hosted by a ``robot_host``."""
+    out = []
+    for n in nodes:
+        if n.exe in ROBOT_EXES:
+            out.append((n.name, int(n.params["index"]), n))
+        elif n.exe == "robot_host":
+            out += [(robot_node_name(j), int(j), n) for j in n.params["indices"]]
+    return out
 
 
 def file_params(path: str | None) -> dict:
@@ -159,7 +179,8 @@ def convoy_plan(*, params_file: str | None = None, trajectory: str | None = None
                 waypoints_file: str | None = None, spacing: float = 0.2, seed: int = 0,
                 sim_options: Mapping[str, Any] | None = None,
                 common: Mapping[str, Any] | None = None, observers: int = 0,
-                default_robots: list[str] | None = None, lab: bool = False) -> ConvoyPlan:
+                default_robots: list[str] | None = None, lab: bool = False,
+                host: bool = False) -> ConvoyPlan:
     """The convoy's nodes: ``sim_clock`` (if ``clock``), ``trajectory``, ``leader``,
     ``follower_<j>`` and, with ``sim``, ``khepera_sim_<j>`` placed by
     :func:`~formation_ros.core.sim.default_layout` (``spacing``, ``seed``).
@@ -170,7 +191,9 @@ def convoy_plan(*, params_file: str | None = None, trajectory: str | None = None
     file's. ``sim_options``: further parameters of every simulator (noise, latency...);
     ``common``: further parameters of every node (they win); ``observers``: participants
     besides these nodes (for the DDS profile and the clock's subscriber count); ``lab``:
-    real-lab streams (:mod:`formation_ros.tools.lab`) on the simulators and the robots."""
+    real-lab streams (:mod:`formation_ros.tools.lab`) on the simulators and the robots;
+    ``host``: every robot node in one ``robot_host`` process (:mod:`..nodes.robot_host`)
+    instead of one process each, with the same node names and parameters."""
     base = params_file or default_params_file()
     user = file_params(base)
     if isinstance(robots, list):
@@ -205,8 +228,8 @@ def convoy_plan(*, params_file: str | None = None, trajectory: str | None = None
 
     nodes = [NodeSpec("trajectory", "trajectory")]
     robot_lab = dict(lab_streams.ROBOT_PARAMS) if lab else {}
-    nodes.append(NodeSpec("leader", "leader", {"index": 0, **robot_lab}))
-    nodes += [NodeSpec(f"follower_{j}", "follower", {"index": j, **robot_lab})
+    nodes.append(NodeSpec(robot_node_name(0), "leader", {"index": 0, **robot_lab}))
+    nodes += [NodeSpec(robot_node_name(j), "follower", {"index": j, **robot_lab})
               for j in range(1, len(names))]
     initial: list[tuple[float, float, float]] = []
     if sim:
@@ -219,9 +242,15 @@ def convoy_plan(*, params_file: str | None = None, trajectory: str | None = None
             if lab:
                 p.update(lab_streams.SIM_PARAMS)
             nodes.append(NodeSpec(f"khepera_sim_{j}", "khepera_sim", p, group="sim"))
+    clock_subscribers = len(nodes)          # a /clock subscription per node, hosted or not
+    if host:
+        robot_specs = [n for n in nodes if n.exe in ROBOT_EXES]
+        nodes = [n for n in nodes if n.exe not in ROBOT_EXES]
+        nodes.insert(1, NodeSpec("robot_host", "robot_host", {
+            "indices": [n.params["index"] for n in robot_specs], **robot_lab}))
     if clock is not None:
-        nodes.insert(0, _clock_node(clock, names, merged, len(nodes) + clock.extra_subscribers,
-                                    lab))
+        nodes.insert(0, _clock_node(clock, names, merged,
+                                    clock_subscribers + clock.extra_subscribers, lab))
     return ConvoyPlan(names, traj, base, shared, nodes, initial, merged, observers)
 
 
