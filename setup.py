@@ -33,6 +33,7 @@ setup(
             'trajectory = formation_ros.nodes.trajectory_node:main',
             'leader = formation_ros.nodes.robot_node:leader_main',
             'follower = formation_ros.nodes.robot_node:follower_main',
+            'robot_host = formation_ros.nodes.robot_host:main',
             'khepera_sim = formation_ros.nodes.khepera_sim:main',
             'sim_clock = formation_ros.nodes.sim_clock:main',
             'convoy = formation_ros.tools.convoy:main',
