@@ -7,13 +7,16 @@ and, with sim:=true (the default), one simulated Khepera per robot.
     ros2 launch formation_ros convoy.launch.py trajectory:=waypoints waypoints_file:=path.yaml
     ros2 launch formation_ros convoy.launch.py use_sim_time:=true clock_speed:=4.0
     ros2 launch formation_ros convoy.launch.py lab:=true            # real-lab streams
+    ros2 launch formation_ros convoy.launch.py host:=true           # robots in one process
 
 The nodes and their parameters come from formation_ros.tools.plan.convoy_plan, the same
 plan the `convoy` runner runs: the robots from the params file's `robots` (robots[0]
 leads), every node the params file and then its own overrides (index, use_sim_time, the
 trajectory's defaults such as the lemniscate's delay_a). use_sim_time:=true also starts
 `sim_clock`, which publishes /clock at clock_speed x real time in lock step with the
-robots. With ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and more than 32 processes every node
+robots. host:=true runs every robot node in one `robot_host` process (same node names and
+parameters; it is not renamed, as a rename would apply to every node it hosts). With
+ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and more than 32 processes every node
 also gets the package's Fast DDS profile (formation_ros.tools.dds).
 """
 from __future__ import annotations
@@ -43,9 +46,10 @@ def _nodes(context: Any) -> list[Node]:
                        sim=_is_true(arg('sim')), use_sim_time=sim_time,
                        clock=ClockOptions(speed=float(arg('clock_speed'))) if sim_time else None,
                        waypoints_file=arg('waypoints_file') or None,
-                       lab=_is_true(arg('lab')))
+                       lab=_is_true(arg('lab')), host=_is_true(arg('host')))
     env = plan.extra_env(os.environ) or None
-    return [Node(package=PACKAGE, executable=n.exe, name=n.name, output='screen',
+    return [Node(package=PACKAGE, executable=n.exe, output='screen',
+                 **({} if n.exe == 'robot_host' else {'name': n.name}),
                  parameters=([] if n.exe == 'sim_clock' else [plan.params_file])
                  + [plan.parameters(n)],
                  additional_env=env)
@@ -70,5 +74,7 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument('lab', default_value='false', choices=['true', 'false'],
                               description='real-lab streams: khepera_sim stream:=lab, robots on '
                                           'the robust estimator with /<name>/odom'),
+        DeclareLaunchArgument('host', default_value='false', choices=['true', 'false'],
+                              description='every robot node in one robot_host process'),
         OpaqueFunction(function=_nodes),
     ])

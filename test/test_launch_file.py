@@ -97,7 +97,7 @@ def launch(monkeypatch: pytest.MonkeyPatch, **argv: str) -> list[Node]:
     description = module.generate_launch_description()
     declared = {e.name: e for e in description.entities if isinstance(e, DeclareLaunchArgument)}
     assert set(declared) == {'sim', 'params_file', 'trajectory', 'waypoints_file',
-                             'use_sim_time', 'clock_speed', 'lab'}
+                             'use_sim_time', 'clock_speed', 'lab', 'host'}
     assert set(argv) <= set(declared), f'unknown launch arguments {set(argv) - set(declared)}'
     context = types.SimpleNamespace(
         launch_configurations={n: argv.get(n, d.default_value) for n, d in declared.items()})
@@ -237,14 +237,18 @@ def runner_nodes(tmp_path: Path, *argv: str) -> dict[str, tuple[str, dict[str, A
 RUNNER_ONLY_COMMON = {'telemetry_rate': 0.0}
 
 
-@pytest.mark.parametrize('trajectory', ['circle', 'lemniscate', 'waypoints'])
+@pytest.mark.parametrize('trajectory,host', [('circle', False), ('lemniscate', False),
+                                             ('waypoints', False), ('circle', True)])
 def test_the_launch_file_runs_the_runners_convoy(monkeypatch: pytest.MonkeyPatch,
-                                                 tmp_path: Path, trajectory: str) -> None:
-    """`ros2 launch ... trajectory:=T use_sim_time:=true` and `convoy --trajectory T` start
-    the same nodes with the same parameters, but for what only the runner adds."""
-    launched = {n.name: (n.executable, effective(n.parameters))
-                for n in launch(monkeypatch, trajectory=trajectory, use_sim_time='true')}
-    ran = runner_nodes(tmp_path, '--trajectory', trajectory)
+                                                 tmp_path: Path, trajectory: str,
+                                                 host: bool) -> None:
+    """`ros2 launch ... trajectory:=T use_sim_time:=true [host:=true]` and `convoy
+    --trajectory T [--host]` start the same nodes with the same parameters, but for what
+    only the runner adds. robot_host is not renamed (its name would rename every node)."""
+    launched = {n.name or n.executable: (n.executable, effective(n.parameters))
+                for n in launch(monkeypatch, trajectory=trajectory, use_sim_time='true',
+                                host=str(host).lower())}
+    ran = runner_nodes(tmp_path, '--trajectory', trajectory, *(['--host'] if host else []))
     assert list(launched) == list(ran)
     assert [exe for exe, _ in launched.values()] == [exe for exe, _ in ran.values()]
     for name, (exe, params) in ran.items():
@@ -298,3 +302,25 @@ def test_sim_time_starts_the_clock_at_the_asked_speed(monkeypatch: pytest.Monkey
     assert clock.overrides['min_subscribers'] == len(nodes) - 1   # every other node
     assert all(n.overrides['use_sim_time'] is True for n in nodes[1:])
     assert not any(n.executable == 'sim_clock' for n in launch(monkeypatch))
+
+
+def test_host_runs_every_robot_in_one_robot_host(monkeypatch: pytest.MonkeyPatch,
+                                                 tmp_path: Path) -> None:
+    """host:=true: one robot_host for the five robots, not renamed, with the indices and
+    the lab parameters the separate robot nodes get; the clock still waits for every
+    node's /clock subscription (each hosted robot has its own)."""
+    separate = launch(monkeypatch, params_file=five_robots(tmp_path), use_sim_time='true',
+                      lab='true')
+    nodes = launch(monkeypatch, params_file=five_robots(tmp_path), use_sim_time='true',
+                   lab='true', host='true')
+    assert [n.executable for n in nodes] == ['sim_clock', 'trajectory', 'robot_host'] + [
+        'khepera_sim'] * 5
+    host = nodes[2]
+    assert host.name is None
+    assert host.overrides['indices'] == [0, 1, 2, 3, 4]
+    robot = separate[3].overrides
+    assert separate[3].executable == 'follower'
+    assert {k: v for k, v in host.overrides.items() if k != 'indices'} == {
+        k: v for k, v in robot.items() if k != 'index'}
+    assert nodes[0].overrides['min_subscribers'] == separate[0].overrides['min_subscribers']
+    assert host.parameters[0] == separate[3].parameters[0]

@@ -44,7 +44,7 @@ from formation_ros.core.metrics import format_table, score
 from formation_ros.core.reference import make_trajectory
 from formation_ros.tools import dds, domains, lab
 from formation_ros.tools.plan import (DEFAULT_ROBOTS, PACKAGE_ROOT, ClockOptions, ConvoyPlan,
-                                      NodeSpec, convoy_plan)
+                                      NodeSpec, convoy_plan, robot_nodes)
 from formation_ros.bag.topics import RECORD_PROGRESS_TOPIC
 from formation_ros.tools.series import build_series, robot_label, yaw_from_quaternion
 
@@ -55,6 +55,7 @@ EXECUTABLES = {
     "trajectory": ("formation_ros.nodes.trajectory_node", []),
     "leader": ("formation_ros.nodes.robot_node", ["leader"]),
     "follower": ("formation_ros.nodes.robot_node", ["follower"]),
+    "robot_host": ("formation_ros.nodes.robot_host", []),
     "khepera_sim": ("formation_ros.nodes.khepera_sim", []),
     "sim_clock": ("formation_ros.nodes.sim_clock", []),
 }
@@ -101,8 +102,10 @@ def ros_value(v) -> str:
             raise ValueError(f"non-finite parameter value {v!r}")
         return repr(v)
     if isinstance(v, (list, tuple)):
+        if v and all(isinstance(x, int) and not isinstance(x, bool) for x in v):
+            return "[" + ", ".join(str(x) for x in v) + "]"
         if not all(isinstance(x, str) for x in v):
-            raise ValueError(f"only lists of strings are passed with -p, got {v!r}")
+            raise ValueError(f"only lists of strings or integers are passed with -p, got {v!r}")
         return "[" + ", ".join("'" + x.replace("'", "''") + "'" for x in v) + "]"
     return str(v)
 
@@ -169,7 +172,7 @@ def runner_plan(a: argparse.Namespace) -> ConvoyPlan:
                        sim=True, use_sim_time=not a.wall_clock, clock=clock,
                        waypoints_file=a.waypoints, spacing=a.spacing, seed=a.seed,
                        sim_options=sim_options, common=extra, observers=1,
-                       default_robots=DEFAULT_ROBOTS, lab=a.lab)
+                       default_robots=DEFAULT_ROBOTS, lab=a.lab, host=a.host)
     if a.wall_clock:
         plan.nodes[0].params["autostart"] = False
     return plan
@@ -204,15 +207,16 @@ def expected_endpoints(plan: Plan) -> dict[str, tuple[set, set]]:
             out[c.name] = (set(), {"/clock"})
         elif c.exe == "trajectory":
             out[c.name] = (set(clock), {"/formation/reference"})
-        elif c.exe in ("leader", "follower"):
-            j = c.params["index"]
-            subs = {f"/vrpn_mocap/{r[j]}/pose", "/formation/reference"} | clock
-            if j > 0:
-                subs |= {f"/vrpn_mocap/{r[j - 1]}/pose", f"/{r[j - 1]}/delay"}
-            out[c.name] = (subs, {f"/{r[j]}/cmd_vel", f"/{r[j]}/desired_pose", f"/{r[j]}/delay"})
+        elif c.exe == "robot_host":
+            out[c.name] = (set(), set())
         elif c.exe == "khepera_sim":
             j = c.params["index"]
             out[c.name] = ({f"/{r[j]}/cmd_vel"} | clock, {f"/vrpn_mocap/{r[j]}/pose"})
+    for name, j, _ in robot_nodes(plan.children):
+        subs = {f"/vrpn_mocap/{r[j]}/pose", "/formation/reference"} | clock
+        if j > 0:
+            subs |= {f"/vrpn_mocap/{r[j - 1]}/pose", f"/{r[j - 1]}/delay"}
+        out[name] = (subs, {f"/{r[j]}/cmd_vel", f"/{r[j]}/desired_pose", f"/{r[j]}/delay"})
     return out
 
 
@@ -223,7 +227,8 @@ def child_argv(c: Child, plan: Plan) -> list[str]:
             argv += ["--params-file", f]
     for k, v in c.params.items():
         argv += ["-p", f"{k}:={ros_value(v)}"]
-    argv += ["-r", f"__node:={c.name}"]
+    if c.exe != "robot_host":          # in one process it would rename every hosted node
+        argv += ["-r", f"__node:={c.name}"]
     return argv
 
 
@@ -624,6 +629,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     ap.add_argument("--save-series", default=None, metavar="FILE.npz",
                     help="save every robot's scored series (numpy .npz) for plotting")
     ap.add_argument("--quiet", action="store_true", help="no progress lines")
+    ap.add_argument("--host", action="store_true", help="every robot node in one robot_host "
+                    "process (one executor) instead of one process each")
     ap.add_argument("--lab", action="store_true", help="real-lab streams: the simulated robots "
                     "on the stream preset 'lab' (bursts, gaps, pivot off the axle, glitches, "
                     "odometry on the robot's clock), the robots on the robust estimator with "
@@ -1164,7 +1171,8 @@ class Runner:
             if r not in silent:
                 continue
             lvl, msg = mon.status[j]
-            proc = "leader" if j == 0 else f"follower_{j}"
+            proc = next((spec.name for _, k, spec in robot_nodes(self.plan.children)
+                         if k == j), "?")
             level = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}.get(lvl, "none")
             lines.append(f"  {r} ({proc}): last status {level}: {msg}")
             log = self.procs.logs.get(proc)
@@ -1228,10 +1236,9 @@ class Runner:
         self.say("control steps per second: " + " ".join(f"{x:.1f}" for x in rates)
                  + f" (nominal {1.0 / period:g})")
         own = []
-        for c in plan.children:
-            if c.exe in ("leader", "follower"):
-                k = mon.node_counts.get(c.name, {})
-                own.append((c.name, k.get("steps", "?"), k.get("own_pose.accepted", "?")))
+        for name, _, _ in robot_nodes(plan.children):
+            k = mon.node_counts.get(name, {})
+            own.append((name, k.get("steps", "?"), k.get("own_pose.accepted", "?")))
         if own:
             self.say("robot nodes' own counts (last 1 Hz report): steps " + " ".join(
                 x[1] for x in own) + ", own mocap samples accepted " + " ".join(x[2] for x in own)
