@@ -27,6 +27,7 @@ import traceback
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.time_source import TimeSource
 
 from ..core.errors import ParameterError
 from ..tools.plan import robot_node_name
@@ -46,8 +47,9 @@ def host_params() -> list[Param]:
 
 
 class HostedRobot(RobotNode):
-    """A :class:`RobotNode` whose every subscription and timer callback (its own and
-    rclpy's, such as the ``/clock`` one) is guarded: an exception stops this robot only."""
+    """A :class:`RobotNode` whose every subscription and timer callback is guarded: an
+    exception stops this robot only. rclpy's own ``/clock`` callback is left as it is: a
+    stopped robot's clock must go on, so that it keeps commanding zero on simulated time."""
 
     #: the exception that stopped this robot ("Type: text"), None while it runs
     host_fault: str | None = None
@@ -61,6 +63,8 @@ class HostedRobot(RobotNode):
                                     *args, **kwargs)
 
     def _guarded(self, callback):
+        if isinstance(getattr(callback, "__self__", None), TimeSource):
+            return callback
         tick = callback == self._tick      # the control-rate timer keeps commanding zero
 
         def guarded(*args):
