@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -230,3 +231,49 @@ def test_a_hosted_robots_exception_stops_it_alone(tmp_path: Path) -> None:
     assert all(v == (0.0, 0.0) for v in after), after
     log = (tmp_path / "logs" / "robot_host.log").read_text()
     assert "exception in a callback, robot stopped" in log and "injected test fault" in log
+
+
+@pytest.mark.dds
+def test_sigint_stops_every_hosted_robot_with_a_zero_command(tmp_path: Path) -> None:
+    """The console script with the README's arguments: its three robots come up under
+    their own names; SIGINT makes each send zero and its ERROR status, and it exits 0."""
+    from _sim_support import free_domain
+
+    domain = free_domain()
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED="1")
+    exe = Path(sys.executable).parent / "robot_host"
+    log = open(tmp_path / "robot_host.log", "w")
+    proc = subprocess.Popen([str(exe), "--ros-args", "--params-file", str(ROOT / "config" /
+                            "convoy.yaml"), "-p", "indices:=[0,1,2]"], env=env, stdout=log,
+                            stderr=subprocess.STDOUT, start_new_session=True)
+    watchers = [Observer(domain, r) for r in ROBOTS]
+    try:
+        def spin(until, what: str, seconds: float = 60.0) -> None:
+            end = time.monotonic() + seconds
+            while not until():
+                assert proc.poll() is None or what == "exit", (what, proc.returncode)
+                assert time.monotonic() < end, f"timed out waiting for {what}"
+                for w in watchers:
+                    w.ex.spin_once(timeout_sec=0.02)
+
+        # waiting for mocap, every robot commands zero each control period
+        spin(lambda: all(any(k == "cmd" for k, _ in w.events) for w in watchers), "commands")
+        names = set(watchers[0].node.get_node_names())
+        assert {"robot_host", "leader", "follower_1", "follower_2"} <= names, names
+        proc.send_signal(signal.SIGINT)
+        spin(lambda: proc.poll() is not None, "exit")
+        for w in watchers:
+            w.ex.spin_once(timeout_sec=0.2)
+        assert proc.returncode == 0
+        for r, w in zip(ROBOTS, watchers):
+            last = [v for k, v in w.events if k == "status"][-1]
+            assert last == (DiagnosticStatus.ERROR, "fault: node shutting down"), (r, last)
+            assert [v for k, v in w.events if k == "cmd"][-1] == (0.0, 0.0), r
+        text = (tmp_path / "robot_host.log").read_text()
+        assert text.count("shut down: zero command sent") == 3, text
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        for w in watchers:
+            w.close()
+        log.close()
