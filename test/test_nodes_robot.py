@@ -307,6 +307,36 @@ def test_telemetry_rate_thins_the_visualisation_topics_not_the_command_or_delay(
         assert got[topic] == want, topic
 
 
+def test_telemetry_goes_only_to_topics_someone_subscribes_to(world):
+    """Nobody subscribes to estimated_pose or tracking_error: the node does not publish
+    them (the command and the delay chain go out every step regardless); once a
+    subscriber has matched, estimated_pose goes out at every step."""
+    from geometry_msgs.msg import PoseStamped
+
+    from formation_ros.nodes.common import RELIABLE_QOS
+
+    w = world("leader", 0, run=False)
+    sent = {"est": 0, "err": 0}
+    for key, pub in (("est", w.node.est_pub), ("err", w.node.err_pub)):
+        inner = pub.publish
+
+        def counted(msg, key=key, inner=inner):
+            sent[key] += 1
+            inner(msg)
+        pub.publish = counted
+    w.run(0.5)
+    assert w.node.counts["steps"] >= 20 and len(w.delays) == w.node.counts["steps"]
+    assert sent == {"est": 0, "err": 0}
+    got = []
+    w.test.create_subscription(PoseStamped, f"/{w.name}/estimated_pose", got.append,
+                               RELIABLE_QOS)
+    w.wait(lambda: w.node.est_pub.get_subscription_count() >= 1, "the subscription")
+    before = w.node.counts["steps"]
+    w.run(0.5)
+    assert sent["est"] == w.node.counts["steps"] - before >= 20 and sent["err"] == 0
+    w.wait(lambda: len(got) >= sent["est"], "every estimated pose")
+
+
 # ---------------------------------------------------------------- the process, on wall time
 
 @pytest.mark.parametrize("role, index, how", [("leader", 0, "SIGINT"),

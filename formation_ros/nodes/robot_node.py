@@ -146,8 +146,9 @@ def control_params(body_diameter: float) -> list[Param]:
         Param("guard_ahead", 3, "robots ahead the proximity guard watches (1 = predecessor)",
               int_at_least(1), lo=1, hi=1000, read_only=True),
         Param("telemetry_rate", 0.0, "rate of estimated_pose, desired_pose and "
-              "tracking_error [Hz]; 0 = every control step (the command and the delay chain "
-              "always go out every step)", non_negative, lo=0.0, hi=1000.0, read_only=True),
+              "tracking_error [Hz], each only while it has a subscriber; 0 = every control "
+              "step (the command and the delay chain always go out every step)",
+              non_negative, lo=0.0, hi=1000.0, read_only=True),
         # topics
         Param("cmd_vel_stamped", False, "publish geometry_msgs/TwistStamped, not Twist",
               read_only=True),
@@ -550,20 +551,25 @@ class RobotNode(Node):
         err.vector.z = math.hypot(out.err_x, out.err_y)
         self._telemetry_k += 1
         if self._telemetry_k >= self._telemetry_every:
+            # at telemetry_rate, and only to a topic someone subscribes to (a count is
+            # ~1 us, a publish ~9 us even to nobody)
             self._telemetry_k = 0
             est = self._est
             est.header.stamp = stamp
             est.pose.position.x = self.agent.px
             est.pose.position.y = self.agent.py
             _quat_z(est.pose.orientation, out.theta_hat)
-            self.est_pub.publish(est)
+            if self.est_pub.get_subscription_count():
+                self.est_pub.publish(est)
             des = self._des
             des.header.stamp = stamp
             des.pose.position.x = out.ref_x
             des.pose.position.y = out.ref_y
             _quat_z(des.pose.orientation, out.theta_d)
-            self.des_pub.publish(des)
-            self.err_pub.publish(err)
+            if self.des_pub.get_subscription_count():
+                self.des_pub.publish(des)
+            if self.err_pub.get_subscription_count():
+                self.err_pub.publish(err)
         self.counts["steps"] += 1
         self._control_error = False
         held = bool(out.held)       # the core reports it as 0/1 (bool or float)
