@@ -82,6 +82,27 @@ def test_each_hosted_robot_gets_its_own_params_file_section(context_with) -> Non
             n.destroy_node()
 
 
+def test_one_host_timer_ticks_every_robot(context_with) -> None:
+    """The robots' control-rate ticks (watchdogs, zero while waiting) come from one timer
+    on the robot_host node, not one per robot: one firing of it is one tick of each."""
+    ctx = context_with(PARAMS)
+    nodes = robot_host.make_nodes(context=ctx, start_parameter_services=False)
+    try:
+        host, *robots = nodes
+        timers = list(host.timers)
+        assert len(timers) == 1 and list(host.ticks.groups) == [0.02]
+        assert timers[0].timer_period_ns == 20_000_000
+        # their own timers: diagnostics and wall-clock checks, no control-rate one
+        assert all(t.timer_period_ns != 20_000_000 for r in robots for t in r.timers)
+        before = [r.counts["zero_commands"] for r in robots]
+        timers[0].callback()
+        # waiting for mocap: each robot commands zero once per tick
+        assert [r.counts["zero_commands"] - b for r, b in zip(robots, before)] == [1, 1, 1]
+    finally:
+        for n in nodes:
+            n.destroy_node()
+
+
 @pytest.mark.parametrize("indices", ["[0,3]", "[1,1]"])
 def test_bad_indices_are_refused(context_with, indices: str) -> None:
     ctx = context_with(PARAMS, "-p", f"indices:={indices}")

@@ -8,8 +8,9 @@ The rclpy counterpart of a ROS 2 component container. Each hosted robot is a
 its ``/**`` section apply to it as they would in its own process; ``index`` is set per
 node, every ``-p`` of the command line applies to every node. Its topics, status and
 parameter services are its own. One more node, ``robot_host``, holds ``indices`` (the
-robots hosted here; empty = all of ``robots``). Do not remap ``__node``: in one process it
-would rename every hosted node.
+robots hosted here; empty = all of ``robots``) and one control-rate timer that ticks every
+robot (:class:`SharedTicks`) instead of one timer per robot. Do not remap ``__node``: in
+one process it would rename every hosted node.
 
 A hosted robot whose callback or timer raises stops alone: it sends a zero command, its
 latched status turns ERROR naming the exception, and from then on it only keeps commanding
@@ -54,13 +55,20 @@ class HostedRobot(RobotNode):
     #: the exception that stopped this robot ("Type: text"), None while it runs
     host_fault: str | None = None
 
+    def __init__(self, *args, ticks: SharedTicks | None = None, **kwargs):
+        self._ticks = ticks      # the host's control-rate timers, or None: one of its own
+        super().__init__(*args, **kwargs)
+
     def create_subscription(self, msg_type, topic, callback, *args, **kwargs):
         return super().create_subscription(msg_type, topic, self._guarded(callback),
                                            *args, **kwargs)
 
     def create_timer(self, timer_period_sec, callback, *args, **kwargs):
-        return super().create_timer(timer_period_sec, self._guarded(callback),
-                                    *args, **kwargs)
+        guarded = self._guarded(callback)
+        if (self._ticks is not None and callback == self._tick and not args and not kwargs
+                and self._ticks.add(self, timer_period_sec, guarded)):
+            return None
+        return super().create_timer(timer_period_sec, guarded, *args, **kwargs)
 
     def _guarded(self, callback):
         if isinstance(getattr(callback, "__self__", None), TimeSource):
@@ -100,6 +108,33 @@ class HostedRobot(RobotNode):
             pass
 
 
+class SharedTicks:
+    """One timer on the host node per control period, for every hosted robot with that
+    period, instead of one timer per robot (each robot's tick stays guarded on its own).
+    A robot on another time source than the host (its own ``use_sim_time``) keeps its own."""
+
+    def __init__(self, host: Node):
+        self.host = host
+        self.groups: dict[float, list] = {}
+
+    def add(self, robot: RobotNode, period: float, tick) -> bool:
+        if (robot.get_parameter("use_sim_time").value
+                != self.host.get_parameter("use_sim_time").value):
+            return False
+        group = self.groups.get(period)
+        if group is None:
+            group = self.groups[period] = []
+            self.host.create_timer(period, lambda: self._fire(group))
+        group.append((robot, tick))
+        return True
+
+    @staticmethod
+    def _fire(group: list) -> None:
+        for robot, tick in group:
+            if not robot.shutdown_requested:      # removed from the process, or about to be
+                tick()
+
+
 def inject_test_fault(node: RobotNode, spec: str) -> None:
     """Test-only (:data:`TEST_FAULT_ENV`): make ``node``'s control step raise."""
     name, _, after = spec.partition(":")
@@ -117,14 +152,13 @@ def inject_test_fault(node: RobotNode, spec: str) -> None:
 
 
 class RobotHostNode(Node):
-    """The ``robot_host`` node: reads ``robots`` and ``indices``; asks the process to end
-    once every hosted robot has asked to (its ``shutdown`` parameter)."""
+    """The ``robot_host`` node: reads ``robots`` and ``indices``, holds the robots'
+    shared control timers (on simulated time when they are); asks the process to end once
+    every hosted robot has asked to (its ``shutdown`` parameter)."""
 
     def __init__(self, **kwargs):
-        # wall time, whatever the command line says: it has no timers, and no /clock
-        # subscription the simulated clock would count
-        super().__init__("robot_host", parameter_overrides=[
-            Parameter("use_sim_time", value=False)], **kwargs)
+        super().__init__("robot_host", **kwargs)
+        self.ticks = SharedTicks(self)
         ps = ParameterSet(self, host_params())
         self.robots_list = ps["robots"]
         n = len(self.robots_list)
@@ -150,7 +184,8 @@ def make_nodes(**kwargs) -> list[Node]:
     try:
         for j in host.indices:
             node = HostedRobot(LEADER if j == 0 else FOLLOWER, robot_node_name(j),
-                               parameter_overrides=[Parameter("index", value=j)], **kwargs)
+                               parameter_overrides=[Parameter("index", value=j)],
+                               ticks=host.ticks, **kwargs)
             host.hosted.append(node)
             if fault:
                 inject_test_fault(node, fault)
