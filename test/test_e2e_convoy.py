@@ -57,6 +57,12 @@ class Observer:
         def st(m):
             return m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
 
+        # the EventsExecutor: ~1200 messages a second at 2x, which spin_once's wait sets
+        # fall behind on when the machine is loaded (the publishers' keep-last history
+        # then drops what this reader has not acknowledged)
+        from rclpy.experimental import EventsExecutor
+        self.ex = EventsExecutor()
+        self.ex.add_node(self.node)
         for r in ROBOTS:
             self.node.create_subscription(
                 PoseStamped, f"/vrpn_mocap/{r}/pose",
@@ -76,11 +82,21 @@ class Observer:
             if time.monotonic() > deadline:
                 proc.kill()
                 raise AssertionError("the convoy run did not finish in time")
-            self.rclpy.spin_once(self.node, timeout_sec=0.05)
-        for _ in range(20):       # what is still queued
-            self.rclpy.spin_once(self.node, timeout_sec=0.01)
+            self.ex.spin_once(timeout_sec=0.05)
+        # what is still queued (a loaded machine leaves this observer seconds behind):
+        # until nothing more has come for 1 s
+        quiet_until = time.monotonic() + 1.0
+        while time.monotonic() < min(quiet_until, deadline):
+            n = self.count()
+            self.ex.spin_once(timeout_sec=0.05)
+            if self.count() != n:
+                quiet_until = time.monotonic() + 1.0
+
+    def count(self) -> int:
+        return sum(len(v) for d in (self.mocap, self.desired, self.err) for v in d.values())
 
     def close(self):
+        self.ex.shutdown()
         self.node.destroy_node()
         self.rclpy.try_shutdown()
 

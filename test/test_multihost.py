@@ -326,10 +326,16 @@ def test_wifi_dropout_of_a_follower_host_and_loss_of_the_leader_host(hosts, doma
     assert z1 is not None and z2 is not None, c.text()
     # bounds: the timeout + one period + 0.25 s (measured: 0.01 s over the timeout on an
     # idle machine, 0.12 s with this machine loaded by other test sessions)
-    # and not before: the last input came at most a mocap period before the cut
+    # and not before the timeout after the last input that reached the host (a loaded
+    # host A can go quiet some time before the cut: follower 1 once stopped 0.115 s
+    # after it); follower 1's commands stand for its delay chain, sent with them
     late = PERIOD + 0.25
-    assert POSE_TIMEOUT - 0.03 <= z1 - t_c <= POSE_TIMEOUT + late, z1 - t_c
-    assert DELAY_TIMEOUT - 0.03 <= z2 - t_c <= DELAY_TIMEOUT + late, z2 - t_c
+    last_pose = max(t for t, *_ in cc["pos"][k1] if t < t_c + 0.4)
+    last_delay = max(t for t, *_ in d["cmd"][k1] if t < t_c + 0.4)
+    assert POSE_TIMEOUT - 0.03 <= z1 - last_pose and z1 - t_c <= POSE_TIMEOUT + late, (
+        z1 - t_c, z1 - last_pose)
+    assert DELAY_TIMEOUT - 0.03 <= z2 - last_delay and z2 - t_c <= DELAY_TIMEOUT + late, (
+        z2 - t_c, z2 - last_delay)
     # no data crossed the cut link (UDP only: no shared-memory path around it)
     assert not moving(cc["cmd"][k1], z1 + 1e-6, t_c_up), "follower 1 moved while cut off"
     assert not moving(d["cmd"][k2], z2 + 1e-6, t_c_up), "follower 2 moved during the dropout"
