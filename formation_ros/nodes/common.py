@@ -296,6 +296,28 @@ class ParameterSet:
 
 # --------------------------------------------------------------------------- main loop
 
+def on_clock_advance(node: Node, callback: Callable[[], None]) -> bool:
+    """On simulated time: call ``callback`` each time the node clock moves forward, from
+    the ``/clock`` message that moves it (a jump callback of the clock), and return True.
+
+    Timers on simulated time are not enough for lock step: under rclpy's EventsExecutor a
+    ROS-time timer sometimes did not fire at a tick at all while the clock was held there
+    (every robot then waited for the trajectory's reference of that instant, and the clock
+    for the robots, until lock step let go). On wall time nothing is set up (False)."""
+    if not node.get_parameter("use_sim_time").value:
+        return False
+    from rclpy.clock import JumpThreshold
+    from rclpy.duration import Duration
+
+    handle = node.get_clock().create_jump_callback(
+        JumpThreshold(min_forward=Duration(nanoseconds=1), min_backward=None,
+                      on_clock_change=False),
+        post_callback=lambda _jump: callback())
+    # the handle must outlive this call: the clock drops callbacks of collected handles
+    node.__dict__.setdefault("_formation_jump_handles", []).append(handle)
+    return True
+
+
 def repeat_while_held(node: Node, publish: Callable[[], None], period: float = 0.2) -> None:
     """On simulated time: while the node clock stands still (a convoy in lock step waiting
     for a robot), call ``publish`` every ``period`` s of wall time. It publishes the newest

@@ -49,8 +49,8 @@ from formation_ros.core.robot import PRESETS, SimRobot, preset
 from formation_ros.core.streams import PRESETS as STREAMS, stream_preset
 from formation_ros.nodes.common import (RELIABLE_QOS, Param, ParameterSet, any_number,
                                         index_from_args, int_at_least, name_list,
-                                        non_negative, one_of, positive, repeat_while_held,
-                                        run)
+                                        non_negative, on_clock_advance, one_of, positive,
+                                        repeat_while_held, run)
 from formation_ros.nodes.sim_stream import SimStream
 
 NS = 1_000_000_000
@@ -180,7 +180,10 @@ class KheperaSim(Node):
         self.sub = self.create_subscription(TwistStamped if self.stamped else Twist,
                                             self.cmd_topic, self._on_cmd, RELIABLE_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE_QOS)
-        self.timer = self.create_timer(self.period_ns / NS, self._on_timer)
+        # simulated time: the samples due at each /clock message, from that message (a
+        # ROS-time timer can miss a tick the clock is held at); wall time: a timer
+        if not on_clock_advance(self, self._on_timer):
+            self.create_timer(self.period_ns / NS, self._on_timer)
         # the clock may already have been received while this node was being built
         self._on_timer()
         self.diag_timer = self.create_timer(1.0, self._publish_diagnostics)

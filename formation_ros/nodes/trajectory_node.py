@@ -26,6 +26,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, Transform, Twist
 from nav_msgs.msg import Path
 from rclpy.node import Node
+from rclpy.time import Time
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
@@ -33,8 +34,8 @@ from ..bag.topics import DEFAULT_ROBOTS, ESTOP_STATE_TOPIC, ESTOP_TOPIC
 from ..core.errors import FormationError, ParameterError
 from ..core.reference import make_trajectory
 from .common import (LATCHED_QOS, REFERENCE_QOS, RELIABLE_QOS, Param, ParameterSet,
-                     int_at_least, name_list, non_negative, one_of, positive,
-                     repeat_while_held, run, sec_to_stamp)
+                     int_at_least, name_list, non_negative, on_clock_advance, one_of,
+                     positive, repeat_while_held, run, sec_to_stamp)
 from .estop import EstopRelay, EstopService
 
 TRAJECTORIES = ("circle", "lemniscate", "waypoints")
@@ -119,7 +120,13 @@ class TrajectoryNode(Node):
         self.estop_service = EstopService(self, p["robots"], p["estop_state_topic"],
                                           p["estop_timeout"])
         self._clock = self.get_clock()
-        self.create_timer(1.0 / p["publish_rate"], self._tick)
+        # simulated time: a reference at every instant k/publish_rate the clock reaches,
+        # stamped exactly (as the offline simulation publishes it), from the /clock message
+        # itself; wall time: a timer
+        self._period_ns = int(round(1e9 / p["publish_rate"]))
+        self._next_ns: int | None = None
+        if not on_clock_advance(self, self._on_clock):
+            self.create_timer(1.0 / p["publish_rate"], self._tick)
         self.create_timer(1.0, self._publish_diagnostics)
         # simulated time held (a convoy in lock step waits at its first step for every
         # robot): the newest sample again, or a robot whose subscription matched after it
@@ -152,8 +159,27 @@ class TrajectoryNode(Node):
             self.get_logger().info(response.message)
         return response
 
-    def _tick(self) -> None:
-        now_t = self._clock.now()
+    #: instants published at once after a jump of the clock, at most (a bag's clock, a skip)
+    CATCH_UP = 10
+
+    def _on_clock(self) -> None:
+        now_ns = self._clock.now().nanoseconds
+        if now_ns <= 0:
+            return
+        per = self._period_ns
+        nxt = self._next_ns
+        if nxt is None or now_ns < nxt - per:       # the first tick, or the clock went back
+            nxt = -(-now_ns // per) * per
+        elif now_ns - nxt > self.CATCH_UP * per:    # far ahead: from the newest instant on
+            nxt = now_ns - now_ns % per
+        while nxt <= now_ns:
+            self._tick(Time(nanoseconds=nxt, clock_type=self._clock.clock_type))
+            nxt += per
+        self._next_ns = nxt
+
+    def _tick(self, now_t: Time | None = None) -> None:
+        if now_t is None:
+            now_t = self._clock.now()
         now = now_t.nanoseconds * 1e-9
         if self.t_start is None and self.autostart and now > 0.0:
             self.start(now)
