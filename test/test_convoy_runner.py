@@ -64,7 +64,7 @@ def test_plan_processes_parameters_and_seeded_postures(tmp_path):
     assert clock["min_subscribers"] == len(plan.children)   # every node and the monitor
     # every robot's desired pose, the reference, and the monitor with its own lag
     assert len(clock["pace_topics"]) == 6
-    assert clock["pace_topics"][-1] == f"std_msgs/msg/Header:{convoy.PROGRESS_TOPIC}:0.5"
+    assert clock["pace_topics"][-1] == f"std_msgs/msg/Header:{convoy.PROGRESS_TOPIC}:0.06"
     assert plan.paces_monitor()
     assert not plan_for(tmp_path, "--robots", "4", "--no-pace").paces_monitor()
     over = yaml.safe_load(Path(plan.params_files[-1]).read_text())["/**"]["ros__parameters"]
@@ -72,6 +72,10 @@ def test_plan_processes_parameters_and_seeded_postures(tmp_path):
     assert over["use_sim_time"] is True
     sims = [c.params for c in plan.children if c.exe == "khepera_sim"]
     assert [s["index"] for s in sims] == [0, 1, 2, 3]
+    # lock step: a command acts at its step's instant, whenever it arrives
+    assert all(s["lock_step_period"] == 0.02 for s in sims)
+    assert not any("lock_step_period" in c.params for c in plan_for(
+        tmp_path, "--robots", "4", "--no-pace").children)
     again = plan_for(tmp_path, "--robots", "4", "--seed", "7")
     other = plan_for(tmp_path, "--robots", "4", "--seed", "8")
     assert again.initial == plan.initial and other.initial != plan.initial

@@ -208,6 +208,31 @@ def test_one_clock_jump_emits_every_sample_it_spans(harness):
     assert xs == pytest.approx([0.1 * 0.01 * k for k in range(10)], abs=1e-12)
 
 
+def test_lock_step_a_command_that_comes_after_the_next_tick_acts_at_its_step(harness):
+    """``lock_step_period``: the robot waits one period after a command for the next; a
+    command that arrives after the clock has moved on acts from that instant, as offline;
+    a clock two periods past (no command coming) releases it."""
+    h = harness(lock_step_period=0.02)
+    h.set_clock(1 * NS)
+    h.command(0.1, 0.0)                              # step at 1.00
+    h.set_clock(1 * NS + 20_000_000)                 # the next step's sample, 1.02
+    h.clock.set(1 * NS + 40_000_000, [h.sim.get_clock()])   # the tick after, before it
+    h.command(0.2, 0.0)                              # the command of 1.02, late
+    wait_for(lambda: h.sim.t_state == 1 * NS + 40_000_000, what="the catch-up to 1.04")
+    h.wait_samples(5)
+    xs = {s: m.pose.position.x for s, m, _ in h.poses}
+    # 0.1 m/s from 1.00 to 1.02, then 0.2 m/s (on arrival at 1.04 it would be 0.1 m/s)
+    assert xs[1 * NS + 40_000_000] == pytest.approx(0.1 * 0.02 + 0.2 * 0.02, abs=1e-12)
+    assert xs[1 * NS + 30_000_000] == pytest.approx(0.1 * 0.02 + 0.2 * 0.01, abs=1e-12)
+    assert h.sim.counters["late_commands"] == 1
+    # no command for 1.04: past 1.04 + 2 periods the robot runs on with the last one
+    h.set_clock(1 * NS + 90_000_000)
+    assert h.sim.counters["hold_releases"] == 1
+    h.wait_samples(10)
+    assert {s: m.pose.position.x for s, m, _ in h.poses}[1 * NS + 90_000_000] == \
+        pytest.approx(0.1 * 0.02 + 0.2 * 0.07, abs=1e-12)
+
+
 def test_twist_stamped_commands(harness):
     h = harness(stamped=True)
     h.set_clock(1 * NS)

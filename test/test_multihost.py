@@ -23,6 +23,7 @@ from pathlib import Path
 import pytest
 
 import _netns
+import _offline_exact
 from _netns import UDP_ONLY, die_with_parent, hosts  # noqa: F401  (the fixture)
 
 from formation_ros.nodes.clock_offset import ENV as CLOCK_OFFSET_ENV
@@ -78,12 +79,14 @@ class Convoy:
 
     def __init__(self, h, tmp_path, env, *args, wrap: dict | None = None):
         self.json = tmp_path / "result.json"
+        self.series, self.tmp, self.args = tmp_path / "series.npz", tmp_path, list(args)
         prefixes = []
         for child, host in PLACES.items():
             prefixes += ["--prefix", f"{child}=" + " ".join(h.prefix(host)
                                                             + (wrap or {}).get(child, []))]
         argv = h.prefix("a") + [sys.executable, "-m", "formation_ros.tools.convoy", "--quiet",
                                 "--json", str(self.json), "--log-dir", str(tmp_path / "logs"),
+                                "--save-series", str(self.series),
                                 *prefixes, *args]
         self.lines: list[str] = []
         self.went = threading.Event()
@@ -158,18 +161,22 @@ class Observers:
         return got
 
 
-def check_like_offline(result: dict, duration: float, text: str) -> None:
-    """Every robot stepped at (nearly) every control instant and scored the core's
-    offline simulation of the same set-up. Measured across hosts on a loaded machine:
-    RMS within 0.3 % (multicast), up to 1.5 % (discovery server, 8 s), one-host runs
-    differing from each other by as much (a leader's x by 6e-5 m), so 5 %; up to 3 % of
-    the steps missing (a few instants near the end skipped by all robots at once), so
-    90 %."""
-    assert result.get("rows") and result.get("offline"), text
+def check_exact_offline(c: Convoy, result: dict, duration: float) -> None:
+    """Lock step makes the run the core's offline simulation of the same set-up: every
+    control instant present, each value of every step equal to 1e-9 (measured 7e-14 m /
+    rad across hosts and on one host alike: rounding)."""
+    assert result.get("rows") and result.get("offline"), c.text()
+    assert result["lock_step_let_go"] == [], c.text()
+    apart = _offline_exact.steps_apart(c.series, c.args, c.tmp / "offline")
+    for name, a in apart.items():
+        assert a["offline_steps"] == round(duration / PERIOD) + 1, a
+        assert a["missing"] == 0 and a["steps"] == a["offline_steps"], (name, a, c.text())
+        assert max(a["worst"].values()) < 1e-9, (name, a)
+    print("largest difference from offline per robot:", {
+        n: max(a["worst"].values()) for n, a in apart.items()})
     for row, off in zip(result["rows"], result["offline"]):
-        assert row["samples"] >= 0.9 * duration / PERIOD, (row, text)
         for k in ("rms_distance", "rms_orientation", "rms_observation"):
-            assert row[k] == pytest.approx(off[k], rel=0.05), (k, row, off)
+            assert row[k] == pytest.approx(off[k], rel=1e-9, abs=1e-12), (k, row, off)
 
 
 # ---------------------------------------------------------------- the harness
@@ -237,7 +244,7 @@ def test_convoy_across_four_hosts_forms_as_the_offline_simulation(hosts, domain,
     result = c.result()
     assert rc == 0 and result["formed"], c.text()
     assert all(code == 0 for code in result["exit_codes"].values()), result["exit_codes"]
-    check_like_offline(result, 10.0, c.text())
+    check_exact_offline(c, result, 10.0)
     assert result["min_spacing_formed"] >= 0.13, result["min_spacing_formed"]
 
 
@@ -402,4 +409,4 @@ def test_multicast_blocked_the_convoy_forms_only_through_a_discovery_server(host
     result = c.result()
     assert rc == 0 and result["formed"], c.text()
     assert all(code == 0 for code in result["exit_codes"].values()), c.text()
-    check_like_offline(result, 8.0, c.text())
+    check_exact_offline(c, result, 8.0)

@@ -19,6 +19,10 @@ Timing (all from the node clock, so ``use_sim_time`` works):
   capture time ``t``, like a mocap system with its own time stamps).
 * Commands older than ``cmd_timeout`` stop the robot from exactly ``t_cmd + cmd_timeout``,
   as the real robot drivers do.
+* ``lock_step_period`` (a convoy in lock step): after a command the robot is integrated at
+  most one control period on; the next command takes effect at that instant, the robot's
+  next step, even if the clock has moved on before it arrived (DDS does not order the
+  command against the next /clock tick). Released once the clock is two periods past.
 
 ``stream``: ``ideal`` (default) is all of the above. ``lab`` (or another preset of
 ``core.streams``) runs the robot, its mocap channel and its odometry on that stream model,
@@ -111,6 +115,9 @@ def sim_params() -> list[Param]:
               positive, lo=0.001, hi=3600.0),
         Param("cmd_vel_stamped", False, "listen to geometry_msgs/TwistStamped, not Twist",
               read_only=True),
+        Param("lock_step_period", 0.0, "lock step: wait at most this long [s] of simulated "
+              "time after a command for the next, which takes effect then; 0 = off",
+              non_negative, lo=0.0, hi=10.0, read_only=True),
         Param("mocap_topic", "/vrpn_mocap/{name}/pose", "pose topic; {name} = robots[index]",
               read_only=True),
         Param("cmd_vel_topic", "/{name}/cmd_vel", "command topic; {name} = robots[index]",
@@ -155,6 +162,8 @@ class KheperaSim(Node):
         self.random_orientation = p["random_orientation"]
         self.cmd_timeout_ns = int(round(p["cmd_timeout"] * NS))
         self.stamped = p["cmd_vel_stamped"]
+        self.hold_ns = int(round(p["lock_step_period"] * NS))
+        self.t_cmd: int | None = None       # ns: when the newest command took effect
         p.on_change(("mocap_noise", "dropout", "random_orientation", "cmd_timeout"),
                     self._apply_runtime)
         # one stream of random numbers per robot, reproducible from (seed, index)
@@ -167,7 +176,8 @@ class KheperaSim(Node):
         self.outbox: deque[tuple[int, PoseStamped]] = deque()
         self.counters = {"samples": 0, "dropped": 0, "published": 0, "commands": 0,
                          "ignored_commands": 0, "stale_stops": 0, "clock_jumps_back": 0,
-                         "repeated": 0, "odometry": 0}
+                         "repeated": 0, "odometry": 0, "late_commands": 0,
+                         "hold_releases": 0}
         self.stopped_stale = False
 
         name = self.robot_name
@@ -235,18 +245,35 @@ class KheperaSim(Node):
             self.t_state = now
             self.next_sample = -(-now // self.period_ns) * self.period_ns
             self.stale_at = None if self.stale_at is None else now + self.cmd_timeout_ns
+            self.t_cmd = None
             self.outbox.clear()
-        while self.next_sample <= now:
+        until = self._hold_until(now)
+        while self.next_sample <= until:
             t = self.next_sample
             self._integrate(t)
             self._sample(t)
             self.next_sample = t + self.period_ns
-        self._integrate(now)
+        self._integrate(until)
         ob = self.outbox
         while ob and ob[0][0] <= now:
             self.last_msg = ob.popleft()[1]
             self.pub.publish(self.last_msg)
             self.counters["published"] += 1
+
+    def _hold_until(self, now: int) -> int:
+        """How far the robot may be integrated at ``now``: with ``lock_step_period``, up to
+        one period after the newest command (the next one is due then), unless the clock
+        is two periods past that (no command is coming: a stopped robot node)."""
+        if not self.hold_ns or self.t_cmd is None:
+            return now
+        limit = self.t_cmd + self.hold_ns
+        if now <= limit:
+            return now
+        if now - limit <= 2 * self.hold_ns:
+            return limit
+        self.counters["hold_releases"] += 1
+        self.t_cmd = None
+        return now
 
     def _sample(self, t: int) -> None:
         if self.stream is not None:
@@ -321,9 +348,16 @@ class KheperaSim(Node):
             self.get_logger().warning(f"ignoring a non-finite command ({nu}, {omega})",
                                       throttle_duration_sec=1.0)
             return
+        # at the instant the robot is at: now, or where lock step waits for this command
+        at = self.t_state
         self.robot.command(nu, omega)
         self.counters["commands"] += 1
-        self.stale_at = now + self.cmd_timeout_ns
+        self.stale_at = at + self.cmd_timeout_ns
+        if self.hold_ns:
+            self.t_cmd = at
+            if at < now:            # it came after the clock had moved on
+                self.counters["late_commands"] += 1
+                self.advance_to(now)
         if self.stopped_stale:
             self.stopped_stale = False
             self.get_logger().info("commands resumed")

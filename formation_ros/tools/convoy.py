@@ -64,10 +64,11 @@ END_MARGIN = 0.2     # simulated seconds run past --duration so every stream cov
 #: the monitor's progress (newest instant of every robot's steps received), a pace stream
 #: of the clock: a monitor that falls behind holds simulated time instead of losing data
 PROGRESS_TOPIC = "/convoy_monitor/progress"
-#: simulated seconds the clock may run ahead of the monitor: enough that a monitor which
-#: keeps up on average never holds the run (its latency is off the robots' critical path),
-#: small enough that its backlog stays far below its subscriptions' depth (1000)
-MONITOR_LAG = 0.5
+#: simulated seconds the clock may run ahead of the monitor: a few steps, so its latency is
+#: off the robots' critical path, yet fewer samples than the publishers keep (depth 10 of
+#: RELIABLE_QOS: 3 steps, 6 mocap samples), so a sample the monitor lacks (a lost datagram)
+#: is still there to resend: none is overwritten before it got here
+MONITOR_LAG = 0.06
 #: after simulated time has passed the end, wall seconds to wait for the monitor's data to
 #: catch up (a robot that has stopped stepping is not waited for longer than this)
 DRAIN_TIMEOUT = 5.0
@@ -402,8 +403,9 @@ class Monitor:
         self.faults = [0] * n
         self.t_start: float | None = None
         self.subs = []
-        # per robot, the stamp of its newest tracking error: the last message a robot
-        # publishes for a step, so every other topic of that step is in before it
+        # per robot, the newest stamp on each topic it is scored on (mocap, desired,
+        # estimated, delay, tracking error); its steps are in up to the smallest
+        self.topic_t = [[-math.inf] * 5 for _ in range(n)]
         self.step_t = [-math.inf] * n
         self.progress_t = -math.inf
         self.progress_pub = None
@@ -437,6 +439,7 @@ class Monitor:
                     return
                 p, q = m.pose.position, m.pose.orientation
                 ser.append((t, p.x, p.y, q.x, q.y, q.z, q.w))
+                self._stepped(j, 0, t)
 
             def on_desired(m, j=j):
                 t, ser = st(m), self.desired[j]
@@ -444,6 +447,7 @@ class Monitor:
                     return
                 p, q = m.pose.position, m.pose.orientation
                 ser.append((t, p.x, p.y, 2.0 * math.atan2(q.z, q.w)))
+                self._stepped(j, 1, t)
 
             def on_est(m, j=j):
                 t, ser = st(m), self.estimated[j]
@@ -451,6 +455,7 @@ class Monitor:
                     return
                 q = m.pose.orientation
                 ser.append((t, 2.0 * math.atan2(q.z, q.w)))
+                self._stepped(j, 2, t)
 
             def on_cmd(m, j=j):
                 tw = m.twist if stamped else m
@@ -460,10 +465,11 @@ class Monitor:
                 if m.position and not (self.delay[j] and self.delay[j][-1][0] == st(m)):
                     self.delay[j].append((st(m), m.position[0]))
                     self.tau[j] = m.position[0]
+                    self._stepped(j, 3, st(m))
 
             def on_err(m, j=j):
                 self.err[j] = m.vector.z
-                self._stepped(j, m.header.stamp)
+                self._stepped(j, 4, st(m))
 
             error = ord(DiagnosticStatus.ERROR)
 
@@ -502,20 +508,24 @@ class Monitor:
 
         self.subs.append(sub(MultiDOFJointTrajectory, "/formation/reference", on_ref, deep))
 
-    def _stepped(self, j: int, stamp) -> None:
-        t = stamp.sec + stamp.nanosec * 1e-9
-        if t <= self.step_t[j]:
+    def _stepped(self, j: int, k: int, t: float) -> None:
+        """Robot ``j``'s topic ``k`` has reached ``t``: the progress is the instant every
+        robot's every scored topic has reached (while time is held at the start, each
+        publisher repeats its newest message until it has matched this monitor)."""
+        ts = self.topic_t[j]
+        if t <= ts[k]:
             return
-        self.step_t[j] = t
+        ts[k] = t
+        step = min(ts)
+        if step <= self.step_t[j]:
+            return
+        self.step_t[j] = step
         low = min(self.step_t)
         if low > self.progress_t:
             self.progress_t = low
             if self.progress_pub is not None:
-                if t == low:
-                    self._progress.stamp = stamp
-                else:
-                    from formation_ros.nodes.common import sec_to_stamp
-                    sec_to_stamp(low, self._progress.stamp)
+                from formation_ros.nodes.common import sec_to_stamp
+                sec_to_stamp(low, self._progress.stamp)
                 self.progress_pub.publish(self._progress)
 
     def _repeat_progress(self) -> None:

@@ -219,6 +219,13 @@ def convoy_plan(*, params_file: str | None = None, trajectory: str | None = None
             if lab:
                 p.update(lab_streams.SIM_PARAMS)
             nodes.append(NodeSpec(f"khepera_sim_{j}", "khepera_sim", p, group="sim"))
+    opts = sim_options or {}
+    if clock is not None and clock.pace and not (lab or clock.latency or clock.dropout
+                                                 or opts.get("latency") or opts.get("dropout")):
+        # lock step: each command takes effect at its step's instant, as offline
+        for n in nodes:
+            if n.exe == "khepera_sim":
+                n.params["lock_step_period"] = float(merged.get("control_period", 0.02))
     if clock is not None:
         nodes.insert(0, _clock_node(clock, names, merged, len(nodes) + clock.extra_subscribers,
                                     lab))
