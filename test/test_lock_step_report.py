@@ -1,11 +1,15 @@
 """The runner reports what the clock says when lock step lets go: the sim_clock's own
-warning lines, read back from its log, up to the end of the scored run."""
+warning lines, read back from its log, up to the end of the scored run; and fails a run
+in which a robot stalled or missed a control instant (tools/lock_step_verdict.py)."""
 from __future__ import annotations
 
 from pathlib import Path
 from types import SimpleNamespace
 
+import numpy as np
+
 from formation_ros.nodes.sim_clock import NS, PaceStream, SimClock
+from formation_ros.tools import lock_step_verdict
 from formation_ros.tools.convoy import Runner
 
 
@@ -42,3 +46,23 @@ def test_let_go_lines_up_to_the_end_of_the_run_are_reported(tmp_path: Path) -> N
 def test_no_clock_log_no_report(tmp_path: Path) -> None:
     fake = SimpleNamespace(procs=SimpleNamespace(logs={}))
     assert Runner._lock_step_let_go(fake, 10.0) == []
+
+
+def test_a_let_go_names_the_robot_and_the_instant_into_the_run() -> None:
+    lines = ["/khepera1/desired_pose at 12.340 s simulated: quiet for 3 s wall, 0.040 s "
+             "simulated behind", "/formation/reference at 10.020 s simulated: never heard"]
+    got = lock_step_verdict.stalls(lines, ["khepera0", "khepera1"], 10.0)
+    assert got == ["khepera1 stalled at t=2.340 s: the clock ran on without "
+                   "/khepera1/desired_pose (quiet for 3 s wall, 0.040 s simulated behind)",
+                   "/formation/reference stalled at t=0.020 s: the clock ran on without "
+                   "/formation/reference (never heard)"]
+
+
+def test_every_control_instant_must_have_a_step() -> None:
+    full = np.arange(51) * 0.02
+    holed = np.delete(full, [10, 11, 30])
+    assert lock_step_verdict.missing_steps(["a", "b"], [full, full + 1e-9], 1.0, 0.02) == []
+    assert lock_step_verdict.missing_steps(["a", "b"], [full, holed], 1.0, 0.02) == [
+        "b has no step at t=0.200 s and at 2 later instant(s)"]
+    assert lock_step_verdict.missing_steps(["a"], [full[:-1]], 1.0, 0.02) == [
+        "a has no step at t=1.000 s"]

@@ -42,7 +42,7 @@ import yaml
 from formation_ros.core.agent import Gains
 from formation_ros.core.metrics import format_table, score
 from formation_ros.core.reference import make_trajectory
-from formation_ros.tools import dds, domains, lab
+from formation_ros.tools import dds, domains, lab, lock_step_verdict
 from formation_ros.tools.plan import (DEFAULT_ROBOTS, PACKAGE_ROOT, ClockOptions, ConvoyPlan,
                                       NodeSpec, convoy_plan)
 from formation_ros.bag.topics import RECORD_PROGRESS_TOPIC
@@ -1249,12 +1249,20 @@ class Runner:
             self.result["node_counts"] = {n: {"steps": st, "mocap_accepted": acc}
                                           for n, st, acc in own}
         formed = all(r.final_distance < a.form_threshold for r in m.robots)
+        broken: list[str] = []
         if plan.sim_time:
             let_go = self._lock_step_let_go(t0 + a.duration)
             self.result["lock_step_let_go"] = let_go
             self.say("lock step: held throughout" if not let_go else
                      f"lock step: LET GO {len(let_go)} time(s), so this run is not the offline "
                      "one: " + "; ".join(let_go))
+            # in lock step every robot steps at every instant (not with dropouts, nor on
+            # lab streams, whose delivery gaps silence a robot for seconds)
+            if plan.paces_monitor() and not (a.lab or a.dropout):
+                broken = (lock_step_verdict.stalls(let_go, plan.robots, t0)
+                          + lock_step_verdict.missing_steps(
+                              plan.robots, [r.t for r in robots], a.duration, period))
+                self.result["lock_step_broken"] = broken
         self.say("faults seen (status ERROR): " + ", ".join(
             f"{plan.robots[j]} {k}" for j, k in enumerate(mon.faults)))
         cpu = dict(self.procs.cpu)
@@ -1284,6 +1292,11 @@ class Runner:
                      for r, s, rate in zip(m.robots, robots, rates)],
         })
         if interrupted:
+            return EXIT_FAIL
+        if broken:
+            self.failures.append("lock step broken")
+            self.say("convoy: FAILED: lock step broke, so this run is not the offline one: "
+                     + "; ".join(broken))
             return EXIT_FAIL
         if not formed:
             self.failures.append("convoy did not form")

@@ -1,0 +1,58 @@
+"""A robot node that stalls in lock step fails the run, naming the robot and the instant.
+
+Wall clock (one small test): the robot is stopped with SIGSTOP, and the sim_clock lets go
+of a pace stream quiet for ``silent_after`` (3 s wall) so that the run cannot hang; the
+runner must then not report a run that is no longer the offline one as a success.
+"""
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import time
+
+import pytest
+
+from test_convoy_runner import Run
+
+pytestmark = pytest.mark.dds
+
+
+def wait_for_log(log, text: str, timeout: float = 60.0) -> None:
+    """Until ``text`` is in ``log`` (the deadline allows a loaded machine)."""
+    end = time.monotonic() + timeout
+    while text not in log.read_text(errors="replace"):
+        assert time.monotonic() < end, (text, log.read_text(errors="replace"))
+        time.sleep(0.05)
+
+
+def test_a_robot_that_stalls_fails_the_run_naming_it_and_the_instant(tmp_path):
+    run = Run(tmp_path, "--duration", "10", "--speed", "4", "--quiet")
+    victim = None
+    try:
+        run.wait_running()
+        victim = next(pid for pid, name in run.children().items() if name == "follower_1")
+        log = tmp_path / "logs" / "sim_clock.log"
+        # once the clock runs (before, it waits for every pace stream to match it)
+        wait_for_log(log, "running at")
+        os.kill(victim, signal.SIGSTOP)
+        wait_for_log(log, "let go of /khepera1/desired_pose")    # silent_after, 3 s on
+        os.kill(victim, signal.SIGCONT)
+        rc = run.finish(timeout=180)
+    finally:
+        if victim is not None:
+            try:
+                os.kill(victim, signal.SIGCONT)
+            except ProcessLookupError:
+                pass
+        if run.p.poll() is None:
+            os.killpg(run.p.pid, signal.SIGKILL)
+    text = run.text()
+    assert rc == 1, text
+    assert "convoy: FAILED: lock step broke" in text, text
+    broken = json.loads(run.json.read_text())["lock_step_broken"]
+    first = re.match(r"khepera1 stalled at t=([0-9.]+) s: the clock ran on without "
+                     r"/khepera1/desired_pose", broken[0])
+    assert first and 0.0 <= float(first.group(1)) < 10.0, broken
+    print("the runner's verdict:", "; ".join(broken))
