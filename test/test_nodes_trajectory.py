@@ -130,6 +130,26 @@ def test_circle_stream_rate_content_and_late_joining_path(traj):
     assert min(radii) == pytest.approx(0.3) and max(radii) == pytest.approx(0.3)
 
 
+def test_held_time_whose_timer_did_not_fire_is_published_by_the_held_check(traj):
+    """An executor can miss the wake-up of a timer on simulated time, and the held time
+    repeated does not wake it again: the held-time check then publishes the held
+    instant's reference (else the newest again), so the convoy does not wait for ever."""
+    from rclpy.time import Time
+
+    h = traj()
+    run_clock(h, 1 * NS, 1 * NS + 20_000_000)
+    n = h.sent["ref"]
+    h.node._repeat_reference()                  # no missed instant: the newest again
+    assert h.sent["ref"] == n + 1 and h.node.counts_caught_up == 0
+    assert stamp_to_sec(h.node._msg.header.stamp) == pytest.approx(1.02)
+    # the clock moves on to 1.04 while nothing spins the node: its timer is due, unfired
+    h.node.get_clock().set_ros_time_override(Time(nanoseconds=1 * NS + 40_000_000))
+    assert h.node._tick_timer.time_until_next_call() <= 0
+    h.node._repeat_reference()
+    assert h.node.counts_caught_up == 1 and h.sent["ref"] == n + 2
+    assert stamp_to_sec(h.node._msg.header.stamp) == pytest.approx(1.04)
+
+
 def test_without_autostart_it_holds_the_first_point_until_start(traj, tmp_path):
     wp = tmp_path / "path.yaml"
     wp.write_text("speed: 0.05\nwaypoints:\n  - [0.0, 0.0]\n  - [0.5, 0.0]\n  - [0.5, 0.5]\n")

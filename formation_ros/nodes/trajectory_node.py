@@ -97,6 +97,7 @@ class TrajectoryNode(Node):
         self.autostart = p["autostart"]
         self.t_start: float | None = None
         self.published = 0
+        self.counts_caught_up = 0     # samples published by the held-time check (below)
         x0, y0, _, _ = self.traj.sample(0.0)
         self._rest = (x0, y0, 0.0, 0.0)
         self._accel = getattr(self.traj, "acceleration", None)
@@ -119,7 +120,7 @@ class TrajectoryNode(Node):
         self.estop_service = EstopService(self, p["robots"], p["estop_state_topic"],
                                           p["estop_timeout"])
         self._clock = self.get_clock()
-        self.create_timer(1.0 / p["publish_rate"], self._tick)
+        self._tick_timer = self.create_timer(1.0 / p["publish_rate"], self._tick)
         self.create_timer(1.0, self._publish_diagnostics)
         # simulated time held (a convoy in lock step waits at its first step for every
         # robot): the newest sample again, or a robot whose subscription matched after it
@@ -181,7 +182,17 @@ class TrajectoryNode(Node):
         self.published += 1
 
     def _repeat_reference(self) -> None:
-        if self.published:
+        """While held: the sample of the held instant if the timer has not fired for it
+        (an executor can miss a wake-up on simulated time, and the held time repeated
+        does not wake it again: the whole convoy waited on this reference for 3 s, once),
+        else the newest again."""
+        if not self.published:
+            return
+        due = self._tick_timer.time_until_next_call()
+        if due is not None and due <= 0:
+            self.counts_caught_up += 1
+            self._tick()
+        else:
             self.ref_pub.publish(self._msg)
 
     # ---------------------------------------------------------------- path, status
@@ -221,6 +232,7 @@ class TrajectoryNode(Node):
                               hardware_id="formation")
         st.values = [KeyValue(key="trajectory", value=self.name_),
                      KeyValue(key="published", value=str(self.published)),
+                     KeyValue(key="caught_up", value=str(self.counts_caught_up)),
                      KeyValue(key="estop", value=str(self.estop.latch.engaged).lower())]
         return st
 
