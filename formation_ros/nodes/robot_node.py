@@ -318,6 +318,7 @@ class RobotNode(Node):
         self._own_stamp = None
         self._upstream_t = -math.inf        # stamp of the newest delay-chain message
         self._pred_running = False          # the predecessor's last status said running
+        self._pred_heard = False            # ... and it has said anything yet
         self._pending: tuple | None = None  # a due step waiting for the predecessor
         self._estop_wait_since: float | None = None
         # simulated time held: the newest step's outputs again (delay chain and telemetry,
@@ -456,8 +457,8 @@ class RobotNode(Node):
         span = self.history.span
         if span is None or span[1] < t - 1e-4:
             return True
-        if self.pred is None or not self._pred_running:
-            return False
+        if self.pred is None or (self._pred_heard and not self._pred_running):
+            return False      # (a status not heard yet, across hosts, is no reason not to)
         return not self._pred_ready(t)
 
     def _pred_ready(self, t: float) -> bool:
@@ -672,6 +673,7 @@ class RobotNode(Node):
         self._after_pred_input(now)
 
     def _on_pred_status(self, msg: DiagnosticStatus) -> None:
+        self._pred_heard = True
         self._pred_running = msg.message.startswith("running")
         if not self._pred_running and self._pending is not None:
             self._run_pending()
