@@ -130,6 +130,27 @@ def test_circle_stream_rate_content_and_late_joining_path(traj):
     assert min(radii) == pytest.approx(0.3) and max(radii) == pytest.approx(0.3)
 
 
+def test_on_simulated_time_the_clock_message_itself_publishes_every_instant(traj):
+    """No ROS-time timer publishes the reference on simulated time (an executor can miss
+    a timer's wake-up at a held tick, and a whole convoy then waited 3 s on it): setting
+    the node's clock, with nothing spun, publishes the reference of every 20 ms instant
+    reached, stamped exactly; a jump far ahead goes on from the newest instant."""
+    from rclpy.time import Time
+
+    h = traj()
+    run_clock(h, 1 * NS, 1 * NS + 20_000_000)
+    n = h.sent["ref"]
+    clock = h.node.get_clock()
+    clock.set_ros_time_override(Time(nanoseconds=1 * NS + 65_000_000))
+    assert h.sent["ref"] == n + 2                # 1.04 and 1.06, at once
+    assert h.node._msg.header.stamp.nanosec == 60_000_000
+    clock.set_ros_time_override(Time(nanoseconds=9 * NS + 5_000_000))
+    assert h.sent["ref"] == n + 3                # far ahead: 9.00 only
+    assert (h.node._msg.header.stamp.sec, h.node._msg.header.stamp.nanosec) == (9, 0)
+    h.node._repeat_reference()                   # held: the newest again, same stamp
+    assert h.sent["ref"] == n + 4 and h.node._msg.header.stamp.sec == 9
+
+
 def test_without_autostart_it_holds_the_first_point_until_start(traj, tmp_path):
     wp = tmp_path / "path.yaml"
     wp.write_text("speed: 0.05\nwaypoints:\n  - [0.0, 0.0]\n  - [0.5, 0.0]\n  - [0.5, 0.5]\n")
