@@ -279,8 +279,9 @@ def test_sigint_stops_every_hosted_robot_with_a_zero_command(tmp_path: Path) -> 
 
         # waiting for mocap, every robot commands zero each control period
         spin(lambda: all(any(k == "cmd" for k, _ in w.events) for w in watchers), "commands")
-        names = set(watchers[0].node.get_node_names())
-        assert {"robot_host", "leader", "follower_1", "follower_2"} <= names, names
+        # each under its own name in the graph (which can reach a participant after data)
+        spin(lambda: {"robot_host", "leader", "follower_1", "follower_2"}
+             <= set(watchers[0].node.get_node_names()), "the hosted nodes in the graph")
         proc.send_signal(signal.SIGINT)
         spin(lambda: proc.poll() is not None, "exit")
         for w in watchers:
