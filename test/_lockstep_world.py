@@ -233,11 +233,16 @@ class LockstepWorld:
                 self.log.append(("pred", self.t, px, py))
                 expect[self.pred_pub.topic_name] = 1
             if self.delay_on and self.k % 2 == 0:
-                tau = 2.5 * (self.index - 1)
-                m = JointState(name=["tau", "s"], position=[tau, tau], velocity=[0.0, 0.0])
+                # a delay that varies, so that the (1 - tau_dot) factor of (24a) and the
+                # chain's sums are in every follower's commands
+                t = self.t_ns * 1e-9
+                tau = 2.5 * (self.index - 1) + 0.2 * (1.0 - math.cos(0.5 * t))
+                tau_dot = 0.1 * math.sin(0.5 * t)
+                m = JointState(name=["tau", "s"], position=[tau, tau],
+                               velocity=[tau_dot, tau_dot])
                 set_stamp(m.header, self.t_ns)
                 self.pred_delay_pub.publish(m)
-                self.log.append(("delay", self.t_ns * 1e-9, tau, 0.0, tau, 0.0))
+                self.log.append(("delay", t, tau, tau_dot, tau, tau_dot))
                 expect[self.pred_delay_pub.topic_name] = 1
         if self.ref_on and self.k % 2 == 0:
             self.ref_pub.publish(self.reference_msg(tr))

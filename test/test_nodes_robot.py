@@ -393,7 +393,7 @@ def test_wall_clock_the_real_time_watchdog_stops_and_resumes(tmp_path):
 
 # ---------------------------------------------------------------- the node is the core
 
-@pytest.mark.parametrize("role, index", [("leader", 0), ("follower", 1)])
+@pytest.mark.parametrize("role, index", [("leader", 0), ("follower", 1), ("follower", 2)])
 def test_every_command_is_the_core_agents_bit_for_bit(world, role, index):
     """The node is thin: its commands over 3 s of simulated time are those of a core
     RobotAgent fed the same samples (reference, robot ahead, delay chain, own pose) in
@@ -426,7 +426,9 @@ def test_every_command_is_the_core_agents_bit_for_bit(world, role, index):
     # the zeros it sent while waiting for its inputs are no steps
     got = [(round(t, 6), nu, om) for t, nu, om in w.cmds if (nu, om) != (0.0, 0.0)]
     want = [(round(t, 6), nu, om) for t, nu, om in expected if (nu, om) != (0.0, 0.0)]
-    assert len(want) >= 80      # a follower's first commands are zero (no step count)
+    # a follower's first commands are zero (no step count); follower 2 waits longest for
+    # a reference its delay reaches back to (measured 63 of its steps non-zero)
+    assert len(want) >= (80 if index < 2 else 50)
     for a, b in zip(got, want):
         assert a == b, (a, b)
     assert len(got) == len(want)
