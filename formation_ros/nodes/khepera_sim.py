@@ -192,8 +192,8 @@ class KheperaSim(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE_QOS)
         # simulated time: the samples due at each /clock message, from that message (a
         # ROS-time timer can miss a tick the clock is held at); wall time: a timer
-        if not on_clock_advance(self, self._on_timer):
-            self.create_timer(self.period_ns / NS, self._on_timer)
+        self.timer = (None if on_clock_advance(self, self._on_timer)
+                      else self.create_timer(self.period_ns / NS, self._on_timer))
         # the clock may already have been received while this node was being built
         self._on_timer()
         self.diag_timer = self.create_timer(1.0, self._publish_diagnostics)

@@ -258,7 +258,8 @@ class Host:
             while time.time_ns() < target:
                 pass
             for s in group:
-                s.timer.reset()
+                if s.timer is not None:         # None: driven by /clock (simulated time)
+                    s.timer.reset()
 
     def start_trajectory(self) -> float | None:
         """Start the in-process trajectory now (as its ~/start service does)."""
