@@ -26,8 +26,10 @@ from _sim_support import free_domain  # noqa: E402
 pytestmark = [pytest.mark.dds, pytest.mark.slow]
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ROBOTS = ["khepera0", "khepera1", "khepera2"]
-DURATION = 24.0      # simulated seconds
-FORMED_AFTER = 12.0  # the offline simulation of this set-up converges by 6 s
+DURATION = 16.0      # simulated seconds
+# the offline simulation of this set-up converges by 6 s; from 10 s on its worst |x~| is
+# 0.20 mm (follower 2; 0.17 mm the others)
+FORMED_AFTER = 10.0
 SPEED = 2.0       # 3x and more lose mocap samples (best effort) on a loaded 2-core machine
 RUN_DEADLINE = 300.0
 
@@ -153,7 +155,7 @@ def check_formation(obs: Observer, result: dict):
         # before it has the last ones (np.interp would hold the last position)
         end_r = min(end, m[-1, 0])
         sel = (d[:, 0] >= formed) & (d[:, 0] <= end_r)
-        # every step of the window was seen (measured: all 601 of them)
+        # every step of the window was seen (measured: all 301 of them)
         assert sel.sum() >= 0.9 * 50 * (DURATION - FORMED_AFTER), f"{r}: too few control steps"
         td = d[sel, 0]
         x = np.interp(td, m[:, 0], m[:, 1])
@@ -187,15 +189,16 @@ def check_formation(obs: Observer, result: dict):
     return worst, gaps, rms
 
 
-def desired_after_formation(obs: Observer, result: dict) -> dict:
+def desired_over_the_run(obs: Observer, result: dict) -> dict:
     t0 = result["t_start"]
     return {r: {round(t - t0, 4): (x, y) for t, x, y in obs.desired[r]
-                if FORMED_AFTER <= t - t0 <= DURATION} for r in ROBOTS}
+                if 0.0 <= t - t0 <= DURATION} for r in ROBOTS}
 
 
 def test_convoy_forms_over_dds_as_offline_and_never_reads_the_orientation(tmp_path):
     """Two runs of the same set-up, the second with random mocap orientations: each forms
-    to 0.5 mm, and both command the same path after formation."""
+    to 0.5 mm, both score the offline simulation's figures and both command the same
+    path, step for step, from the start."""
     runs = {}
     for random_orientation in (False, True):
         extra = ["--random-orientation"] if random_orientation else []
@@ -210,31 +213,28 @@ def test_convoy_forms_over_dds_as_offline_and_never_reads_the_orientation(tmp_pa
         worst, gaps, rms = check_formation(obs, result)
         # against the offline simulation of the same set-up (core.sim): lock step makes
         # the run the offline one, so long as the clock never let go of a robot
-        # (measured 0.00 % with true orientations, 0.58 % with random ones, whose
-        # observer sees the start a sample differently)
+        # (measured: equal, 0.0 apart, with true and with random orientations)
         # The runner's figures, from its monitor, which the clock paces: it has every step.
         # This test's observer is not paced and can miss a run's first samples, where the
         # leader's |x~| is largest (5.7 % apart for the leader alone, once, that way).
         assert result["lock_step_let_go"] == [], text
         off = {r: o["rms_distance"] for r, o in zip(ROBOTS, result["offline"])}
         dds = {r: row["rms_distance"] for r, row in zip(ROBOTS, result["rows"])}
-        apart = {r: round(dds[r] / off[r] - 1, 4) for r in ROBOTS}
+        apart = {r: dds[r] / off[r] - 1 for r in ROBOTS}
         print(f"RMS |x~| over the run against offline: {apart} (this observer's: "
               f"{ {r: round(rms[r] / off[r] - 1, 4) for r in ROBOTS} })")
-        assert all(abs(x) <= 0.01 for x in apart.values()), (apart, text)
-        runs[random_orientation] = desired_after_formation(obs, result), rms
+        assert all(abs(x) <= 1e-9 for x in apart.values()), (apart, text)
+        runs[random_orientation] = desired_over_the_run(obs, result), rms
         print(f"wall {wall:.1f} s; worst |x~| after formation {worst}; closest "
               f"{gaps[1]:.3f} m after formation, {gaps[0]:.3f} m over the whole run; "
               f"RMS |x~| {rms}")
-    # the orientation is never read: the same desired path, step for step. Not bit for bit:
-    # the runner's simulated clock may run a tick ahead of a robot, whose step then uses a
-    # sample a tick old (measured: 8e-6 to 1.1e-5 m apart at most after formation, on
-    # single runs; the margin is for the start transient of a loaded full suite)
+    # the orientation is never read: the same desired path, step for step, to 1e-12 (lock
+    # step makes both runs the offline one; measured: 0.0 apart at every step)
     (d_true, _), (d_rand, _) = runs[False], runs[True]
     gaps = {}
     for r in ROBOTS:
         common = sorted(set(d_true[r]) & set(d_rand[r]))
-        assert len(common) >= 0.9 * 50 * (DURATION - FORMED_AFTER), r
+        assert len(common) >= 0.9 * 50 * DURATION, r
         gaps[r] = max(math.dist(d_true[r][t], d_rand[r][t]) for t in common)
-    print(f"desired path, true against random orientation, after formation: {gaps}")
-    assert max(gaps.values()) < 1e-4, gaps
+    print(f"desired path, true against random orientation, over the run: {gaps}")
+    assert max(gaps.values()) <= 1e-12, gaps

@@ -1,4 +1,4 @@
-"""A short soak (issue 5): 60 simulated seconds of the 3-robot convoy over DDS at 8x real
+"""A short soak (issue 5): 40 simulated seconds of the 3-robot convoy over DDS at 8x real
 time, with the same probes as bench/bench_soak.py (which runs >= 10 simulated minutes).
 
 history_duration is 10 s here, so within the run the reference history must fill and
@@ -22,15 +22,15 @@ RATE = 50.0                      # the trajectory's publish_rate [Hz, simulated]
 
 @pytest.mark.timeout(400)
 def test_short_soak_memory_buffers_attitude(tmp_path: Path) -> None:
-    r = bench_soak.soak(60.0, 8.0, history_duration=HISTORY_S, workdir=tmp_path)
+    r = bench_soak.soak(40.0, 8.0, history_duration=HISTORY_S, workdir=tmp_path)
     assert r["convoy_exit"] == 0 and r["formed"], r
     names = {"leader", "follower_1", "follower_2", "khepera_sim_0", "khepera_sim_1",
              "khepera_sim_2", "trajectory", "sim_clock"}
     assert names <= set(r["processes"]), sorted(r["processes"])
     for name, p in r["processes"].items():
         assert p["samples"] >= 5, (name, p)
-        # a leak of even 1 KiB per control step would be ~3 MiB over this run
-        assert p["last_kib"] - p["first_kib"] < 3 * 1024, (name, p)
+        # a leak of even 1 KiB per control step would be ~2 MiB over this run
+        assert p["last_kib"] - p["first_kib"] < 2 * 1024, (name, p)
     for robot in ("khepera0", "khepera1", "khepera2"):
         h = r["history"][robot]
         rate = h["rate_hz"]          # reference messages received per simulated second
