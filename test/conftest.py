@@ -65,3 +65,10 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list) -> None:
                for fd in defs.name2fixturedefs.values()):
             item.add_marker(pytest.mark.xdist_group(item.module.__name__))
     items.sort(key=lambda it: it.get_closest_marker('slow') is None)
+
+
+def pytest_xdist_auto_num_workers(config: pytest.Config) -> int:
+    """``-n auto``: a worker more than the cores, at most four. A serial run keeps one
+    core busy and waits the rest of the time (measured on 2 cores: 372 CPU s in 295 s of
+    wall with two workers, 235 s with three)."""
+    return min(4, len(os.sched_getaffinity(0)) + 1)

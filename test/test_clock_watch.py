@@ -33,20 +33,38 @@ def test_no_clock_is_reported_once(tmp_path):
         node.stop()
 
 
-def test_a_clock_publisher_silences_it(tmp_path):
+def test_a_clock_publisher_silences_it(capfd):
+    """In this process, where the graph is known at once (one DDS participant per
+    context): a node of another process may discover the publisher only after the 2 s
+    on a loaded machine, and then rightly warns."""
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+
+    from formation_ros.nodes.clock_watch import watch_clock
+
     ctx = Context()
     rclpy.init(context=ctx)
     try:
         pub_node = rclpy.create_node("test_clock_source", context=ctx)
-        pub_node.create_publisher(Clock, "/clock", 10).publish(Clock())
-        node = NodeProcess(node_cmd("trajectory", "use_sim_time:=true"), tmp_path, "trajectory")
-        try:
-            assert wait_for(lambda: FOUND in node.output() or WARNING in node.output()
-                            or not node.alive(), 60, 0.05), node.output()
-            out = node.output()
-            assert FOUND in out and WARNING not in out, out
-        finally:
-            node.stop()
+        pub_node.create_publisher(Clock, "/clock", 10)
+        node = rclpy.create_node("clock_watched", context=ctx, parameter_overrides=[
+            Parameter("use_sim_time", value=True)])
+        watch_clock(node, after=0.2)
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(pub_node)
+        ex.add_node(node)
+        err = []
+
+        def said() -> bool:
+            ex.spin_once(timeout_sec=0.05)
+            err.append(capfd.readouterr().err)      # rcutils logs to this process's stderr
+            return FOUND in "".join(err) or WARNING in "".join(err)
+
+        assert wait_for(said, 60, 0.0), "".join(err)
+        out = "".join(err)
+        assert FOUND in out and "1 publisher(s)" in out and WARNING not in out, out
+        ex.shutdown()
+        node.destroy_node()
         pub_node.destroy_node()
     finally:
         rclpy.try_shutdown(context=ctx)
