@@ -232,6 +232,12 @@ def main(args: Sequence[str] | None = None) -> int:
     except BagError as err:
         print(f'record: {err}', file=sys.stderr)
         return 1
+    except RCLError as err:
+        # SIGINT/SIGTERM can shut the context down between two waits, and rclpy then
+        # raises this instead of ExternalShutdownException: a normal stop
+        if rclpy.ok():
+            print(f'record: unexpected RCLError: {" ".join(str(err).split())}', file=sys.stderr)
+            return 1
     except Exception as err:  # one line, never a traceback; the bag is still closed below
         print(f'record: unexpected {type(err).__name__}: {" ".join(str(err).split())}', file=sys.stderr)
         return 1
