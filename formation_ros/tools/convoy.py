@@ -70,6 +70,10 @@ PROGRESS_TOPIC = "/convoy_monitor/progress"
 #: RELIABLE_QOS: 3 steps, 6 mocap samples), so a sample the monitor lacks (a lost datagram)
 #: is still there to resend: none is overwritten before it got here
 MONITOR_LAG = 0.06
+#: the same with --lab or --dropout, where robots skip instants (no sample, no step) and
+#: the progress follows the tracking errors only: a gap then holds the clock no longer
+#: than this lag behind the robots' newest steps
+LOOSE_MONITOR_LAG = 0.5
 #: after simulated time has passed the end, wall seconds to wait for the monitor's data to
 #: catch up (a robot that has stopped stepping is not waited for longer than this)
 DRAIN_TIMEOUT = 5.0
@@ -158,13 +162,15 @@ def runner_plan(a: argparse.Namespace) -> ConvoyPlan:
     if a.dropout:
         sim_options["dropout"] = float(a.dropout)
     clock = None
+    skips = bool(a.lab or a.dropout)          # robots skip instants: no complete steps
     if not a.wall_clock:
         # ... nor ahead of this runner's monitor: on an overloaded machine a monitor that
         # fell behind would otherwise score a run whose end it has not received
         clock = ClockOptions(speed=float(a.speed), step=a.clock_step, paused=True,
                              pace=not a.no_pace, pace_lag=a.pace_lag, latency=a.latency,
                              dropout=a.dropout, extra_subscribers=1,
-                             extra_pace=[f"std_msgs/msg/Header:{PROGRESS_TOPIC}:{MONITOR_LAG:g}"]
+                             extra_pace=[f"std_msgs/msg/Header:{PROGRESS_TOPIC}:"
+                                         f"{LOOSE_MONITOR_LAG if skips else MONITOR_LAG:g}"]
                              # ... and a recorder in lock step: its receive times are then
                              # the stamps
                              + ([f"std_msgs/msg/Header:{RECORD_PROGRESS_TOPIC}"]
@@ -372,7 +378,7 @@ class Monitor:
     """Subscribes to every robot's topics on ``node`` and keeps plain lists for scoring."""
 
     def __init__(self, node, robots: list[str], stamped: bool = False,
-                 progress: bool = False, cost: float = 0.0):
+                 progress: bool = False, cost: float = 0.0, complete: bool = True):
         """``progress``: publish :data:`PROGRESS_TOPIC` (a ``std_msgs/Header`` stamped
         with the newest instant every robot's last message of a step has reached this
         monitor), so that the clock can keep this monitor in its lock step. ``cost``:
@@ -409,8 +415,11 @@ class Monitor:
         self.t_start: float | None = None
         self.subs = []
         # per robot, the newest stamp on each topic it is scored on (mocap, desired,
-        # estimated, delay, tracking error); its steps are in up to the smallest
+        # estimated, delay, tracking error); its steps are in up to the smallest. Not
+        # ``complete`` (robots skip instants: lab streams, dropouts): the tracking error,
+        # a step's last message, alone
         self.topic_t = [[-math.inf] * 5 for _ in range(n)]
+        self.progress_topics = range(5) if complete else (4,)
         self.step_t = [-math.inf] * n
         self.progress_t = -math.inf
         self.progress_pub = None
@@ -521,7 +530,7 @@ class Monitor:
         if t <= ts[k]:
             return
         ts[k] = t
-        step = min(ts)
+        step = min(ts[i] for i in self.progress_topics)
         if step <= self.step_t[j]:
             return
         self.step_t[j] = step
@@ -856,7 +865,8 @@ class Runner:
             Parameter("use_sim_time", value=self.plan.sim_time)])
         stamped = bool(self.plan.merged.get("cmd_vel_stamped", False))
         mon = Monitor(node, self.plan.robots, stamped=stamped,
-                      progress=self.plan.paces_monitor(), cost=self.a.monitor_cost)
+                      progress=self.plan.paces_monitor(), cost=self.a.monitor_cost,
+                      complete=not (self.a.lab or self.a.dropout))
         self.estop_pub = None
         if not self.plan.sim_time:
             from std_msgs.msg import Bool
