@@ -199,14 +199,12 @@ def run_host_convoy(tmp_path: Path, *extra: str, env_extra: dict | None = None,
     return proc.returncode, text, result, obs
 
 
-#: |runner - offline| of each robot's RMS figures. Measured over 13 robot_host runs of this
-#: kind (circle, 3 robots, 4-10 s at 1-4x, lock step held): 4 within 1e-15 for every robot;
-#: the others up to 1.5e-3 m (distance) and 2.6e-2 rad (orientation, observation) for a
-#: follower; separate processes (convoy without --host) the same way, 1 exact run of 2 and
-#: up to 1.2e-3 m / 9.2e-3 rad. Not 1e-9: lock step on this machine is not exact yet
-#: (BENCHMARKS.md, "robot_host against offline"). Bounds 3x the worst measured.
-DISTANCE_APART = 5e-3
-ANGLE_APART = 0.08
+#: |runner - offline| of each robot's RMS figures, to 1e-9 (issue 15): since the simulators
+#: hold for each step's command and the trajectory and simulators run on the /clock
+#: message itself, lock step is exact (measured: 4e-16 m and 9e-16 rad at most, twice,
+#: beside a busy loop and a full suite).
+DISTANCE_APART = 1e-9
+ANGLE_APART = 1e-9
 
 
 @pytest.mark.dds
