@@ -244,12 +244,15 @@ def test_wall_clock_the_clock_runs_at_speed_on_a_step_grid(ros):
     assert sum(d == 5_000_000 for d in steps) >= 0.95 * len(steps), "no jumps"
     assert "running at 5x real time" in err
     m = re.search(r"stopped at ([\d.]+) s simulated: \d+ messages, ([\d.]+)x real time "
-                  r"achieved \(5x asked\), \d+ slip\(s\) losing ([\d.]+) s simulated", err)
+                  r"achieved \(5x asked\), (\d+) slip\(s\) losing ([\d.]+) s simulated", err)
     assert m, err
-    sim, achieved, lost = (float(g) for g in m.groups())
-    # measured 4.99x (quiet), 2.3x beside two busy workers with the slips making up the rest
-    assert achieved <= 5.0 * 1.01, err
-    assert achieved * (1.0 + lost / sim) == pytest.approx(5.0, rel=0.03), err
+    sim, achieved, slips, lost = (float(g) for g in m.groups())
+    wall = sim / achieved
+    # never faster than asked; the time it did not run is its slips (each also drops up to
+    # a 5 ms step it had begun). Measured: 4.99x quiet; 4.09x with 154 slips losing 1.55 s
+    # beside a busy loop, i.e. 4.83x with the slips and 5.19x with their steps too
+    assert (sim + lost) / wall <= 5.0 * 1.01, err
+    assert (sim + lost + slips * 0.005) / wall >= 5.0 * 0.99, err
 
 
 def test_clock_holds_for_subscribers_and_while_paused(ros):
