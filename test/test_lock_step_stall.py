@@ -10,10 +10,10 @@ import json
 import os
 import re
 import signal
-import time
 
 import pytest
 
+from _nodes_support import wait_for
 from test_convoy_runner import Run
 
 pytestmark = pytest.mark.dds
@@ -21,10 +21,8 @@ pytestmark = pytest.mark.dds
 
 def wait_for_log(log, text: str, timeout: float = 60.0) -> None:
     """Until ``text`` is in ``log`` (the deadline allows a loaded machine)."""
-    end = time.monotonic() + timeout
-    while text not in log.read_text(errors="replace"):
-        assert time.monotonic() < end, (text, log.read_text(errors="replace"))
-        time.sleep(0.05)
+    assert wait_for(lambda: text in log.read_text(errors="replace"), timeout, 0.05), (
+        text, log.read_text(errors="replace"))
 
 
 def test_a_robot_that_stalls_fails_the_run_naming_it_and_the_instant(tmp_path):

@@ -330,8 +330,6 @@ class KheperaSim(Node):
             self.counters["odometry"] += 1
 
     def _repeat_sample(self) -> None:
-        # the samples due at the held instant first (a no-op once they are out)
-        self.advance_to(self._now_ns())
         if self.last_msg is not None:
             self.pub.publish(self.last_msg)
             self.counters["repeated"] += 1
