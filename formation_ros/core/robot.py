@@ -6,6 +6,8 @@ from dataclasses import dataclass
 
 from .errors import FormationError, finite, lookup, positive
 
+SAFETY_MARGIN = 0.03   # the default safety distance is the body diameter and this [m]
+
 
 @dataclass(frozen=True)
 class RobotModel:
@@ -22,6 +24,11 @@ class RobotModel:
         positive("max_wheel_speed", self.max_wheel_speed)
         positive("body_diameter", self.body_diameter)
         positive("wheel_radius", self.wheel_radius)
+
+    @property
+    def safety_distance(self) -> float:
+        """The default safety distance: the body diameter and a margin [m]."""
+        return round(self.body_diameter + SAFETY_MARGIN, 6)
 
     @property
     def max_omega(self) -> float:
