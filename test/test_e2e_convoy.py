@@ -4,13 +4,12 @@ each a real process started by the ``convoy`` runner, faster than real time.
 The checks use this test's own subscriptions, not the runner's figures: after the
 formation forms every robot's ‖x̃‖ (desired position against the true, simulated mocap
 position) is under 0.5 mm and no two robots come closer than 0.13 m. The same run with the simulators publishing random
-orientations commands the same path, which proves the robot nodes never read the
+orientations computes the same steps, which proves the robot nodes never read the
 orientation. Each run gets a DDS domain of its own.
 """
 from __future__ import annotations
 
 import json
-import math
 import os
 import subprocess
 import sys
@@ -155,8 +154,10 @@ def check_formation(obs: Observer, result: dict):
         # before it has the last ones (np.interp would hold the last position)
         end_r = min(end, m[-1, 0])
         sel = (d[:, 0] >= formed) & (d[:, 0] <= end_r)
-        # every step of the window was seen (measured: all 301 of them)
-        assert sel.sum() >= 0.9 * 50 * (DURATION - FORMED_AFTER), f"{r}: too few control steps"
+        # this observer is not paced by the clock: beside a busy loop its reliable readers
+        # lost up to 17 % of the steps (664 of 800 kept) when the publishers' keep-last
+        # history ran past them; the runner's paced series has every step (compared below)
+        assert sel.sum() >= 0.5 * 50 * (DURATION - FORMED_AFTER), f"{r}: too few control steps"
         td = d[sel, 0]
         x = np.interp(td, m[:, 0], m[:, 1])
         y = np.interp(td, m[:, 0], m[:, 2])
@@ -189,10 +190,14 @@ def check_formation(obs: Observer, result: dict):
     return worst, gaps, rms
 
 
-def desired_over_the_run(obs: Observer, result: dict) -> dict:
-    t0 = result["t_start"]
-    return {r: {round(t - t0, 4): (x, y) for t, x, y in obs.desired[r]
-                if 0.0 <= t - t0 <= DURATION} for r in ROBOTS}
+#: what a robot's step computes, from the runner's series (its monitor is paced by the
+#: clock, so it has every step: the runner fails a run with a missing one)
+STEP_COLUMNS = ("ref_x", "ref_y", "theta_hat", "tau", "x", "y")
+
+
+def steps_over_the_run(series_file) -> dict:
+    with np.load(series_file) as z:
+        return {r: {c: z[f"{c}_{j}"] for c in ("t",) + STEP_COLUMNS} for j, r in enumerate(ROBOTS)}
 
 
 def test_convoy_forms_over_dds_as_offline_and_never_reads_the_orientation(tmp_path):
@@ -224,17 +229,20 @@ def test_convoy_forms_over_dds_as_offline_and_never_reads_the_orientation(tmp_pa
         print(f"RMS |x~| over the run against offline: {apart} (this observer's: "
               f"{ {r: round(rms[r] / off[r] - 1, 4) for r in ROBOTS} })")
         assert all(abs(x) <= 1e-9 for x in apart.values()), (apart, text)
-        runs[random_orientation] = desired_over_the_run(obs, result), rms
+        runs[random_orientation] = steps_over_the_run(tmp_path / str(random_orientation)
+                                                      / "series.npz")
         print(f"wall {wall:.1f} s; worst |x~| after formation {worst}; closest "
               f"{gaps[1]:.3f} m after formation, {gaps[0]:.3f} m over the whole run; "
               f"RMS |x~| {rms}")
-    # the orientation is never read: the same desired path, step for step, to 1e-12 (lock
-    # step makes both runs the offline one; measured: 0.0 apart at every step)
-    (d_true, _), (d_rand, _) = runs[False], runs[True]
+    # the orientation is never read: every step computes the same desired point, heading
+    # estimate and delay, and the robots are where they were, to 1e-12 (lock step makes
+    # both runs the offline one; measured: 0.0 apart at every step of the 801)
+    true, rand = runs[False], runs[True]
     gaps = {}
     for r in ROBOTS:
-        common = sorted(set(d_true[r]) & set(d_rand[r]))
-        assert len(common) >= 0.9 * 50 * DURATION, r
-        gaps[r] = max(math.dist(d_true[r][t], d_rand[r][t]) for t in common)
-    print(f"desired path, true against random orientation, over the run: {gaps}")
-    assert max(gaps.values()) <= 1e-12, gaps
+        assert true[r]["t"].shape == rand[r]["t"].shape and np.allclose(
+            true[r]["t"], rand[r]["t"], rtol=0, atol=1e-9), f"{r}: not the same steps"
+        assert true[r]["t"].size >= 50 * DURATION, f"{r}: {true[r]['t'].size} steps"
+        gaps[r] = {c: float(np.nanmax(np.abs(true[r][c] - rand[r][c]))) for c in STEP_COLUMNS}
+    print(f"each step, true against random orientation, over the run: {gaps}")
+    assert max(g for v in gaps.values() for g in v.values()) <= 1e-12, gaps
