@@ -2,11 +2,11 @@
 import numpy as np
 import pytest
 
+from formation_ros.analysis.metrics import score
 from formation_ros.core.agent import Gains
-from formation_ros.core.batch import batch_initial, simulate_batch
 from formation_ros.core.errors import FormationError
-from formation_ros.core.metrics import score
-from formation_ros.core.sim import SimConfig, simulate
+from formation_ros.sim.batch import batch_initial, simulate_batch
+from formation_ros.sim.single import SimConfig, simulate
 
 
 @pytest.mark.parametrize("cfg", [SimConfig(followers=2, duration=40.0),

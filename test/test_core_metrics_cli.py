@@ -4,8 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from formation_ros.core import cli
-from formation_ros.core.metrics import RobotSeries, converge_time, format_table, rms, score, spacing
+from formation_ros.analysis.metrics import RobotSeries, converge_time, format_table, rms, score, spacing
+from formation_ros.sim import cli
 
 
 def _series(name, t, x, y, theta, rx, ry, thd, thh):

@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 
+from formation_ros.analysis.recorded import (Unobservable, fit_body, glitches, integrated_rate,
+                                             weighted_rms)
 from formation_ros.core.clocks import ClockError, fit_offset
-from formation_ros.core.recorded import (Unobservable, fit_body, glitches, integrated_rate,
-                                         weighted_rms)
 
 NS = 1_000_000_000
 

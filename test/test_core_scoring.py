@@ -5,9 +5,9 @@ import random
 import numpy as np
 import pytest
 
+from formation_ros.analysis.scoring import observe_heading, score_heading, yaw_offset
 from formation_ros.core.errors import FormationError
 from formation_ros.core.robot import unicycle_step
-from formation_ros.core.scoring import observe_heading, score_heading, yaw_offset
 
 
 def _drive(stamps, offset, rng):

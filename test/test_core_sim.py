@@ -4,11 +4,11 @@ import math
 import numpy as np
 import pytest
 
+from formation_ros.analysis.metrics import score
 from formation_ros.core.agent import Gains, RobotAgent
 from formation_ros.core.errors import FormationError
-from formation_ros.core.metrics import score
 from formation_ros.core.reference import Circle, ReferenceHistory
-from formation_ros.core.sim import SimConfig, simulate
+from formation_ros.sim.single import SimConfig, simulate
 
 
 def _pair_min(r, i, j, t_from):
@@ -214,7 +214,7 @@ def test_a_held_start_does_not_send_a_parked_follower_off_the_path():
     import random
     from dataclasses import replace
 
-    from formation_ros.core.sim import default_layout
+    from formation_ros.sim.single import default_layout
 
     base = Circle(radius=1.2, period=2.0 * math.pi * 1.2 / 0.188)
     hold = 5.0

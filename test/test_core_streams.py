@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 from formation_ros.core.errors import ParameterError
-from formation_ros.core.sim import SimConfig, simulate
 from formation_ros.core.streams import (IDEAL, LAB, LAB_SOURCES, Segment, clock_offset,
                                         generate, stream_preset)
+from formation_ros.sim.single import SimConfig, simulate
 
 
 def test_lab_bursts_are_even_captures_delivered_in_bursts():
@@ -85,7 +85,7 @@ def test_lab_closed_loop_runs_both_observers():
 
 
 def test_formation_sim_paper_lab_prints_both_estimators_beside_the_tables(capsys):
-    from formation_ros.core.cli import main
+    from formation_ros.sim.cli import main
 
     assert main(["--paper", "--lab", "--duration", "8"]) == 0
     out = capsys.readouterr().out

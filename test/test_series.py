@@ -6,10 +6,10 @@ import math
 import numpy as np
 import pytest
 
-from formation_ros.core.metrics import score
-from formation_ros.core.sim import SimConfig, simulate
-from formation_ros.tools.series import (build_series, interpolate, nearest, robot_label,
-                                        yaw_from_quaternion)
+from formation_ros.analysis.metrics import score
+from formation_ros.analysis.series import (build_series, interpolate, nearest, robot_label,
+                                           yaw_from_quaternion)
+from formation_ros.sim.single import SimConfig, simulate
 
 
 def test_yaw_from_quaternion_round_trip():
