@@ -19,7 +19,7 @@ from formation_ros.core.errors import ParameterError
 from formation_ros.core.reference import FrozenHistory, ReferenceHistory, make_trajectory
 from formation_ros.core.robot import unicycle_step
 from .single import SimConfig
-from .timeline import Timeline, step_agent
+from .timeline import Delivery, Timeline
 
 
 @dataclass
@@ -84,8 +84,32 @@ def simulate_batch(cfg: SimConfig, runs: int = 1000, seed: int = 0,
     err_d, sq_o, sq_b, times, spacing = [[] for _ in range(n)], np.zeros((n, runs)), \
         np.zeros((n, runs)), [[] for _ in range(n)], []
     counts = np.zeros(n)
-    meas: list = [None] * n
-    delays: list = [None] * n
+    stepped = False
+
+    def sense(j, t):
+        if noise:
+            return (Delivery(t, t, X[j] + rng.normal(0.0, noise, runs), Y[j] + rng.normal(0.0, noise, runs)),)
+        return (Delivery(t, t, X[j], Y[j]),)
+
+    def record(j, out):
+        nonlocal stepped
+        err_d[j].append(np.hypot(out.ref_x - X[j], out.ref_y - Y[j]))
+        sq_o[j] += np.arctan2(np.sin(out.theta_d - TH[j]), np.cos(out.theta_d - TH[j])) ** 2
+        sq_b[j] += np.arctan2(np.sin(TH[j] - out.theta_hat), np.cos(TH[j] - out.theta_hat)) ** 2
+        counts[j] += 1
+        times[j].append(out.t)
+        stepped = True
+
+    def after(t):
+        """The smallest distance between any two robots at each instant a robot stepped."""
+        nonlocal stepped
+        if stepped and n > 1:
+            d = np.full(runs, math.inf)
+            for a in range(n):
+                for b in range(a + 1, n):
+                    d = np.minimum(d, np.hypot(X[a] - X[b], Y[a] - Y[b]))
+            spacing.append((t, d))
+        stepped = False
 
     def apply(j, nu, om):
         NU[j], OM[j] = sat(nu, om)
@@ -93,34 +117,7 @@ def simulate_batch(cfg: SimConfig, runs: int = 1000, seed: int = 0,
     def move(j, dt):
         X[j], Y[j], TH[j] = unicycle_step(X[j], Y[j], TH[j], NU[j], OM[j], dt, np)
 
-    h = tl.h
-    for k, t in tl.instants():
-        stepped = False
-        for j in range(n):
-            if noise:
-                mx = X[j] + rng.normal(0.0, noise, runs)
-                my = Y[j] + rng.normal(0.0, noise, runs)
-            else:
-                mx, my = X[j], Y[j]
-            meas[j] = (mx, my)
-            agents[j].on_position(t, mx, my)
-            out = step_agent(agents[j], j, t, frozen, meas, delays, cfg.guard_ahead)
-            if out is not None:
-                tl.send(j, t, out.nu, out.omega, apply)
-                err_d[j].append(np.hypot(out.ref_x - X[j], out.ref_y - Y[j]))
-                sq_o[j] += np.arctan2(np.sin(out.theta_d - TH[j]), np.cos(out.theta_d - TH[j])) ** 2
-                sq_b[j] += np.arctan2(np.sin(TH[j] - out.theta_hat), np.cos(TH[j] - out.theta_hat)) ** 2
-                counts[j] += 1
-                times[j].append(t)
-                stepped = True
-        if stepped and n > 1:
-            d = np.full(runs, math.inf)
-            for a in range(n):
-                for b in range(a + 1, n):
-                    d = np.minimum(d, np.hypot(X[a] - X[b], Y[a] - Y[b]))
-            spacing.append((t, d))
-        for j in range(n):
-            tl.advance(j, t, t + h, apply, move)
+    tl.run(agents, frozen, cfg.guard_ahead, sense, record, apply, move, after=after)
     E = [np.array(e) for e in err_d]                  # (steps, runs) per robot
     rms_d = np.array([np.sqrt(np.mean(e * e, axis=0)) for e in E])
     conv = np.array([_converge(np.array(times[j]), E[j], threshold) for j in range(n)])

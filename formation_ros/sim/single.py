@@ -18,12 +18,11 @@ import numpy as np
 
 from formation_ros.analysis.metrics import RobotSeries
 from formation_ros.core.agent import Gains, RobotAgent
-from formation_ros.core.delay import DelayInfo
 from formation_ros.core.errors import ParameterError, non_negative, positive
 from formation_ros.core.reference import Reference, ReferenceHistory, make_trajectory
 from formation_ros.core.robot import KHEPERA_III, RobotModel, SimRobot
 from formation_ros.core.streams import IDEAL, ClockAligner, LabRobot, MocapChannel, OmegaSensor, StreamModel, stream_preset
-from .timeline import Timeline, step_agent
+from .timeline import Delivery, Timeline
 
 Pose = tuple[float, float, float]
 POSE_TIMEOUT = 0.2
@@ -123,30 +122,19 @@ def simulate(cfg: SimConfig) -> SimResult:
                          attitude_observer=cfg.attitude_observer, speed_law=cfg.speed_law)
               for j, p in enumerate(poses)]
     history = ReferenceHistory(max(300.0, 2.0 * cfg.duration))
-    if model is None:                      # today's stream: cfg's rate, noise and dropout
-        robots = [SimRobot(cfg.robot, *p) for p in poses]
+    if model is None:
         tl = Timeline(cfg.duration, cfg.mocap_rate, cfg.control_period, cfg.latency, n)
-        channels = gyros = None
+        stream = _IdealStream(cfg, rng, [SimRobot(cfg.robot, *p) for p in poses])
     else:
-        srng = [random.Random(cfg.seed * 7919 + 3 * j + 1) for j in range(n)]
-        robots = [LabRobot(cfg.robot, model, srng[j], *p) for j, p in enumerate(poses)]
         tl = Timeline(cfg.duration, model.capture_rate, cfg.control_period, cfg.latency, n)
-        channels = [MocapChannel(model, random.Random(srng[j].random())) for j in range(n)]
-        gyros = [OmegaSensor(model, random.Random(srng[j].random())) for j in range(n)] \
-            if cfg.measured_omega else None
-        clocks = [ClockAligner() for _ in range(n)]
-        last_rx = [0.0] * n
-        held = [False] * n
-    h = tl.h
-    noise = cfg.mocap_noise
-    drop = cfg.mocap_dropout
-    latency = cfg.latency
-    gauss = rng.gauss
-    rand = rng.random
-    meas: list[tuple[float, float] | None] = [None] * n
-    delays: list[DelayInfo | None] = [None] * n
+        stream = _ModelStream(cfg, model, poses, agents, tl)
+    robots = stream.robots
     records: list[list[tuple]] = [[] for _ in range(n)]
-    dropped = 0
+
+    def record(j, out):
+        rb = robots[j]
+        x, y = (rb.x, rb.y) if model is None else pivot(rb, model.lever_arm)
+        records[j].append((x, y, rb.theta, out))
 
     def apply(j, nu, om):
         robots[j].command(nu, om)
@@ -154,57 +142,72 @@ def simulate(cfg: SimConfig) -> SimResult:
     def move(j, dt):
         robots[j].advance(dt)
 
-    for k, t in tl.instants():
-        tl.publish(history, ref, t)
-        for j in range(n):
-            rb = robots[j]
-            ag = agents[j]
-            if channels is None:
-                if drop and rand() < drop:
-                    dropped += 1
-                    continue
-                if noise:
-                    mx, my = rb.x + gauss(0.0, noise), rb.y + gauss(0.0, noise)
-                else:
-                    mx, my = rb.x, rb.y
-                meas[j] = (mx, my)
-                ag.on_position(t, mx, my)
-                out = step_agent(ag, j, t, history, meas, delays, cfg.guard_ahead)
-                if out is not None:
-                    tl.send(j, t, out.nu, out.omega, apply)
-                    records[j].append((rb.x, rb.y, rb.theta, out))
-                continue
-            if gyros is not None:
-                w = gyros[j].sample(t, rb.true_omega)
-                if w is not None:
-                    ag.on_omega(clocks[j].local(w.stamp, w.t_recv), w.omega)
-            ch = channels[j]
-            ch.capture(t, rb.x, rb.y, rb.theta)
-            frames = ch.deliver(t)
-            if frames:
-                last_rx[j] = t
-            # the node's pose watchdogs: a stale own or predecessor pose holds the robot
-            stale = t - last_rx[j] > POSE_TIMEOUT or (j > 0 and t - last_rx[j - 1] > POSE_TIMEOUT)
-            if stale and not held[j]:
-                held[j] = True
-                ag.pause()
-                tl.queue(j, t + latency, 0.0, 0.0)
-            if stale:
-                continue
-            held[j] = False
-            for smp in frames:
-                meas[j] = (smp.x, smp.y)
-                ag.on_position(smp.stamp, smp.x, smp.y)
-                out = step_agent(ag, j, smp.stamp, history, meas, delays, cfg.guard_ahead)
-                if out is not None:
-                    tl.queue(j, smp.t_recv + latency, out.nu, out.omega)
-                    px, py = pivot(rb, model.lever_arm)
-                    records[j].append((px, py, rb.theta, out))
-        for j in range(n):
-            tl.advance(j, t, t + h, apply, move)
-    if channels is not None:
-        dropped = sum(c.lost for c in channels)
-    return SimResult(cfg, [_series(j, records[j]) for j in range(n)], dropped)
+    tl.run(agents, history, cfg.guard_ahead, stream.sense, record, apply, move, ref=ref)
+    return SimResult(cfg, [_series(j, records[j]) for j in range(n)], stream.dropped)
+
+
+class _IdealStream:
+    """Today's stream: every robot's position at every instant, noisy, maybe lost."""
+
+    def __init__(self, cfg: SimConfig, rng: random.Random, robots: list[SimRobot]):
+        self.robots = robots
+        self.noise = cfg.mocap_noise
+        self.drop = cfg.mocap_dropout
+        self.gauss = rng.gauss
+        self.rand = rng.random
+        self.dropped = 0
+
+    def sense(self, j: int, t: float):
+        if self.drop and self.rand() < self.drop:
+            self.dropped += 1
+            return ()
+        rb = self.robots[j]
+        if self.noise:
+            gauss, noise = self.gauss, self.noise
+            return (Delivery(t, t, rb.x + gauss(0.0, noise), rb.y + gauss(0.0, noise)),)
+        return (Delivery(t, t, rb.x, rb.y),)
+
+
+class _ModelStream:
+    """Robots on a stream model: the samples their agents receive (and measured ω); a
+    stale own or predecessor pose holds the robot, as the node's pose watchdogs do."""
+
+    def __init__(self, cfg: SimConfig, model: StreamModel, poses, agents, tl: Timeline):
+        n = len(poses)
+        srng = [random.Random(cfg.seed * 7919 + 3 * j + 1) for j in range(n)]
+        self.robots = [LabRobot(cfg.robot, model, srng[j], *p) for j, p in enumerate(poses)]
+        self.channels = [MocapChannel(model, random.Random(srng[j].random())) for j in range(n)]
+        self.gyros = [OmegaSensor(model, random.Random(srng[j].random())) for j in range(n)] \
+            if cfg.measured_omega else None
+        self.clocks = [ClockAligner() for _ in range(n)]
+        self.last_rx = [0.0] * n
+        self.held = [False] * n
+        self.agents, self.tl, self.latency = agents, tl, cfg.latency
+
+    @property
+    def dropped(self) -> int:
+        return sum(c.lost for c in self.channels)
+
+    def sense(self, j: int, t: float):
+        rb, ag, last_rx = self.robots[j], self.agents[j], self.last_rx
+        if self.gyros is not None:
+            w = self.gyros[j].sample(t, rb.true_omega)
+            if w is not None:
+                ag.on_omega(self.clocks[j].local(w.stamp, w.t_recv), w.omega)
+        ch = self.channels[j]
+        ch.capture(t, rb.x, rb.y, rb.theta)
+        frames = ch.deliver(t)
+        if frames:
+            last_rx[j] = t
+        stale = t - last_rx[j] > POSE_TIMEOUT or (j > 0 and t - last_rx[j - 1] > POSE_TIMEOUT)
+        if stale and not self.held[j]:
+            self.held[j] = True
+            ag.pause()
+            self.tl.queue(j, t + self.latency, 0.0, 0.0)
+        if stale:
+            return ()
+        self.held[j] = False
+        return frames
 
 
 def pivot(rb, d) -> tuple[float, float]:

@@ -1,23 +1,33 @@
-"""The event loop of an offline run, written once for ``core.sim`` and the numpy batch.
+"""The event loop of an offline run, written once for a single run and the numpy batch.
 
 An offline run steps through mocap instants ``t_k = k h``. At each instant the trajectory is
 published into the reference history every control period (as the trajectory node does),
 each robot's delivered samples reach its agent, an agent steps when due (the same rule the
-nodes run), and its command reaches the robot ``latency`` s later; between instants the
-robots move under their commands. The pieces here are shared; the callers differ only in
-what a "robot" is (one ``SimRobot``, or arrays of runs) and what they record.
+nodes run), and its command reaches the robot ``latency`` s after the sample was received;
+between instants the robots move under their commands. :meth:`Timeline.run` is that loop;
+the callers give what differs: what a "robot" is (one ``SimRobot`` or arrays of runs), how
+its samples are made, and what they record.
 """
 from __future__ import annotations
 
-from typing import Callable
+from typing import Callable, Iterable, NamedTuple, Sequence
 
 from formation_ros.core.agent import ControlOutput, RobotAgent
 
 
-class Timeline:
-    """Mocap instants, reference publication and the per-robot command queues."""
+class Delivery(NamedTuple):
+    """One position sample as an agent receives it (``core.streams.Sample`` has these too)."""
 
-    __slots__ = ("h", "steps", "period", "latency", "ref_k", "pending")
+    stamp: float     # the sample's time on the agent's clock
+    t_recv: float    # when it arrived: its command reaches the robot ``latency`` s later
+    x: float
+    y: float
+
+
+class Timeline:
+    """Mocap instants, reference publication, the per-robot command queues and the loop."""
+
+    __slots__ = ('h', 'steps', 'period', 'latency', 'ref_k', 'pending')
 
     def __init__(self, duration: float, rate: float, control_period: float, latency: float,
                  robots: int):
@@ -41,15 +51,8 @@ class Timeline:
             history.add(self.ref_k * p, *ref.sample(self.ref_k * p))
             self.ref_k += 1
 
-    def send(self, j: int, t: float, nu, omega, apply: Callable) -> None:
-        """Robot ``j``'s command computed at ``t``: applied now, or queued for ``t + latency``."""
-        if self.latency:
-            self.pending[j].append((t + self.latency, nu, omega))
-        else:
-            apply(j, nu, omega)
-
     def queue(self, j: int, t_apply: float, nu, omega) -> None:
-        """A command that reaches robot ``j`` at ``t_apply`` (between instants)."""
+        """A command that reaches robot ``j`` at ``t_apply``."""
         self.pending[j].append((t_apply, nu, omega))
 
     def advance(self, j: int, t: float, t_end: float, apply: Callable, move: Callable) -> None:
@@ -63,6 +66,37 @@ class Timeline:
                 tc = ta
             apply(j, nu, om)
         move(j, t_end - tc)
+
+    def run(self, agents: Sequence[RobotAgent], history, guard_ahead: int,
+            sense: Callable[[int, float], Iterable[Delivery]],
+            record: Callable[[int, ControlOutput], None],
+            apply: Callable, move: Callable, ref=None,
+            after: Callable[[float], None] | None = None) -> None:
+        """Run every instant: publish ``ref`` (if given) into ``history``, deliver each robot's
+        samples (``sense(j, t)``) to its agent, queue and ``record`` each step's command, call
+        ``after(t)``, then move every robot to the next instant (``apply(j, ν, ω)`` a command,
+        ``move(j, dt)`` the robot under it)."""
+        n = len(agents)
+        meas: list = [None] * n
+        delays: list = [None] * n
+        h = self.h
+        latency = self.latency
+        for _, t in self.instants():
+            if ref is not None:
+                self.publish(history, ref, t)
+            for j in range(n):
+                ag = agents[j]
+                for smp in sense(j, t):
+                    meas[j] = (smp.x, smp.y)
+                    ag.on_position(smp.stamp, smp.x, smp.y)
+                    out = step_agent(ag, j, smp.stamp, history, meas, delays, guard_ahead)
+                    if out is not None:
+                        self.queue(j, smp.t_recv + latency, out.nu, out.omega)
+                        record(j, out)
+            if after is not None:
+                after(t)
+            for j in range(n):
+                self.advance(j, t, t + h, apply, move)
 
 
 def step_agent(ag: RobotAgent, j: int, t: float, history, meas: list, delays: list,
