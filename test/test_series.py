@@ -7,18 +7,19 @@ import numpy as np
 import pytest
 
 from formation_ros.analysis.metrics import score
-from formation_ros.analysis.series import (build_series, interpolate, nearest, robot_label,
-                                           yaw_from_quaternion)
+from formation_ros.analysis.series import build_series, interpolate, nearest
+from formation_ros.contract import robot_label
+from formation_ros.convert import quaternion_yaw
 from formation_ros.sim.single import SimConfig, simulate
 
 
-def test_yaw_from_quaternion_round_trip():
+def test_quaternion_yaw_of_arrays_round_trip():
     th = np.linspace(-3.1, 3.1, 41)
-    assert yaw_from_quaternion(0 * th, 0 * th, np.sin(th / 2), np.cos(th / 2)) == pytest.approx(th)
+    assert quaternion_yaw(0 * th, 0 * th, np.sin(th / 2), np.cos(th / 2)) == pytest.approx(th)
     # a tilted body: yaw of a rotation about z (0.5 rad) then about x (0.3 rad)
     cz, sz, cx, sx = math.cos(0.25), math.sin(0.25), math.cos(0.15), math.sin(0.15)
     qw, qx, qy, qz = cz * cx, cz * sx, sz * sx, sz * cx
-    assert float(yaw_from_quaternion(qx, qy, qz, qw)) == pytest.approx(0.5)
+    assert float(quaternion_yaw(qx, qy, qz, qw)) == pytest.approx(0.5)
 
 
 def test_interpolate_linear_gaps_and_range():

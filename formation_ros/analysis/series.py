@@ -31,15 +31,12 @@ from typing import Sequence
 
 import numpy as np
 
+# the old tools.series offered these two; its importers move with the redesign's last step
+from formation_ros.contract import robot_label  # noqa: F401
+from formation_ros.convert import quaternion_yaw as yaw_from_quaternion  # noqa: F401
 from .metrics import RobotSeries
 
 Array = Sequence[float] | np.ndarray
-
-
-def yaw_from_quaternion(qx: Array, qy: Array, qz: Array, qw: Array) -> np.ndarray:
-    """Heading (rotation about z) of unit quaternions, elementwise, in (−π, π]."""
-    qx, qy, qz, qw = (np.asarray(a, dtype=float) for a in (qx, qy, qz, qw))
-    return np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
 
 
 def _sorted(t: Array, *cols: Array) -> tuple[np.ndarray, ...]:
@@ -118,7 +115,7 @@ def build_series(name: str,
     """One robot's :class:`RobotSeries`, on its desired-pose stamps.
 
     ``desired = (t, x_d, y_d, θ_d)``, ``mocap = (t, x, y, θ)`` (true heading; use
-    :func:`yaw_from_quaternion`), ``estimated = (t, θ̂)``, ``cmd = (t_received, ν, ω)``,
+    :func:`formation_ros.convert.quaternion_yaw`), ``estimated = (t, θ̂)``, ``cmd = (t_received, ν, ω)``,
     ``delay = (t, τ)``; stamps in seconds. The result's time is ``t − t0``; with
     ``t_range = (lo, hi)`` only desired stamps in ``[lo, hi]`` (before subtracting t0)
     are kept. Missing streams give NaN columns.
@@ -141,8 +138,3 @@ def build_series(name: str,
     tau = interpolate(td, *delay, max_gap) if delay is not None else nan
     return RobotSeries(name, td - t0, x, y, th, xd, yd, np.arctan2(np.sin(thd), np.cos(thd)),
                        th_hat, nu, om, tau)
-
-
-def robot_label(j: int) -> str:
-    """Row names of the RMS tables: the paper's ``leader``, ``follower 1``, …"""
-    return "leader" if j == 0 else f"follower {j}"

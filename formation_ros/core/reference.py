@@ -20,15 +20,22 @@ class Reference(Protocol):
     def sample(self, t: float) -> Sample: ...
 
 
-class Circle:
+class _Periodic:
+    """A closed path of period ``T`` about a centre: ``w = 2π/T`` and ``(cx, cy)``."""
+
+    def __init__(self, period: float, center: tuple[float, float]):
+        self.period = positive('period', period)
+        self.cx, self.cy = finite('center x', center[0]), finite('center y', center[1])
+        self.w = 2.0 * math.pi / self.period
+
+
+class Circle(_Periodic):
     """The paper's circle (27): ``x_d = (r cos(2πt/T), r sin(2πt/T))``, r = 0.3 m, T = 30 s."""
 
     def __init__(self, radius: float = 0.3, period: float = 30.0,
                  center: tuple[float, float] = (0.0, 0.0)):
-        self.radius = positive("radius", radius)
-        self.period = positive("period", period)
-        self.cx, self.cy = finite("center x", center[0]), finite("center y", center[1])
-        self.w = 2.0 * math.pi / self.period
+        self.radius = positive('radius', radius)
+        super().__init__(period, center)
 
     def sample(self, t: float) -> Sample:
         a = self.w * t
@@ -42,15 +49,13 @@ class Circle:
         return k * math.cos(a), k * math.sin(a)
 
 
-class Lemniscate:
+class Lemniscate(_Periodic):
     """The paper's lemniscate (27): ``x_d = (A sin(2πt/T), A sin(4πt/T))``, A = 0.35 m, T = 45 s."""
 
     def __init__(self, amplitude: float = 0.35, period: float = 45.0,
                  center: tuple[float, float] = (0.0, 0.0)):
-        self.amplitude = positive("amplitude", amplitude)
-        self.period = positive("period", period)
-        self.cx, self.cy = finite("center x", center[0]), finite("center y", center[1])
-        self.w = 2.0 * math.pi / self.period
+        self.amplitude = positive('amplitude', amplitude)
+        super().__init__(period, center)
 
     def sample(self, t: float) -> Sample:
         A, w = self.amplitude, self.w

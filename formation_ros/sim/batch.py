@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from formation_ros.contract import robot_label
 from formation_ros.core.agent import RobotAgent
 from formation_ros.core.errors import ParameterError
 from formation_ros.core.reference import FrozenHistory, ReferenceHistory, make_trajectory
@@ -70,7 +71,7 @@ def simulate_batch(cfg: SimConfig, runs: int = 1000, seed: int = 0,
     TH = [init[:, j, 2].copy() for j in range(n)]
     NU = [np.zeros(runs) for _ in range(n)]
     OM = [np.zeros(runs) for _ in range(n)]
-    guard = cfg.robot.body_diameter + 0.03 if cfg.safety_distance is None else cfg.safety_distance
+    guard = cfg.robot.safety_distance if cfg.safety_distance is None else cfg.safety_distance
     agents = [RobotAgent(j, cfg.gains, cfg.robot, cfg.delay_form, cfg.control_period,
                          TH[j].copy() if cfg.heading_guess is None else cfg.heading_guess,
                          guard, xp=np, speed_law=cfg.speed_law) for j in range(n)]
@@ -127,7 +128,7 @@ def simulate_batch(cfg: SimConfig, runs: int = 1000, seed: int = 0,
     min_all = sd.min(axis=0) if sd.size else np.full(runs, math.inf)
     mask = st[:, None] >= formed[None, :]
     formed_min = np.where(np.isfinite(formed), np.where(mask, sd, np.inf).min(axis=0), np.nan)
-    names = ["leader"] + [f"follower {j}" for j in range(1, n)]
+    names = [robot_label(j) for j in range(n)]
     return BatchResult(names, rms_d, np.sqrt(sq_o / counts[:, None]), np.sqrt(sq_b / counts[:, None]),
                        conv, min_all, formed_min, formed, init, time.perf_counter() - t_start)
 

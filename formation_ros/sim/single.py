@@ -17,6 +17,7 @@ from typing import Sequence
 import numpy as np
 
 from formation_ros.analysis.metrics import RobotSeries
+from formation_ros.contract import robot_label
 from formation_ros.core.agent import Gains, RobotAgent
 from formation_ros.core.errors import ParameterError, non_negative, positive
 from formation_ros.core.reference import Reference, ReferenceHistory, make_trajectory
@@ -48,7 +49,7 @@ class SimConfig:
     robot: RobotModel = KHEPERA_III
     delay_form: str = "chain"
     spacing: float = 0.2                # default layout: metres between robots along the start
-    safety_distance: float | None = None    # proximity guard; None = body diameter + 3 cm, 0 = off
+    safety_distance: float | None = None    # proximity guard; None = the robot model's, 0 = off
     guard_ahead: int = 3                # robots ahead the guard watches (1 = the predecessor only)
     stream: str | StreamModel | None = None     # None or "ideal": the fields above; "lab" or a model
     attitude_observer: str = "paper"    # "paper" (8), (28) or "robust" (core.heading)
@@ -116,7 +117,7 @@ def simulate(cfg: SimConfig) -> SimResult:
     poses = list(cfg.initial) if cfg.initial is not None else default_layout(
         ref, n, cfg.spacing, rng if cfg.random_initial else None)
     model = cfg.stream_model
-    guard = cfg.robot.body_diameter + 0.03 if cfg.safety_distance is None else cfg.safety_distance
+    guard = cfg.robot.safety_distance if cfg.safety_distance is None else cfg.safety_distance
     agents = [RobotAgent(j, cfg.gains, cfg.robot, cfg.delay_form, cfg.control_period,
                          p[2] if cfg.heading_guess is None else cfg.heading_guess, guard,
                          attitude_observer=cfg.attitude_observer, speed_law=cfg.speed_law)
@@ -217,7 +218,7 @@ def pivot(rb, d) -> tuple[float, float]:
 
 
 def _series(j: int, rec: list[tuple]) -> RobotSeries:
-    name = "leader" if j == 0 else f"follower {j}"
+    name = robot_label(j)
     if not rec:
         e = np.zeros(0)
         return RobotSeries(name, e, e, e, e, e, e, e, e, e, e, e)
