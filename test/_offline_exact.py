@@ -1,7 +1,7 @@
 """A lock-step convoy run against the core's offline simulation, step by step.
 
 The runner's ``--save-series`` holds every robot's scored series; :func:`steps_apart`
-runs ``core.sim`` on the plan of the same runner arguments and compares the two at every
+runs ``sim.single`` on the plan of the same runner arguments and compares the two at every
 control instant. The commands (``nu``, ``omega``) are left out: the monitor stamps an
 unstamped ``Twist`` with the time it arrives, not the step's.
 """

@@ -86,10 +86,10 @@ def test_zero_input_keeps_the_last_heading():
     assert math.isfinite(tdx) and math.isfinite(tdy) and math.isfinite(omega)
 
 
-@pytest.mark.parametrize("name", ["k_eta", "k_beta", "k_o", "lam"])
-@pytest.mark.parametrize("value", [0.0, -1.0, float("nan"), float("inf")])
+@pytest.mark.parametrize('name', ['k_eta', 'k_beta', 'k_o', 'lam'])
+@pytest.mark.parametrize('value', [0.0, -1.0, float('nan'), float('inf')])
 def test_bad_gains_are_refused_naming_the_gain(name, value):
-    with pytest.raises(FormationError, match="lambda" if name == "lam" else name):
+    with pytest.raises(FormationError, match='lambda' if name == 'lam' else name):
         TrackingController(**{name: value})
 
 
@@ -119,19 +119,19 @@ def test_a_residual_desired_speed_does_not_turn_the_robot():
 def test_aligned_speed_law_scales_nu_by_the_heading_alignment_only():
     """speed_law="aligned": ν = ‖u‖ max(0, cos(θ_d − θ̂)); ω and Θ_d as the paper's (17)."""
     out = {}
-    for law in ("paper", "aligned"):
-        for name, th in (("on", 0.0), ("60deg", math.pi / 3), ("behind", 2.5)):
+    for law in ('paper', 'aligned'):
+        for name, th in (('on', 0.0), ('60deg', math.pi / 3), ('behind', 2.5)):
             ctl = TrackingController(speed_law=law)
             out[law, name] = ctl.step(0.0, 0.0, 0.0, 0.1, 0.0, 1.0, 0.0, 0.0,
                                       math.cos(th), math.sin(th))
-    for name in ("on", "60deg", "behind"):
-        p, a = out["paper", name], out["aligned", name]
+    for name in ('on', '60deg', 'behind'):
+        p, a = out['paper', name], out['aligned', name]
         assert a[1:] == p[1:]
-    assert out["aligned", "on"][0] == out["paper", "on"][0] == pytest.approx(0.1)
-    assert out["aligned", "60deg"][0] == pytest.approx(0.05)
-    assert out["aligned", "behind"][0] == 0.0
-    with pytest.raises(FormationError, match="speed_law"):
-        TrackingController(speed_law="fast")
+    assert out['aligned', 'on'][0] == out['paper', 'on'][0] == pytest.approx(0.1)
+    assert out['aligned', '60deg'][0] == pytest.approx(0.05)
+    assert out['aligned', 'behind'][0] == 0.0
+    with pytest.raises(FormationError, match='speed_law'):
+        TrackingController(speed_law='fast')
 
 
 def _overshoot(law: str, dt: float = 0.1, steps: int = 50) -> float:
@@ -150,6 +150,6 @@ def _overshoot(law: str, dt: float = 0.1, steps: int = 50) -> float:
 
 def test_aligned_speed_law_turns_before_it_drives_off():
     # measured: paper drives off to 0.0186 m before it comes round; aligned 0.0050 (its start)
-    aligned = _overshoot("aligned")
+    aligned = _overshoot('aligned')
     assert aligned < 0.0055
-    assert _overshoot("paper") > 2.0 * aligned
+    assert _overshoot('paper') > 2.0 * aligned

@@ -48,19 +48,19 @@ def test_pause_does_not_integrate_across_the_gap():
 
 def test_chain_and_paper_forms():
     up = DelayInfo(tau=5.0, tau_dot=0.1, s=2.0, s_dot=0.05)
-    assert combine_delay("chain", up, 3.0, 0.2) == DelayInfo(8.0, pytest.approx(0.3), 3.0, 0.2)
-    assert combine_delay("paper", up, 3.0, 0.2) == DelayInfo(5.0, pytest.approx(0.25), 3.0, 0.2)
+    assert combine_delay('chain', up, 3.0, 0.2) == DelayInfo(8.0, pytest.approx(0.3), 3.0, 0.2)
+    assert combine_delay('paper', up, 3.0, 0.2) == DelayInfo(5.0, pytest.approx(0.25), 3.0, 0.2)
     # both forms agree for the first two followers
     lead = DelayInfo()
-    f1c, f1p = combine_delay("chain", lead, 3.0, 0.0), combine_delay("paper", lead, 3.0, 0.0)
+    f1c, f1p = combine_delay('chain', lead, 3.0, 0.0), combine_delay('paper', lead, 3.0, 0.0)
     assert f1c == f1p
-    assert combine_delay("chain", f1c, 2.0, 0.0).tau == combine_delay("paper", f1p, 2.0, 0.0).tau
-    with pytest.raises(FormationError, match="delay_form"):
-        combine_delay("sum", up, 1.0, 0.0)
+    assert combine_delay('chain', f1c, 2.0, 0.0).tau == combine_delay('paper', f1p, 2.0, 0.0).tau
+    with pytest.raises(FormationError, match='delay_form'):
+        combine_delay('sum', up, 1.0, 0.0)
 
 
-@pytest.mark.parametrize("kw,name", [(dict(a=0), "a"), (dict(b=-1), "b"), (dict(gamma=0), "gamma"),
-                                     (dict(s0=-0.1), "s0"), (dict(a=float("nan")), "a")])
+@pytest.mark.parametrize('kw,name', [(dict(a=0), 'a'), (dict(b=-1), 'b'), (dict(gamma=0), 'gamma'),
+                                     (dict(s0=-0.1), 's0'), (dict(a=float('nan')), 'a')])
 def test_bad_delay_parameters(kw, name):
     with pytest.raises(FormationError, match=name):
         DelayDynamics(**kw)
@@ -69,8 +69,8 @@ def test_bad_delay_parameters(kw, name):
 def test_nan_distance_is_refused_and_state_kept():
     d = DelayDynamics(s0=1.0)
     d.step(0.0, 0.2)
-    with pytest.raises(ValueError, match="rho"):
-        d.step(0.02, float("nan"))
+    with pytest.raises(ValueError, match='rho'):
+        d.step(0.02, float('nan'))
     assert d.s == 1.0 and d.t == 0.0
 
 

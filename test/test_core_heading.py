@@ -37,17 +37,17 @@ def test_turns_in_place_reversing_lever_arm_and_omega_scale_error():
     # lab_run: rest, turns in place, arcs, reversing, stop and go; pivot 0.165 m ahead
     model = LAB.replace(lever_arm=(0.165, 0.0))
     assert model.omega_scale == 1.2                       # odometry under-reads by 20 %
-    pooled, out = _pooled("lab_run", model, True)
-    assert pooled <= 0.10                                 # measured 0.056 (issue's target 0.10)
+    pooled, out = _pooled('lab_run', model, True)
+    assert pooled <= 0.10                                 # measured 0.056 (target 0.10)
     assert max(r for r, _ in out) <= 0.15                 # measured 0.099 (seed 8)
     for _, est in out:
         assert abs(est.lever_arm[0] - 0.165) < 0.03       # measured within 0.01
         assert abs(est.scale - 1.2) < 0.1                 # measured 1.135-1.203
-        assert est.rejected["jump"] > 0                   # the preset's glitches were seen
+        assert est.rejected['jump'] > 0                   # the preset's glitches were seen
     # the whole run, rest and first turn included, when θ̂(0) is the true heading
     whole = []
     for seed in range(10):
-        run = generate("lab_run", model, seed=seed, pose=START)
+        run = generate('lab_run', model, seed=seed, pose=START)
         ts, th, _ = track(run, HeadingEstimator(START[2]))
         e, dt = _err(run, ts, th), np.diff(ts, append=ts[-1])
         whole.append(np.sum(e * e * dt) / np.sum(dt))
@@ -55,8 +55,8 @@ def test_turns_in_place_reversing_lever_arm_and_omega_scale_error():
 
 
 def test_paper_circle_without_measured_omega():
-    pooled, _ = _pooled("paper_circle", LAB, False)
-    # measured 0.049 (issue's target 0.05): 9 seeds 0.016-0.038; seed 2's turn in place falls
+    pooled, _ = _pooled('paper_circle', LAB, False)
+    # measured 0.049 (target 0.05): 9 seeds 0.016-0.038; seed 2's turn in place falls
     # into a 5 s gap, and on a circle alone the lever arm trades off against θ (0.138)
     assert pooled <= 0.05
 
@@ -92,7 +92,7 @@ def test_paper_and_robust_drift_at_rest_within_005_rad_over_10_s():
         ts, th, ob = track(run, est)
         assert np.max(np.abs(th - 1.0)) <= 0.05          # measured 0.0
         assert not ob.any()
-    # without the gate (|v̂| > 5 mm/s alone) the same streams drift, as issue 13 reports
+    # without the gate (|v̂| > 5 mm/s alone) the same streams drift (docs/heading.md, noise at rest)
     # (measured: worst 0.9-3.1 rad per 10 s; bursty receive stamps make |v̂| noisier still)
     assert np.median([_paper_at_rest(seed, 1.0) for seed in range(5)]) > 0.3
 
@@ -110,7 +110,7 @@ def test_turn_in_place_only_holds_and_is_flagged_unobservable():
 
 
 def test_reversing_does_not_flip_by_pi():
-    run = generate("reverse", LAB.replace(gap_rate=0.0), seed=1, pose=START)
+    run = generate('reverse', LAB.replace(gap_rate=0.0), seed=1, pose=START)
     est = HeadingEstimator(0.0)
     ts, th, ob = track(run, est)
     late = ts > 4.0                                      # well into the reverse leg
@@ -128,7 +128,7 @@ def test_single_sample_jump_is_rejected():
             assert not est.position(t, x + 0.05, 0.04)   # a 6 cm glitch for one sample
             continue
         assert est.position(t, x, 0.0)
-    assert est.rejected["jump"] == 1
+    assert est.rejected['jump'] == 1
     assert abs(est.heading) < 0.02 and est.observable
 
 
@@ -139,22 +139,22 @@ def test_nonfinite_inputs_are_rejected_and_counted():
     assert not est.position(math.inf, 0.0, 0.0)
     assert not est.omega(0.02, math.inf)
     est.command(math.nan, 0.1, 0.0)
-    assert est.rejected["nonfinite"] == 4
+    assert est.rejected['nonfinite'] == 4
     assert est.heading == 0.3
-    ag = RobotAgent(0, attitude_observer="robust")
+    ag = RobotAgent(0, attitude_observer='robust')
     assert not ag.on_omega(0.0, math.nan)
     assert ag.omega_rejected == 1
 
 
 def test_stays_on_so2():
-    run = generate("lab_run", LAB, seed=2, pose=START)
+    run = generate('lab_run', LAB, seed=2, pose=START)
     est = HeadingEstimator(0.0)
     track(run, est)
     assert abs(est.c * est.c + est.s * est.s - 1.0) < 1e-12
 
 
 def test_known_position_offset_controls_the_axle_and_fixes_the_lever_arm():
-    for observer in ("paper", "robust"):
+    for observer in ('paper', 'robust'):
         ag = RobotAgent(0, init_heading=0.5, attitude_observer=observer,
                         position_offset=(0.12, 0.05))
         ag.on_position(0.0, 1.0, 2.0)
@@ -165,7 +165,7 @@ def test_known_position_offset_controls_the_axle_and_fixes_the_lever_arm():
     # a turn in place about a known pivot: the lever arm is not re-estimated, no false travel
     run = generate([Segment(6.0, 0.0, 0.35)], LAB.replace(lever_arm=(0.12, 0.05), gap_rate=0.0),
                    seed=0, pose=(0.0, 0.0, 0.5))
-    est = RobotAgent(0, init_heading=0.5, attitude_observer="robust",
+    est = RobotAgent(0, init_heading=0.5, attitude_observer='robust',
                      position_offset=(0.12, 0.05)).heading_est
     ts, th, ob = track(run, est)
     assert est.lever_arm == (0.12, 0.05) and not ob.any() and est.last_confirm == -math.inf

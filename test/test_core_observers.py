@@ -105,10 +105,10 @@ def test_velocity_observer_skips_and_counts_bad_steps_without_changing_state():
     assert obs.update(1.01, 5.0, 5.0) is False       # duplicate stamp
     assert obs.update(0.5, 5.0, 5.0) is False        # backwards
     assert obs.skipped == 2
-    with pytest.raises(NonFiniteError, match="x"):
-        obs.update(2.0, float("nan"), 0.0)
-    with pytest.raises(ValueError, match="t"):
-        obs.update(float("inf"), 0.0, 0.0)
+    with pytest.raises(NonFiniteError, match='x'):
+        obs.update(2.0, float('nan'), 0.0)
+    with pytest.raises(ValueError, match='t'):
+        obs.update(float('inf'), 0.0, 0.0)
     assert (obs.t, obs.x, obs.y, obs.ex, obs.ey, obs.mux, obs.muy) == before
 
 
@@ -120,7 +120,7 @@ def test_velocity_observer_restarts_after_a_long_gap():
     assert obs.restarts == 1 and obs.velocity == (0.0, 0.0) and obs.position == (1.0, 1.0)
 
 
-@pytest.mark.parametrize("bad", [dict(kappa=0), dict(zeta=-1), dict(kappa=float("nan"))])
+@pytest.mark.parametrize('bad', [dict(kappa=0), dict(zeta=-1), dict(kappa=float('nan'))])
 def test_velocity_observer_refuses_bad_gains(bad):
     with pytest.raises(FormationError, match=list(bad)[0]):
         VelocityObserver(**bad)
@@ -165,7 +165,7 @@ def test_attitude_observer_lyapunov_never_increases():
         assert all(b <= a + 1e-12 for a, b in zip(vs, vs[1:])), dt
 
 
-@pytest.mark.parametrize("err0", [-3.0, -2.0, -1.0, 0.5, 1.5, 2.5, 3.0])
+@pytest.mark.parametrize('err0', [-3.0, -2.0, -1.0, 0.5, 1.5, 2.5, 3.0])
 def test_attitude_observer_converges_from_large_errors(err0):
     _, err = _run_true_velocity(err0)
     assert abs(err) < 1e-6
@@ -217,13 +217,13 @@ def test_attitude_observer_refuses_bad_input_without_changing_state():
     obs = AttitudeObserver(heading=0.2)
     obs.update(0.0, 0.0, 0.0, 0.0)
     before = (obs.c, obs.s, obs.t)
-    with pytest.raises(ValueError, match="omega"):
-        obs.update(0.1, float("nan"), 0.1, 0.0)
-    with pytest.raises(ValueError, match="vx"):
-        obs.update(0.1, 0.0, float("inf"), 0.0)
+    with pytest.raises(ValueError, match='omega'):
+        obs.update(0.1, float('nan'), 0.1, 0.0)
+    with pytest.raises(ValueError, match='vx'):
+        obs.update(0.1, 0.0, float('inf'), 0.0)
     assert obs.update(0.0, 1.0, 0.1, 0.0) is False and obs.skipped == 1
     assert (obs.c, obs.s, obs.t) == before
-    with pytest.raises(FormationError, match="k_a"):
+    with pytest.raises(FormationError, match='k_a'):
         AttitudeObserver(k_a=-3)
 
 

@@ -1,4 +1,4 @@
-"""core.clocks and core.recorded: the pieces ``report`` scores foreign bags with."""
+"""core.clocks and analysis.recorded: the pieces ``report`` scores foreign bags with."""
 from __future__ import annotations
 
 import math

@@ -8,7 +8,7 @@ from formation_ros.core.reference import (Circle, Lemniscate, ReferenceHistory, 
                                           make_trajectory)
 
 
-@pytest.mark.parametrize("ref", [Circle(), Lemniscate()])
+@pytest.mark.parametrize('ref', [Circle(), Lemniscate()])
 def test_analytic_velocity_is_the_derivative(ref):
     h = 1e-6
     for t in (0.0, 3.3, 17.0, 44.0):
@@ -58,8 +58,8 @@ def test_history_drops_out_of_order_samples_and_stays_bounded():
     assert len(h) <= int(11.0 / 0.02) + 2
     lo, hi = h.span
     assert hi - lo <= 11.0 + 1e-9
-    with pytest.raises(ValueError, match="reference x"):
-        h.add(1e9, float("nan"), 0, 0, 0)
+    with pytest.raises(ValueError, match='reference x'):
+        h.add(1e9, float('nan'), 0, 0, 0)
 
 
 def test_waypoints_are_timed_at_the_speed_and_pass_through_the_points(tmp_path):
@@ -77,30 +77,30 @@ def test_waypoints_are_timed_at_the_speed_and_pass_through_the_points(tmp_path):
 
 
 def test_waypoints_from_yaml_and_csv(tmp_path):
-    y = tmp_path / "p.yaml"
-    y.write_text("waypoints: [[0, 0], [1, 0], [1, 1]]\nspeed: 0.1\nloop: true\n")
+    y = tmp_path / 'p.yaml'
+    y.write_text('waypoints: [[0, 0], [1, 0], [1, 1]]\nspeed: 0.1\nloop: true\n')
     w = Waypoints.from_file(y)
     assert w.loop and w.speed == 0.1 and len(w.points) == 3
-    c = tmp_path / "p.csv"
-    c.write_text("x,y\n0,0\n1,0\n1,1\n")
+    c = tmp_path / 'p.csv'
+    c.write_text('x,y\n0,0\n1,0\n1,1\n')
     assert len(Waypoints.from_file(c, speed=0.2).points) == 3
-    assert make_trajectory("waypoints", str(y)).speed == 0.1
+    assert make_trajectory('waypoints', str(y)).speed == 0.1
 
 
-@pytest.mark.parametrize("content,match", [("", "no waypoints"), ("waypoints: []\nspeed: 1", "no waypoints"),
-                                           ("waypoints: [[0, 0], [1, 0]]\nspeed: 0", "speed"),
-                                           ("waypoints: [[0, 0], [1, 0]]\nspeed: -1", "speed"),
-                                           ("waypoints: [[0, 0], [0, 0]]\nspeed: 1", "2 distinct"),
-                                           ("waypoints: [[0, .nan], [1, 0]]\nspeed: 1", "waypoint 0 y")])
+@pytest.mark.parametrize('content,match', [('', 'no waypoints'), ('waypoints: []\nspeed: 1', 'no waypoints'),
+                                           ('waypoints: [[0, 0], [1, 0]]\nspeed: 0', 'speed'),
+                                           ('waypoints: [[0, 0], [1, 0]]\nspeed: -1', 'speed'),
+                                           ('waypoints: [[0, 0], [0, 0]]\nspeed: 1', '2 distinct'),
+                                           ('waypoints: [[0, .nan], [1, 0]]\nspeed: 1', 'waypoint 0 y')])
 def test_bad_waypoint_files(tmp_path, content, match):
-    f = tmp_path / "w.yaml"
+    f = tmp_path / 'w.yaml'
     f.write_text(content)
     with pytest.raises(FormationError, match=match):
         Waypoints.from_file(f)
 
 
 def test_missing_file_and_unknown_trajectory():
-    with pytest.raises(FormationError, match="does not exist"):
-        Waypoints.from_file("/nonexistent/w.yaml", speed=0.1)
+    with pytest.raises(FormationError, match='does not exist'):
+        Waypoints.from_file('/nonexistent/w.yaml', speed=0.1)
     with pytest.raises(FormationError, match="unknown trajectory 'square'"):
-        make_trajectory("square")
+        make_trajectory('square')

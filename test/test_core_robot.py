@@ -32,13 +32,13 @@ def test_unicycle_step_is_exact_at_any_step():
 
 
 def test_presets_and_sim_robot():
-    assert preset("khepera3") is KHEPERA_III and preset("khepera4") is KHEPERA_IV
+    assert preset('khepera3') is KHEPERA_III and preset('khepera4') is KHEPERA_IV
     assert KHEPERA_IV.axle_length == 0.1054 and KHEPERA_III.body_diameter == 0.13
-    with pytest.raises(FormationError, match="khepera9"):
-        preset("khepera9")
+    with pytest.raises(FormationError, match='khepera9'):
+        preset('khepera9')
     rb = SimRobot(KHEPERA_III, 0, 0, 0)
     rb.command(1.0, 0.0)
     assert rb.nu == KHEPERA_III.max_wheel_speed
-    with pytest.raises(ValueError, match="omega"):
-        rb.command(0.1, float("nan"))
+    with pytest.raises(ValueError, match='omega'):
+        rb.command(0.1, float('nan'))
     assert rb.nu == KHEPERA_III.max_wheel_speed

@@ -51,7 +51,7 @@ def test_without_a_rate_the_observer_still_converges():
 
 
 def test_errors():
-    with pytest.raises(FormationError, match="never moves"):
+    with pytest.raises(FormationError, match='never moves'):
         yaw_offset(np.zeros(5), np.zeros(5), np.zeros(5))
-    with pytest.raises(FormationError, match="non-empty"):
+    with pytest.raises(FormationError, match='non-empty'):
         observe_heading([], [], [])

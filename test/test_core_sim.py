@@ -23,11 +23,11 @@ def _pair_min(r, i, j, t_from):
 # fifth follower settles ~23.8 s behind the leader and meets it there at every crossing.
 # a = 7 keeps every settled pair away from 22.5 s, and the guard watching every robot ahead
 # (guard_ahead = 5) holds whoever would meet another at the crossing while the delays settle.
-CASES = [("circle", 2, 3.0, 60.0, 3), ("lemniscate", 2, 5.0, 60.0, 3),
-         ("circle", 5, 3.0, 60.0, 3), ("lemniscate", 5, 7.0, 90.0, 5)]
+CASES = [('circle', 2, 3.0, 60.0, 3), ('lemniscate', 2, 5.0, 60.0, 3),
+         ('circle', 5, 3.0, 60.0, 3), ('lemniscate', 5, 7.0, 90.0, 5)]
 
 
-@pytest.mark.parametrize("trajectory,followers,a,duration,ahead", CASES)
+@pytest.mark.parametrize('trajectory,followers,a,duration,ahead', CASES)
 def test_convoy_converges_from_postures_off_the_path(trajectory, followers, a, duration, ahead):
     r = simulate(SimConfig(trajectory=trajectory, followers=followers, duration=duration,
                            gains=Gains(delay_a=a), seed=1, guard_ahead=ahead))
@@ -52,19 +52,19 @@ def test_three_followers_paper_delay_form_stacks_two_followers_the_chain_keeps_t
     2 and 3 converge onto the same point; with τ_j = τ_{j−1} + s_j they stay one spacing
     apart. (With the guard on, the paper's form leaves follower 3 held behind follower 2.)
     """
-    chain = simulate(SimConfig(followers=3, delay_form="chain", safety_distance=0.0, duration=90))
-    paper = simulate(SimConfig(followers=3, delay_form="paper", safety_distance=0.0, duration=90))
+    chain = simulate(SimConfig(followers=3, delay_form='chain', safety_distance=0.0, duration=90))
+    paper = simulate(SimConfig(followers=3, delay_form='paper', safety_distance=0.0, duration=90))
     assert _pair_min(paper, 2, 3, 60.0) < 0.03
     assert _pair_min(chain, 2, 3, 60.0) > 0.15
     taus = [float(rs.tau[-1]) for rs in chain.robots]
     assert np.all(np.diff(taus) > 2.5)
-    guarded = simulate(SimConfig(followers=3, delay_form="paper", duration=90))
+    guarded = simulate(SimConfig(followers=3, delay_form='paper', duration=90))
     assert score(guarded.robots).robots[3].final_distance > 0.05
 
 
 def test_two_followers_both_forms_agree():
-    a = simulate(SimConfig(followers=2, delay_form="chain", duration=20))
-    b = simulate(SimConfig(followers=2, delay_form="paper", duration=20))
+    a = simulate(SimConfig(followers=2, delay_form='chain', duration=20))
+    b = simulate(SimConfig(followers=2, delay_form='paper', duration=20))
     for ra, rb in zip(a.robots, b.robots):
         np.testing.assert_allclose(ra.x, rb.x)
 
@@ -86,14 +86,14 @@ def test_given_initial_postures_are_used():
     init = [(0.3, 0.0, 1.57), (0.3, -0.3, 1.57)]
     r = simulate(SimConfig(followers=1, initial=init, duration=1.0))
     assert r.robots[1].x[0] == pytest.approx(0.3) and r.robots[1].y[0] == pytest.approx(-0.3)
-    with pytest.raises(FormationError, match="initial"):
+    with pytest.raises(FormationError, match='initial'):
         simulate(SimConfig(followers=2, initial=init))
 
 
-@pytest.mark.parametrize("kw,name", [(dict(followers=-1), "followers"), (dict(duration=0), "duration"),
-                                     (dict(mocap_rate=0), "mocap_rate"), (dict(latency=-0.1), "latency"),
-                                     (dict(mocap_dropout=1.0), "mocap_dropout"),
-                                     (dict(mocap_noise=float("nan")), "mocap_noise")])
+@pytest.mark.parametrize('kw,name', [(dict(followers=-1), 'followers'), (dict(duration=0), 'duration'),
+                                     (dict(mocap_rate=0), 'mocap_rate'), (dict(latency=-0.1), 'latency'),
+                                     (dict(mocap_dropout=1.0), 'mocap_dropout'),
+                                     (dict(mocap_noise=float('nan')), 'mocap_noise')])
 def test_bad_sim_config(kw, name):
     with pytest.raises(FormationError, match=name):
         simulate(SimConfig(**kw))
@@ -106,22 +106,22 @@ def test_agent_refuses_bad_input_and_keeps_its_state():
     ag.on_position(0.0, 0.3, -0.2)
     hist = ReferenceHistory()
     hist.add(0.0, *Circle().sample(0.0))
-    with pytest.raises(LookupError, match="predecessor"):
+    with pytest.raises(LookupError, match='predecessor'):
         ag.step(0.0, hist)
     out = ag.step(0.0, hist, (0.3, 0.0), RobotAgent(0).delay)
-    with pytest.raises(ValueError, match="x"):
-        ag.on_position(0.02, float("nan"), 0.0)
-    with pytest.raises(ValueError, match="rho"):
-        ag.step(0.02, hist, (float("nan"), 0.0), out.delay)
+    with pytest.raises(ValueError, match='x'):
+        ag.on_position(0.02, float('nan'), 0.0)
+    with pytest.raises(ValueError, match='rho'):
+        ag.step(0.02, hist, (float('nan'), 0.0), out.delay)
     assert ag.delay == out.delay and ag.steps == 1
-    with pytest.raises(FormationError, match="k_o"):
+    with pytest.raises(FormationError, match='k_o'):
         Gains(k_o=-1.0)
-    with pytest.raises(FormationError, match="index"):
+    with pytest.raises(FormationError, match='index'):
         RobotAgent(-1)
-    with pytest.raises(FormationError, match="delay_form"):
-        RobotAgent(1, delay_form="sum")
-    with pytest.raises(FormationError, match="unknown gain"):
-        Gains.from_mapping({"k_q": 1.0})
+    with pytest.raises(FormationError, match='delay_form'):
+        RobotAgent(1, delay_form='sum')
+    with pytest.raises(FormationError, match='unknown gain'):
+        Gains.from_mapping({'k_q': 1.0})
 
 
 def test_pause_restarts_without_windup():
@@ -172,7 +172,7 @@ def test_set_gains_keeps_the_state_and_uses_the_new_gains():
     assert fresh.steps == 0
 
 
-@pytest.mark.parametrize("rate, phase", [(100.0, 0.0), (120.0, 0.0), (100.0, 0.0037),
+@pytest.mark.parametrize('rate, phase', [(100.0, 0.0), (120.0, 0.0), (100.0, 0.0037),
                                          (240.0, 0.001)])
 def test_steps_stay_on_the_control_grid_whatever_the_mocap_rate_and_phase(rate, phase):
     """A step at the first sample of each 20 ms period: 50 steps a second at any mocap

@@ -22,7 +22,7 @@ def test_lab_bursts_are_even_captures_delivered_in_bursts():
     assert sizes.max() <= 13 and np.median(sizes) == 12             # ~12 frames per burst
     assert np.all(gaps[gaps <= 0.01] <= 0.001)                      # a burst within 1 ms
     assert np.allclose(gaps[gaps > 0.01], 0.1, atol=0.002)          # then ~0.1 s of nothing
-    # Δp/Δt over receive times swings far from the true 0.1 m/s (issue: 0.4-2.3x)
+    # Δp/Δt over receive times swings far from the true 0.1 m/s (0.4-2.3x on real streams)
     x = np.array([s.x for s in run.samples])
     v = np.diff(x)[gaps > 1e-6] / gaps[gaps > 1e-6]
     assert np.max(np.abs(v)) > 1.0
@@ -58,13 +58,13 @@ def test_robot_side_lag_quantisation_slip():
 
 
 def test_presets_document_their_sources_and_reject_bad_values():
-    assert stream_preset("ideal") is IDEAL and stream_preset("lab") is LAB
+    assert stream_preset('ideal') is IDEAL and stream_preset('lab') is LAB
     assert IDEAL.is_ideal and not LAB.is_ideal
-    for k in ("capture_rate", "burst_period", "position_noise", "lever_arm", "clock_offset",
-              "omega_scale", "omega_quant", "yaw_glitch"):
+    for k in ('capture_rate', 'burst_period', 'position_noise', 'lever_arm', 'clock_offset',
+              'omega_scale', 'omega_quant', 'yaw_glitch'):
         assert k in LAB_SOURCES
     with pytest.raises(ParameterError):
-        stream_preset("nope")
+        stream_preset('nope')
     with pytest.raises(ParameterError):
         LAB.replace(position_noise=-1.0)
 
@@ -72,14 +72,14 @@ def test_presets_document_their_sources_and_reject_bad_values():
 def test_ideal_stream_is_todays_offline_run():
     base = SimConfig(followers=2, duration=10.0, mocap_noise=0.0005, latency=0.03,
                      mocap_dropout=0.01)
-    a, b = simulate(base), simulate(SimConfig(**{**base.__dict__, "stream": "ideal"}))
+    a, b = simulate(base), simulate(SimConfig(**{**base.__dict__, 'stream': 'ideal'}))
     for ra, rb in zip(a.robots, b.robots):
         assert np.array_equal(ra.theta_hat, rb.theta_hat) and np.array_equal(ra.x, rb.x)
 
 
 def test_lab_closed_loop_runs_both_observers():
-    for obs in ("paper", "robust"):
-        r = simulate(SimConfig(followers=1, duration=10.0, stream="lab", attitude_observer=obs,
+    for obs in ('paper', 'robust'):
+        r = simulate(SimConfig(followers=1, duration=10.0, stream='lab', attitude_observer=obs,
                                measured_omega=True, seed=2))
         assert all(len(rs.t) > 50 and np.all(np.isfinite(rs.theta_hat)) for rs in r.robots)
 
@@ -87,11 +87,11 @@ def test_lab_closed_loop_runs_both_observers():
 def test_formation_sim_paper_lab_prints_both_estimators_beside_the_tables(capsys):
     from formation_ros.sim.cli import main
 
-    assert main(["--paper", "--lab", "--duration", "8"]) == 0
+    assert main(['--paper', '--lab', '--duration', '8']) == 0
     out = capsys.readouterr().out
-    assert "paper obs" in out and "robust" in out and "Table 2" in out and "Table 3" in out
-    rows = [line for line in out.splitlines() if line.startswith(("leader", "follower"))]
+    assert 'paper obs' in out and 'robust' in out and 'Table 2' in out and 'Table 3' in out
+    rows = [line for line in out.splitlines() if line.startswith(('leader', 'follower'))]
     assert len(rows) == 6
     for line in rows:                  # ours (2 x distance, observation) | the paper's
-        vals = [float(v) for v in line.replace("|", " ").split()[-6:]]
+        vals = [float(v) for v in line.replace('|', ' ').split()[-6:]]
         assert all(math.isfinite(v) and v >= 0.0 for v in vals)

@@ -59,7 +59,7 @@ def test_build_series_on_desired_stamps():
     tm = np.arange(0, 1.0001, 0.01) + 0.003          # mocap at 100 Hz, other phase
     xm, ym = 0.1 * tm, np.zeros_like(tm)
     thm = np.full(tm.shape, 0.2)
-    s = build_series("leader", (td, 0.1 * td + 0.01, 0.0 * td, 0.0 * td + 0.25),
+    s = build_series('leader', (td, 0.1 * td + 0.01, 0.0 * td, 0.0 * td + 0.25),
                      (tm, xm, ym, thm), (td, 0.0 * td + 0.15), (td + 0.001, td, -td),
                      (td, 0.0 * td + 0.4), t0=0.5, t_range=(0.1, 0.9))
     assert s.t[0] == pytest.approx(-0.4) and s.t[-1] == pytest.approx(0.4)
@@ -72,7 +72,7 @@ def test_build_series_on_desired_stamps():
 
 def test_build_series_missing_streams_are_nan():
     td = np.arange(0, 1.0, 0.02)
-    s = build_series("follower 1", (td, td, td, td), (td, td, td, td))
+    s = build_series('follower 1', (td, td, td, td), (td, td, td, td))
     assert np.isnan(s.theta_hat).all() and np.isnan(s.nu).all() and np.isnan(s.tau).all()
     assert s.distance_error == pytest.approx(np.zeros(td.shape))
 

@@ -12,12 +12,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 # RMS over the whole run, Khepera III + OptiTrack (distance [m], orientation, observation [rad]).
-PAPER_TABLE2 = {"circle": [("leader", 0.0330, 0.1533, 0.2115),
-                           ("follower 1", 0.0336, 0.0806, 0.1217),
-                           ("follower 2", 0.0367, 0.1416, 0.1949)]}
-PAPER_TABLE3 = {"lemniscate": [("leader", 0.0360, 0.1221, 0.1814),
-                               ("follower 1", 0.0365, 0.0654, 0.1862),
-                               ("follower 2", 0.0397, 0.0775, 0.2060)]}
+PAPER_TABLE2 = {'circle': [('leader', 0.0330, 0.1533, 0.2115),
+                           ('follower 1', 0.0336, 0.0806, 0.1217),
+                           ('follower 2', 0.0367, 0.1416, 0.1949)]}
+PAPER_TABLE3 = {'lemniscate': [('leader', 0.0360, 0.1221, 0.1814),
+                               ('follower 1', 0.0365, 0.0654, 0.1862),
+                               ('follower 2', 0.0397, 0.0775, 0.2060)]}
 PAPER_TABLES = {**PAPER_TABLE2, **PAPER_TABLE3}
 
 
@@ -142,19 +142,19 @@ def score(robots: list[RobotSeries], threshold: float = 0.01, t_from: float | No
 
 def format_table(m: ConvoyMetrics, paper: str | None = None) -> str:
     """A text table of :func:`score`'s result, with the paper's figures beside it if asked."""
-    ref = PAPER_TABLES.get(paper or "", None)
+    ref = PAPER_TABLES.get(paper or '', None)
     head = f"{'robot':<12} {'distance[m]':>11} {'orient[rad]':>11} {'observ[rad]':>11} {'conv[s]':>8}"
     if ref:
         head += f" | {'paper dist':>10} {'orient':>7} {'observ':>7}"
-    lines = [head, "-" * len(head)]
+    lines = [head, '-' * len(head)]
     for i, r in enumerate(m.robots):
-        conv = f"{r.converge_time:8.2f}" if math.isfinite(r.converge_time) else f"{'never':>8}"
-        line = f"{r.name:<12} {r.rms_distance:11.4f} {r.rms_orientation:11.4f} {r.rms_observation:11.4f} {conv}"
+        conv = f'{r.converge_time:8.2f}' if math.isfinite(r.converge_time) else f"{'never':>8}"
+        line = f'{r.name:<12} {r.rms_distance:11.4f} {r.rms_orientation:11.4f} {r.rms_observation:11.4f} {conv}'
         if ref and i < len(ref):
             _, pd, po, pb = ref[i]
-            line += f" | {pd:10.4f} {po:7.4f} {pb:7.4f}"
+            line += f' | {pd:10.4f} {po:7.4f} {pb:7.4f}'
         lines.append(line)
-    lines.append(f"min inter-robot distance: {m.min_spacing:.4f} m over the run, "
-                 + (f"{m.min_spacing_formed:.4f} m after formation (t >= {m.formed_time:.2f} s)"
-                    if math.isfinite(m.min_spacing_formed) else "formation not reached"))
-    return "\n".join(lines)
+    lines.append(f'min inter-robot distance: {m.min_spacing:.4f} m over the run, '
+                 + (f'{m.min_spacing_formed:.4f} m after formation (t >= {m.formed_time:.2f} s)'
+                    if math.isfinite(m.min_spacing_formed) else 'formation not reached'))
+    return '\n'.join(lines)

@@ -3,7 +3,7 @@
 The recording gives the tracked point ``p`` (the rigid body's pivot), the rigid body's yaw
 ``ψ`` and perhaps a measured turn rate. The pivot sits at ``d`` from the axle centre ``x``
 in the robot frame and the rigid body is turned by ``φ`` from the robot's forward axis
-(real_streams.md):
+(docs/heading.md, "What real streams look like"):
 
     p = x + R(θ) d,    ψ = θ + φ,    (SΘ)ᵀ ẋ = 0 (no lateral slip)
 

@@ -40,13 +40,13 @@ def observe_heading(t, x, y, omega_t=None, omega=None, gains: Gains | None = Non
     x = np.asarray(x, dtype=float)
     y = np.asarray(y, dtype=float)
     if not (t.shape == x.shape == y.shape) or t.ndim != 1 or t.size == 0:
-        raise FormationError("observe_heading needs three equal, non-empty 1-D arrays t, x, y")
+        raise FormationError('observe_heading needs three equal, non-empty 1-D arrays t, x, y')
     vel = VelocityObserver(g.kappa, g.zeta, max_gap)
     att = AttitudeObserver(g.k_a, g.min_speed, init_heading)
     if omega_t is not None and len(omega_t):
         ot = np.asarray(omega_t, dtype=float)
         ov = np.asarray(omega, dtype=float)
-        order = np.argsort(ot, kind="stable")
+        order = np.argsort(ot, kind='stable')
         ot, ov = ot[order], ov[order]
     else:
         ot = ov = None
@@ -63,7 +63,7 @@ def observe_heading(t, x, y, omega_t=None, omega=None, gains: Gains | None = Non
         else:
             vx, vy = vel.velocity
         if ot is not None:
-            k = int(np.searchsorted(ot, ti, side="right")) - 1
+            k = int(np.searchsorted(ot, ti, side='right')) - 1
             w_prev = float(ov[k]) if k >= 0 and math.isfinite(ov[k]) else 0.0
         th[i], vxs[i], vys[i] = att.heading, vx, vy
     return HeadingEstimate(t, th, vxs, vys, vel.skipped + att.skipped)
@@ -80,8 +80,8 @@ def yaw_offset(yaw, vx, vy, min_speed: float = 0.01) -> float:
     vy = np.asarray(vy, dtype=float)
     moving = (np.hypot(vx, vy) > min_speed) & np.isfinite(yaw)
     if not np.any(moving):
-        raise FormationError("cannot estimate the yaw offset: the robot never moves faster than "
-                             f"{min_speed} m/s in this recording")
+        raise FormationError('cannot estimate the yaw offset: the robot never moves faster than '
+                             f'{min_speed} m/s in this recording')
     d = yaw[moving] - np.arctan2(vy[moving], vx[moving])
     return float(math.atan2(np.mean(np.sin(d)), np.mean(np.cos(d))))
 
@@ -95,5 +95,5 @@ def score_heading(est: HeadingEstimate, yaw, offset: float | None = None,
     err = np.arctan2(np.sin(yaw - off - est.theta_hat), np.cos(yaw - off - est.theta_hat))
     sel = np.isfinite(err) & (est.t >= (t_from if t_from is not None else -np.inf))
     if not np.any(sel):
-        raise FormationError("no finite orientation samples to score against")
+        raise FormationError('no finite orientation samples to score against')
     return float(np.sqrt(np.mean(err[sel] ** 2))), wrap(off)

@@ -1,4 +1,4 @@
-"""Build a :class:`~formation_ros.core.metrics.RobotSeries` from one robot's topics.
+"""Build a :class:`~formation_ros.analysis.metrics.RobotSeries` from one robot's topics.
 
 The same function serves the live ``convoy`` runner and the bag report: both hand it plain
 arrays (stamps in seconds) taken from
@@ -44,11 +44,11 @@ def _sorted(t: Array, *cols: Array) -> tuple[np.ndarray, ...]:
     cols = tuple(np.asarray(c, dtype=float) for c in cols)
     for c in cols:
         if c.shape != t.shape:
-            raise ValueError(f"column of {c.shape[0] if c.ndim else 0} values for "
-                             f"{t.shape[0]} stamps")
+            raise ValueError(f'column of {c.shape[0] if c.ndim else 0} values for '
+                             f'{t.shape[0]} stamps')
     if t.size == 0:
         return (t, *cols)
-    order = np.argsort(t, kind="stable")
+    order = np.argsort(t, kind='stable')
     t = t[order]
     cols = tuple(c[order] for c in cols)
     keep = np.ones(t.shape, dtype=bool)
@@ -78,7 +78,7 @@ def interpolate(tq: np.ndarray, t: Array, v: Array, max_gap: float = np.inf,
         inside = (tq >= t[0]) & (tq <= t[-1])
         tqi = tq[inside]
         res = np.interp(tqi, t, v)
-        hi = np.clip(np.searchsorted(t, tqi, side="left"), 1, t.size - 1)
+        hi = np.clip(np.searchsorted(t, tqi, side='left'), 1, t.size - 1)
         gap = t[hi] - t[hi - 1]
         exact = t[hi] == tqi
         exact |= t[hi - 1] == tqi
@@ -96,7 +96,7 @@ def nearest(tq: np.ndarray, t: Array, v: Array, max_gap: float) -> np.ndarray:
     out = np.full(tq.shape, np.nan)
     if t.size == 0:
         return out
-    hi = np.clip(np.searchsorted(t, tq, side="left"), 0, t.size - 1)
+    hi = np.clip(np.searchsorted(t, tq, side='left'), 0, t.size - 1)
     lo = np.clip(hi - 1, 0, t.size - 1)
     pick = np.where(np.abs(t[lo] - tq) < np.abs(t[hi] - tq), lo, hi)
     close = np.abs(t[pick] - tq) <= max_gap

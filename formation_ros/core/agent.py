@@ -45,17 +45,17 @@ class Gains:
     def __post_init__(self) -> None:
         for f in fields(self):
             v = getattr(self, f.name)
-            if f.name == "delay_s0":
+            if f.name == 'delay_s0':
                 non_negative(f.name, v)
             else:
                 positive(f.name, v)
 
     @classmethod
-    def from_mapping(cls, values: dict) -> "Gains":
+    def from_mapping(cls, values: dict) -> 'Gains':
         names = {f.name for f in fields(cls)}
         unknown = set(values) - names
         if unknown:
-            raise ParameterError(f"unknown gain(s): {sorted(unknown)}")
+            raise ParameterError(f'unknown gain(s): {sorted(unknown)}')
         return cls(**{k: float(v) for k, v in values.items()})
 
 
@@ -78,7 +78,7 @@ class ControlOutput(NamedTuple):
     observable: float = 1.0   # robust estimator: 1 while θ̂ is confirmed by recent travel
 
 
-ATTITUDE_OBSERVERS = ("paper", "robust")
+ATTITUDE_OBSERVERS = ('paper', 'robust')
 OMEGA_HOLD = 0.5
 """Seconds a measured turn rate stays valid (it comes at ~10 Hz)."""
 
@@ -101,40 +101,40 @@ class RobotAgent:
     """
 
     def __init__(self, index: int, gains: Gains | None = None, robot: RobotModel | None = None,
-                 delay_form: str = "chain", control_period: float = 0.02,
+                 delay_form: str = 'chain', control_period: float = 0.02,
                  init_heading=0.0, safety_distance: float = 0.0,
-                 clearance: float = 0.02, xp=math, attitude_observer: str = "paper",
+                 clearance: float = 0.02, xp=math, attitude_observer: str = 'paper',
                  robust: RobustConfig | None = None,
                  position_offset: tuple[float, float] | None = None,
-                 speed_law: str = "paper"):
+                 speed_law: str = 'paper'):
         if int(index) != index or index < 0:
-            raise ParameterError(f"index must be an integer >= 0, got {index!r}")
+            raise ParameterError(f'index must be an integer >= 0, got {index!r}')
         if delay_form not in DELAY_FORMS:
-            raise ParameterError(f"delay_form must be one of {DELAY_FORMS}, got {delay_form!r}")
+            raise ParameterError(f'delay_form must be one of {DELAY_FORMS}, got {delay_form!r}')
         if attitude_observer not in ATTITUDE_OBSERVERS:
-            raise ParameterError(f"attitude_observer must be one of {ATTITUDE_OBSERVERS}, "
-                                 f"got {attitude_observer!r}")
-        if attitude_observer == "robust" and xp is not math:
-            raise ParameterError("the robust heading estimator runs one robot at a time (xp=math)")
+            raise ParameterError(f'attitude_observer must be one of {ATTITUDE_OBSERVERS}, '
+                                 f'got {attitude_observer!r}')
+        if attitude_observer == 'robust' and xp is not math:
+            raise ParameterError('the robust heading estimator runs one robot at a time (xp=math)')
         self.index = int(index)
         self.gains = g = gains or Gains()
         self.attitude_observer = attitude_observer
         self.robot = robot
         self.delay_form = delay_form
-        self.control_period = positive("control_period", control_period)
+        self.control_period = positive('control_period', control_period)
         self.xp = xp
         self.velocity = VelocityObserver(g.kappa, g.zeta, g.max_gap, xp)
         self.attitude = AttitudeObserver(g.k_a, g.min_speed, init_heading, xp)
         self.offset = None
         if position_offset is not None:
             if xp is not math:
-                raise ParameterError("position_offset runs one robot at a time (xp=math)")
-            self.offset = (finite("position_offset x", position_offset[0]),
-                           finite("position_offset y", position_offset[1]))
-            if attitude_observer == "robust":
+                raise ParameterError('position_offset runs one robot at a time (xp=math)')
+            self.offset = (finite('position_offset x', position_offset[0]),
+                           finite('position_offset y', position_offset[1]))
+            if attitude_observer == 'robust':
                 robust = replace(robust or RobustConfig(), lever_arm=self.offset)
         self.heading_est = HeadingEstimator(init_heading, robust) \
-            if attitude_observer == "robust" else None
+            if attitude_observer == 'robust' else None
         self.omega_measured = 0.0
         self.omega_t = -math.inf
         self.omega_rejected = 0
@@ -152,8 +152,8 @@ class RobotAgent:
         self.pt = -math.inf
         self.has_position = False
         self.steps = 0
-        self.safety_distance = non_negative("safety_distance", safety_distance)
-        self.clearance = non_negative("clearance", clearance)
+        self.safety_distance = non_negative('safety_distance', safety_distance)
+        self.clearance = non_negative('clearance', clearance)
         self.held = 0.0
         self.rho = math.inf
 
@@ -219,16 +219,16 @@ class RobotAgent:
         positions of further robots ahead that the proximity guard also watches.
         """
         if not self.has_position:
-            raise LookupError("no position received yet")
+            raise LookupError('no position received yet')
         if not math.isfinite(t):
-            finite("t", t)
+            finite('t', t)
         xp = self.xp
         vx, vy = self.velocity.velocity
         att = self.attitude
         est = self.heading_est
         if est is None:
             w = self.omega_measured if t - self.omega_t <= OMEGA_HOLD else self.omega_applied
-            # correct only while commanded to move: at rest v̂ is mocap noise (issue 13)
+            # correct only while commanded to move: at rest v̂ is mocap noise
             att.update(t, w, vx, vy, 1.0, 1.0 * (abs(self.nu_applied) >= self.gains.min_speed))
             ch, sh = att.c, att.s
         else:

@@ -1,7 +1,7 @@
-"""Putting a topic's header stamps on the receiver's clock (real_streams.md, "Two clocks").
+"""Putting a topic's header stamps on the receiver's clock (docs/heading.md, "Two clocks").
 
 A robot's odometry or IMU is stamped by the robot's clock; the recorder (or a node) stamps
-receive times with its own. The difference is a constant (10^5-10^6 s seen) plus delivery
+receive times with its own. The difference is a constant (10^5-10^6 s on real robots) plus delivery
 delay and jitter, so it is measured as the median of ``receive − stamp``, never assumed.
 A topic whose difference is not constant (a clock that drifts, jumps or restarts) cannot be
 aligned, and that is an error to report, not a value to use.

@@ -6,18 +6,13 @@ import math
 from .errors import ParameterError, finite, positive
 
 
-#: Below this desired speed ‖u‖ [m/s] the desired heading Θ_d is held and ν = 0. ``Θ_d =
-#: u/‖u‖`` is meaningless when ``u`` is a residue: a follower parked on a reference at rest
-#: (the path's first point before its delayed reference moves) has ``u = −K_β β`` of a few
-#: µm/s, whose direction turns with the last millimetre of error and mocap noise, and the
-#: k_o term then spun the robot in place toward it. Held at 1e-9 m/s, that spin left one
-#: follower of a six-robot convoy facing 2.8 rad from the path when its reference moved off
-#: (error 1.12 m, offline, after a 5 s held start), and raised the paper's lemniscate
-#: followers' RMS orientation to 0.37 and 0.23 rad; at 1 mm/s: 0.10 m, 0.12 and 0.13 rad. A
-#: Khepera cannot execute 1 mm/s, and a moving reference (the paper's 6 cm/s) is never near it.
+#: Below this desired speed ‖u‖ [m/s] the desired heading Θ_d is held and ν = 0: ``Θ_d =
+#: u/‖u‖`` of a residue (a follower parked on a reference at rest) turns with the last
+#: millimetre of error and noise, and k_o would spin the robot in place after it. A Khepera
+#: cannot execute 1 mm/s, and a moving reference (the paper's 6 cm/s) is never near it.
 MIN_DESIRED_SPEED = 1e-3
 
-SPEED_LAWS = ("paper", "aligned")
+SPEED_LAWS = ('paper', 'aligned')
 """``paper``: (17) as published, ``ν = ‖u‖``. ``aligned``: ``ν = ‖u‖ max(0, cos(θ_d − θ̂))``,
 the same once ``θ̂`` is on ``θ_d``; when ``Θ_d`` flips behind the robot (an overshoot of a
 reference at rest, at the 10 Hz of bursty lab streams) the robot turns before it drives
@@ -52,21 +47,21 @@ class TrackingController:
     the time step shared); the step has no state-dependent branch.
     """
 
-    __slots__ = ("k_eta", "k_beta", "k_o", "lam", "nu_eps", "bx", "by", "wx", "wy",
-                 "tdx", "tdy", "t", "initialized", "_dt", "_decay_b", "_decay_l", "xp",
-                 "beta_sign", "aligned")
+    __slots__ = ('k_eta', 'k_beta', 'k_o', 'lam', 'nu_eps', 'bx', 'by', 'wx', 'wy',
+                 'tdx', 'tdy', 't', 'initialized', '_dt', '_decay_b', '_decay_l', 'xp',
+                 'beta_sign', 'aligned')
 
     def __init__(self, k_eta: float = 4.0, k_beta: float = 3.5, k_o: float = 3.0,
                  lam: float = 10.0, nu_eps: float = MIN_DESIRED_SPEED, xp=math,
-                 beta_sign: float = -1.0, speed_law: str = "paper"):
+                 beta_sign: float = -1.0, speed_law: str = 'paper'):
         if speed_law not in SPEED_LAWS:
-            raise ParameterError(f"speed_law must be one of {SPEED_LAWS}, got {speed_law!r}")
-        self.aligned = speed_law == "aligned"
-        self.k_eta = positive("k_eta", k_eta)
-        self.k_beta = positive("k_beta", k_beta)
-        self.k_o = positive("k_o", k_o)
-        self.lam = positive("lambda", lam)
-        self.nu_eps = positive("nu_eps", nu_eps)
+            raise ParameterError(f'speed_law must be one of {SPEED_LAWS}, got {speed_law!r}')
+        self.aligned = speed_law == 'aligned'
+        self.k_eta = positive('k_eta', k_eta)
+        self.k_beta = positive('k_beta', k_beta)
+        self.k_o = positive('k_o', k_o)
+        self.lam = positive('lambda', lam)
+        self.nu_eps = positive('nu_eps', nu_eps)
         self._dt = -1.0
         self._decay_b = self._decay_l = 1.0
         self.xp = xp
@@ -80,7 +75,7 @@ class TrackingController:
         self.t = 0.0
         h = 0.0 if heading is None else heading
         if self.xp is math:
-            h = finite("heading", h)
+            h = finite('heading', h)
         self.tdx, self.tdy = self.xp.cos(h), self.xp.sin(h)
         self.wx, self.wy = self.tdx, self.tdy
 

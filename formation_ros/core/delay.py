@@ -6,7 +6,7 @@ from typing import NamedTuple
 
 from .errors import ParameterError, all_finite, finite, non_negative, positive
 
-DELAY_FORMS = ("chain", "paper")
+DELAY_FORMS = ('chain', 'paper')
 
 
 class DelayInfo(NamedTuple):
@@ -29,14 +29,14 @@ class DelayDynamics:
     ``numpy`` (``ρ̃`` and ``s`` as arrays over many runs).
     """
 
-    __slots__ = ("a", "b", "gamma", "s0", "s", "s_dot", "t", "initialized", "xp")
+    __slots__ = ('a', 'b', 'gamma', 's0', 's', 's_dot', 't', 'initialized', 'xp')
 
     def __init__(self, a: float = 3.0, b: float = 1.0, gamma: float = 1.0, s0: float = 0.0,
                  xp=math):
-        self.a = positive("delay a", a)
-        self.b = positive("delay b", b)
-        self.gamma = positive("delay gamma", gamma)
-        self.s0 = non_negative("delay s0", s0)
+        self.a = positive('delay a', a)
+        self.b = positive('delay b', b)
+        self.gamma = positive('delay gamma', gamma)
+        self.s0 = non_negative('delay s0', s0)
         self.s = self.s0
         self.s_dot = 0.0
         self.t = 0.0
@@ -56,7 +56,7 @@ class DelayDynamics:
         """Advance to time ``t`` with distance ``rho``; returns ``(s, ṡ)``."""
         if self.xp is math:
             if not math.isfinite(rho):
-                finite("rho", rho)
+                finite('rho', rho)
         else:
             all_finite(self.xp, rho=rho)
         drive = self.drive(rho)
@@ -82,8 +82,8 @@ def combine_delay(form: str, upstream: DelayInfo, s: float, s_dot: float) -> Del
       followers; for three or more ``τ_3 − τ_2 = s_3 − s_1 → 0`` and followers 2 and 3 are
       driven onto the same point (the one change a convoy of more than two followers needs).
     """
-    if form == "chain":
+    if form == 'chain':
         return DelayInfo(upstream.tau + s, upstream.tau_dot + s_dot, s, s_dot)
-    if form == "paper":
+    if form == 'paper':
         return DelayInfo(upstream.s + s, upstream.s_dot + s_dot, s, s_dot)
-    raise ParameterError(f"delay_form must be one of {DELAY_FORMS}, got {form!r}")
+    raise ParameterError(f'delay_form must be one of {DELAY_FORMS}, got {form!r}')

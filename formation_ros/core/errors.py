@@ -24,7 +24,7 @@ def finite(name: str, value: float) -> float:
     """Return ``value`` as float, or raise :class:`NonFiniteError` naming it."""
     v = float(value)
     if not math.isfinite(v):
-        raise NonFiniteError(f"{name} must be finite, got {value!r}")
+        raise NonFiniteError(f'{name} must be finite, got {value!r}')
     return v
 
 
@@ -32,7 +32,7 @@ def positive(name: str, value: float) -> float:
     """Return ``value`` as float if finite and > 0, else raise :class:`ParameterError`."""
     v = float(value)
     if not math.isfinite(v) or v <= 0.0:
-        raise ParameterError(f"{name} must be a finite number > 0, got {value!r}")
+        raise ParameterError(f'{name} must be a finite number > 0, got {value!r}')
     return v
 
 
@@ -40,7 +40,7 @@ def non_negative(name: str, value: float) -> float:
     """Return ``value`` as float if finite and >= 0, else raise :class:`ParameterError`."""
     v = float(value)
     if not math.isfinite(v) or v < 0.0:
-        raise ParameterError(f"{name} must be a finite number >= 0, got {value!r}")
+        raise ParameterError(f'{name} must be a finite number >= 0, got {value!r}')
     return v
 
 
@@ -48,7 +48,7 @@ def all_finite(xp, **values) -> None:
     """Array form of :func:`finite`: raise naming the first argument with a NaN or Inf."""
     for name, v in values.items():
         if not xp.all(xp.isfinite(v)):
-            raise NonFiniteError(f"{name} must be finite, got {v!r}")
+            raise NonFiniteError(f'{name} must be finite, got {v!r}')
 
 
 def lookup(what: str, table: dict, name: str, error: type = ParameterError):
@@ -56,4 +56,4 @@ def lookup(what: str, table: dict, name: str, error: type = ParameterError):
     try:
         return table[name]
     except KeyError:
-        raise error(f"unknown {what} {name!r}: use one of {sorted(table)}") from None
+        raise error(f'unknown {what} {name!r}: use one of {sorted(table)}') from None

@@ -25,9 +25,9 @@ class EstopCommand(NamedTuple):
 
     engaged: bool
     generation: int
-    origin: str = ""
+    origin: str = ''
 
-    def newer_than(self, other: "EstopCommand | None") -> bool:
+    def newer_than(self, other: 'EstopCommand | None') -> bool:
         if other is None:
             return True
         if self.generation != other.generation:
@@ -53,7 +53,7 @@ class EstopLatch:
     def generation(self) -> int:
         return self.state.generation if self.state is not None else 0
 
-    def hear(self, engaged: bool, now_ns: int, origin: str = "",
+    def hear(self, engaged: bool, now_ns: int, origin: str = '',
              force: bool = False) -> EstopCommand | None:
         """A command heard directly (the e-stop topic, a service, a tool) at wall time
         ``now_ns``: the new state to adopt and pass on, or None if it changes nothing

@@ -70,10 +70,10 @@ class RobustConfig:
     lever_arm: tuple[float, float] | None = None   # known pivot offset: not estimated
 
     def __post_init__(self) -> None:
-        for name in ("chord", "rot_chord", "rot_sigma", "chord_turn", "lever_max", "chord_max_time", "nu_min", "position_noise",
-                     "omega_hold", "q_theta_meas", "q_theta_cmd", "q_scale", "sigma_theta0",
-                     "sigma_scale0", "sigma_lever0", "gate", "jump", "v_max",
-                     "observable_window"):
+        for name in ('chord', 'rot_chord', 'rot_sigma', 'chord_turn', 'lever_max', 'chord_max_time', 'nu_min', 'position_noise',
+                     'omega_hold', 'q_theta_meas', 'q_theta_cmd', 'q_scale', 'sigma_theta0',
+                     'sigma_scale0', 'sigma_lever0', 'gate', 'jump', 'v_max',
+                     'observable_window'):
             positive(name, getattr(self, name))
 
 
@@ -110,7 +110,7 @@ class HeadingEstimator:
         self.gated = 0
         self.held_rot: list[list[float]] = []     # turns in place seen before θ̂ was known
         self.updates = 0
-        self.rejected = {"nonfinite": 0, "stale": 0, "jump": 0, "gate": 0}
+        self.rejected = {'nonfinite': 0, 'stale': 0, 'jump': 0, 'gate': 0}
 
     # ---- outputs --------------------------------------------------------------------------
     @property
@@ -139,7 +139,7 @@ class HeadingEstimator:
     # ---- inputs ---------------------------------------------------------------------------
     def command(self, t: float, nu: float, omega: float) -> None:
         if not (math.isfinite(t) and math.isfinite(nu) and math.isfinite(omega)):
-            self.rejected["nonfinite"] += 1
+            self.rejected['nonfinite'] += 1
             return
         self.advance(t)
         self.nu_cmd, self.omega_cmd = nu, omega
@@ -147,7 +147,7 @@ class HeadingEstimator:
 
     def omega(self, t: float, omega: float) -> bool:
         if not (math.isfinite(t) and math.isfinite(omega)):
-            self.rejected["nonfinite"] += 1
+            self.rejected['nonfinite'] += 1
             return False
         self.advance(t)
         self.omega_meas, self.omega_t = omega, t
@@ -164,7 +164,7 @@ class HeadingEstimator:
     def advance(self, t: float) -> float:
         """Propagate θ̂ (and P) to ``t``; a ``t`` before the current one changes nothing."""
         if not math.isfinite(t):
-            self.rejected["nonfinite"] += 1
+            self.rejected['nonfinite'] += 1
             return self.heading
         if self.t is None:
             self.t = t
@@ -210,18 +210,18 @@ class HeadingEstimator:
 
     def position(self, t: float, x: float, y: float) -> bool:
         if not (math.isfinite(t) and math.isfinite(x) and math.isfinite(y)):
-            self.rejected["nonfinite"] += 1
+            self.rejected['nonfinite'] += 1
             return False
         cfg = self.config
         if self.last_p is not None:
             t0, x0, y0 = self.last_p
             if t < t0:
-                self.rejected["stale"] += 1
+                self.rejected['stale'] += 1
                 return False
             if math.hypot(x - x0, y - y0) > cfg.v_max * (t - t0) + cfg.jump:
                 self.jumps += 1
                 if self.jumps < cfg.jump_accept:
-                    self.rejected["jump"] += 1
+                    self.rejected['jump'] += 1
                     return False
                 self.anchor = None              # a real move: restart the chord here
         self.jumps = 0
@@ -341,7 +341,7 @@ class HeadingEstimator:
         innov = -r0                       # the measurement is zero residual
         d2 = float(innov @ np.linalg.solve(S, innov))
         if d2 > cfg.gate * r0.size:
-            self.rejected["gate"] += 1
+            self.rejected['gate'] += 1
             self.gated += 1
             if self.gated >= cfg.reopen_after:
                 self.P[0, 0] += cfg.sigma_theta0 ** 2

@@ -58,13 +58,13 @@ class VelocityObserver:
     at the same instants); the update has no state-dependent branch.
     """
 
-    __slots__ = ("kappa", "zeta", "max_gap", "initialized", "t", "x", "y", "ex", "ey",
-                 "mux", "muy", "skipped", "restarts", "_dt", "_phi", "xp")
+    __slots__ = ('kappa', 'zeta', 'max_gap', 'initialized', 't', 'x', 'y', 'ex', 'ey',
+                 'mux', 'muy', 'skipped', 'restarts', '_dt', '_phi', 'xp')
 
     def __init__(self, kappa: float = 20.0, zeta: float = 5.0, max_gap: float = 2.0, xp=math):
-        self.kappa = positive("kappa", kappa)
-        self.zeta = positive("zeta", zeta)
-        self.max_gap = positive("max_gap", max_gap)
+        self.kappa = positive('kappa', kappa)
+        self.zeta = positive('zeta', zeta)
+        self.max_gap = positive('max_gap', max_gap)
         self.skipped = 0
         self.restarts = 0
         self._dt = -1.0
@@ -88,7 +88,7 @@ class VelocityObserver:
         """
         if self.xp is math:
             if not (math.isfinite(t) and math.isfinite(x) and math.isfinite(y)):
-                finite("t", t), finite("x", x), finite("y", y)
+                finite('t', t), finite('x', x), finite('y', y)
         else:
             all_finite(self.xp, t=t, x=x, y=y)
         if not self.initialized:
@@ -162,12 +162,12 @@ class AttitudeObserver:
     the update is written without state-dependent branches so the same lines serve both.
     """
 
-    __slots__ = ("k_a", "min_speed", "c", "s", "t", "initialized", "skipped", "omega_hat", "xp")
+    __slots__ = ('k_a', 'min_speed', 'c', 's', 't', 'initialized', 'skipped', 'omega_hat', 'xp')
 
     def __init__(self, k_a: float = 3.0, min_speed: float = 0.005, heading: float = 0.0,
                  xp=math):
-        self.k_a = positive("k_a", k_a)
-        self.min_speed = positive("min_speed", min_speed)
+        self.k_a = positive('k_a', k_a)
+        self.min_speed = positive('min_speed', min_speed)
         self.skipped = 0
         self.xp = xp
         self.reset(heading)
@@ -176,10 +176,10 @@ class AttitudeObserver:
         """Set ``θ̂`` (kept if None) and forget the time of the last update."""
         if heading is not None:
             if self.xp is math:
-                heading = finite("heading", heading)
+                heading = finite('heading', heading)
             self.c, self.s = self.xp.cos(heading), self.xp.sin(heading)
         self.initialized = t is not None
-        self.t = 0.0 if t is None else finite("t", t)
+        self.t = 0.0 if t is None else finite('t', t)
         self.omega_hat = 0.0
 
     @property
@@ -206,7 +206,7 @@ class AttitudeObserver:
         if xp is math:
             if not (math.isfinite(t) and math.isfinite(omega) and math.isfinite(vx)
                     and math.isfinite(vy)):
-                finite("t", t), finite("omega", omega), finite("vx", vx), finite("vy", vy)
+                finite('t', t), finite('omega', omega), finite('vx', vx), finite('vy', vy)
         else:
             all_finite(xp, t=t, omega=omega, vx=vx, vy=vy)
         if not self.initialized:

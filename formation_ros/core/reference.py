@@ -77,18 +77,18 @@ class Waypoints:
 
     def __init__(self, points: Sequence[Sequence[float]], speed: float, loop: bool = False,
                  samples_per_segment: int = 50):
-        self.speed = positive("speed", speed)
+        self.speed = positive('speed', speed)
         pts: list[tuple[float, float]] = []
         for i, p in enumerate(points):
             if len(p) < 2:
-                raise FormationError(f"waypoint {i} needs x and y, got {p!r}")
-            q = (finite(f"waypoint {i} x", p[0]), finite(f"waypoint {i} y", p[1]))
+                raise FormationError(f'waypoint {i} needs x and y, got {p!r}')
+            q = (finite(f'waypoint {i} x', p[0]), finite(f'waypoint {i} y', p[1]))
             if not pts or math.dist(q, pts[-1]) > 1e-9:
                 pts.append(q)
         if loop and len(pts) > 2 and math.dist(pts[0], pts[-1]) < 1e-9:
             pts.pop()
         if len(pts) < 2:
-            raise FormationError(f"a waypoint path needs at least 2 distinct points, got {len(pts)}")
+            raise FormationError(f'a waypoint path needs at least 2 distinct points, got {len(pts)}')
         self.points = pts
         self.loop = bool(loop)
         dense = _catmull_rom(pts, self.loop, samples_per_segment)
@@ -122,42 +122,42 @@ class Waypoints:
 
     @classmethod
     def from_file(cls, path: str | Path, speed: float | None = None,
-                  loop: bool | None = None) -> "Waypoints":
+                  loop: bool | None = None) -> 'Waypoints':
         """Read a YAML (``waypoints: [[x, y], …]``, optional ``speed``, ``loop``) or CSV
         (``x,y`` rows, a header line allowed) file."""
         p = Path(path)
         if not p.is_file():
-            raise FormationError(f"waypoint file {str(p)!r} does not exist")
+            raise FormationError(f'waypoint file {str(p)!r} does not exist')
         text = p.read_text()
         file_speed = None
         file_loop = None
-        if p.suffix.lower() in (".yaml", ".yml"):
+        if p.suffix.lower() in ('.yaml', '.yml'):
             import yaml
 
             data = yaml.safe_load(text) or {}
             if isinstance(data, list):
                 pts = data
             elif isinstance(data, dict):
-                pts = data.get("waypoints") or []
-                file_speed = data.get("speed")
-                file_loop = data.get("loop")
+                pts = data.get('waypoints') or []
+                file_speed = data.get('speed')
+                file_loop = data.get('loop')
             else:
-                raise FormationError(f"waypoint file {str(p)!r}: expected a mapping or a list")
+                raise FormationError(f'waypoint file {str(p)!r}: expected a mapping or a list')
         else:
             pts = []
             for row in csv.reader(text.splitlines()):
-                if not row or row[0].strip().startswith("#"):
+                if not row or row[0].strip().startswith('#'):
                     continue
                 try:
                     pts.append((float(row[0]), float(row[1])))
                 except (ValueError, IndexError):
                     if pts:
-                        raise FormationError(f"waypoint file {str(p)!r}: bad row {row!r}") from None
+                        raise FormationError(f'waypoint file {str(p)!r}: bad row {row!r}') from None
         if not pts:
-            raise FormationError(f"waypoint file {str(p)!r} holds no waypoints")
+            raise FormationError(f'waypoint file {str(p)!r} holds no waypoints')
         sp = speed if speed is not None else file_speed
         if sp is None:
-            raise FormationError(f"waypoint file {str(p)!r}: no speed given")
+            raise FormationError(f'waypoint file {str(p)!r}: no speed given')
         lp = loop if loop is not None else bool(file_loop)
         return cls(pts, float(sp), lp)
 
@@ -205,10 +205,10 @@ class ReferenceHistory:
     the newest are dropped, so memory is bounded for any run length.
     """
 
-    __slots__ = ("max_duration", "_t", "_x", "_y", "_vx", "_vy", "dropped", "trimmed")
+    __slots__ = ('max_duration', '_t', '_x', '_y', '_vx', '_vy', 'dropped', 'trimmed')
 
     def __init__(self, max_duration: float = 300.0):
-        self.max_duration = positive("max_duration", max_duration)
+        self.max_duration = positive('max_duration', max_duration)
         self.dropped = 0
         self.trimmed = 0
         self.clear()
@@ -231,8 +231,8 @@ class ReferenceHistory:
         """Append one sample; returns False if it was dropped (not after the newest)."""
         if not (math.isfinite(t) and math.isfinite(x) and math.isfinite(y)
                 and math.isfinite(vx) and math.isfinite(vy)):
-            for name, v in (("t", t), ("x", x), ("y", y), ("vx", vx), ("vy", vy)):
-                finite(f"reference {name}", v)
+            for name, v in (('t', t), ('x', x), ('y', y), ('vx', vx), ('vy', vy)):
+                finite(f'reference {name}', v)
         ts = self._t
         if ts and t <= ts[-1]:
             self.dropped += 1
@@ -253,7 +253,7 @@ class ReferenceHistory:
     def sample(self, t: float) -> Sample:
         ts = self._t
         if not ts:
-            raise LookupError("the reference history is empty")
+            raise LookupError('the reference history is empty')
         if t <= ts[0]:
             return self._x[0], self._y[0], 0.0, 0.0
         n = len(ts)
@@ -284,14 +284,14 @@ class FrozenHistory:
     def __init__(self, history: ReferenceHistory):
         self.t, self.x, self.y, self.vx, self.vy = history.arrays()
         if self.t.size < 2:
-            raise LookupError("a frozen history needs at least two samples")
+            raise LookupError('a frozen history needs at least two samples')
 
     def sample(self, t):
         import numpy as np
 
         ts = self.t
         t = np.asarray(t, dtype=float)
-        i = np.clip(np.searchsorted(ts, t, side="right") - 1, 0, ts.size - 2)
+        i = np.clip(np.searchsorted(ts, t, side='right') - 1, 0, ts.size - 2)
         t0 = ts[i]
         h = ts[i + 1] - t0
         x, y, vx, vy = _hermite((t - t0) / h, h, self.x[i], self.x[i + 1], self.y[i],
@@ -325,15 +325,15 @@ def _hermite(s, h, x0, x1, y0, y1, vx0, vx1, vy0, vy1):
             d00 * (y0 - y1) + d10 * vy0 + d11 * vy1)
 
 
-def make_trajectory(name: str, waypoints_file: str = "", speed: float | None = None,
+def make_trajectory(name: str, waypoints_file: str = '', speed: float | None = None,
                     loop: bool | None = None) -> Reference:
     """A trajectory by name: ``circle``, ``lemniscate`` or ``waypoints`` (from a file)."""
-    if name == "circle":
+    if name == 'circle':
         return Circle()
-    if name == "lemniscate":
+    if name == 'lemniscate':
         return Lemniscate()
-    if name == "waypoints":
+    if name == 'waypoints':
         if not waypoints_file:
             raise FormationError("trajectory 'waypoints' needs a waypoints_file")
         return Waypoints.from_file(waypoints_file, speed=speed, loop=loop)
-    raise FormationError(f"unknown trajectory {name!r}: use circle, lemniscate or waypoints")
+    raise FormationError(f'unknown trajectory {name!r}: use circle, lemniscate or waypoints')

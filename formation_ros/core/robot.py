@@ -20,10 +20,10 @@ class RobotModel:
     wheel_radius: float = 0.021
 
     def __post_init__(self) -> None:
-        positive("axle_length", self.axle_length)
-        positive("max_wheel_speed", self.max_wheel_speed)
-        positive("body_diameter", self.body_diameter)
-        positive("wheel_radius", self.wheel_radius)
+        positive('axle_length', self.axle_length)
+        positive('max_wheel_speed', self.max_wheel_speed)
+        positive('body_diameter', self.body_diameter)
+        positive('wheel_radius', self.wheel_radius)
 
     @property
     def safety_distance(self) -> float:
@@ -52,13 +52,13 @@ class RobotModel:
         return nu - half, nu + half
 
 
-KHEPERA_III = RobotModel("khepera3", axle_length=0.0885, max_wheel_speed=0.3, body_diameter=0.13)
-KHEPERA_IV = RobotModel("khepera4", axle_length=0.1054, max_wheel_speed=0.8, body_diameter=0.14)
-PRESETS = {"khepera3": KHEPERA_III, "khepera4": KHEPERA_IV}
+KHEPERA_III = RobotModel('khepera3', axle_length=0.0885, max_wheel_speed=0.3, body_diameter=0.13)
+KHEPERA_IV = RobotModel('khepera4', axle_length=0.1054, max_wheel_speed=0.8, body_diameter=0.14)
+PRESETS = {'khepera3': KHEPERA_III, 'khepera4': KHEPERA_IV}
 
 
 def preset(name: str) -> RobotModel:
-    return lookup("robot model", PRESETS, name, FormationError)
+    return lookup('robot model', PRESETS, name, FormationError)
 
 
 def unicycle_step(x, y, theta, nu, omega, dt: float, xp=math):
@@ -77,20 +77,20 @@ def unicycle_step(x, y, theta, nu, omega, dt: float, xp=math):
 class SimRobot:
     """A simulated robot: a pose integrated exactly under piecewise-constant commands."""
 
-    __slots__ = ("model", "x", "y", "theta", "nu", "omega")
+    __slots__ = ('model', 'x', 'y', 'theta', 'nu', 'omega')
 
     def __init__(self, model: RobotModel, x: float = 0.0, y: float = 0.0, theta: float = 0.0):
         self.model = model
-        self.x = finite("x", x)
-        self.y = finite("y", y)
-        self.theta = finite("theta", theta)
+        self.x = finite('x', x)
+        self.y = finite('y', y)
+        self.theta = finite('theta', theta)
         self.nu = 0.0
         self.omega = 0.0
 
     def command(self, nu: float, omega: float) -> None:
         """Apply a command; it is saturated like the real robot's firmware would."""
         if not (math.isfinite(nu) and math.isfinite(omega)):
-            finite("nu", nu), finite("omega", omega)
+            finite('nu', nu), finite('omega', omega)
         self.nu, self.omega = self.model.saturate(nu, omega)
 
     def advance(self, dt: float) -> None:

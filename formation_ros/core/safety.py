@@ -30,39 +30,39 @@ from typing import NamedTuple, Sequence
 
 from .errors import ParameterError, non_negative, positive
 
-RUNNING = "running"
-WAITING = "waiting"
-FAULT = "fault"
+RUNNING = 'running'
+WAITING = 'waiting'
+FAULT = 'fault'
 
 # Rejection reasons of PoseGate, in the order they are checked.
-FRAME = "frame"
-NONFINITE = "nonfinite"
-BACKWARD = "backward"
-DUPLICATE = "duplicate"
-JUMP = "jump"
+FRAME = 'frame'
+NONFINITE = 'nonfinite'
+BACKWARD = 'backward'
+DUPLICATE = 'duplicate'
+JUMP = 'jump'
 REASONS = (FRAME, NONFINITE, BACKWARD, DUPLICATE, JUMP)
 
 
 class PoseGate:
-    """Input checks of one pose stream (issue 5, 2).
+    """Input checks of one pose stream: its frame, finite values, stamp order and speed.
 
     :meth:`check` returns None for an accepted sample, else the reason (one of
     :data:`REASONS`), and counts it in :attr:`counts`. Rejected samples do not move the
     reference point of the stamp and jump checks.
     """
 
-    __slots__ = ("world_frame", "max_speed", "margin", "t", "x", "y", "has_last",
-                 "accepted", "counts", "last_reason", "last_detail")
+    __slots__ = ('world_frame', 'max_speed', 'margin', 't', 'x', 'y', 'has_last',
+                 'accepted', 'counts', 'last_reason', 'last_detail')
 
-    def __init__(self, world_frame: str = "world", max_speed: float = 1.0,
+    def __init__(self, world_frame: str = 'world', max_speed: float = 1.0,
                  margin: float = 0.05):
         self.world_frame = str(world_frame)
-        self.max_speed = positive("max_speed", max_speed)
-        self.margin = non_negative("jump_margin", margin)
+        self.max_speed = positive('max_speed', max_speed)
+        self.margin = non_negative('jump_margin', margin)
         self.accepted = 0
         self.counts = {r: 0 for r in REASONS}
         self.last_reason: str | None = None
-        self.last_detail = ""
+        self.last_detail = ''
         self.reset()
 
     def reset(self) -> None:
@@ -82,22 +82,22 @@ class PoseGate:
 
     def check(self, t: float, x: float, y: float, frame_id: str) -> str | None:
         if frame_id != self.world_frame:
-            return self._reject(FRAME, f"frame_id {frame_id!r} is not world_frame "
-                                       f"{self.world_frame!r}")
+            return self._reject(FRAME, f'frame_id {frame_id!r} is not world_frame '
+                                       f'{self.world_frame!r}')
         if not (math.isfinite(t) and math.isfinite(x) and math.isfinite(y)):
-            return self._reject(NONFINITE, f"non-finite sample t={t!r} x={x!r} y={y!r}")
+            return self._reject(NONFINITE, f'non-finite sample t={t!r} x={x!r} y={y!r}')
         if self.has_last:
             dt = t - self.t
             if dt < 0.0:
-                return self._reject(BACKWARD, f"stamp {t:.6f} before last {self.t:.6f}")
+                return self._reject(BACKWARD, f'stamp {t:.6f} before last {self.t:.6f}')
             if dt == 0.0:
-                return self._reject(DUPLICATE, f"duplicate stamp {t:.6f}")
+                return self._reject(DUPLICATE, f'duplicate stamp {t:.6f}')
             dx = x - self.x
             dy = y - self.y
             lim = self.max_speed * dt + self.margin
             if dx * dx + dy * dy > lim * lim:
-                return self._reject(JUMP, f"jump of {math.hypot(dx, dy):.3f} m in {dt:.3f} s "
-                                          f"(limit {lim:.3f} m)")
+                return self._reject(JUMP, f'jump of {math.hypot(dx, dy):.3f} m in {dt:.3f} s '
+                                          f'(limit {lim:.3f} m)')
         self.t, self.x, self.y = t, x, y
         self.has_last = True
         self.accepted += 1
@@ -115,10 +115,10 @@ class StarvationGuard:
     to deliver that backlog (see there). A clock that goes backwards is no gap.
     """
 
-    __slots__ = ("max_gap", "seen", "resumed", "gap", "starved", "starvations")
+    __slots__ = ('max_gap', 'seen', 'resumed', 'gap', 'starved', 'starvations')
 
     def __init__(self, max_gap: float):
-        self.max_gap = positive("max_gap", max_gap)
+        self.max_gap = positive('max_gap', max_gap)
         self.seen: float | None = None   # node time of the newest observation
         self.resumed = -math.inf         # node time the last gap ended
         self.gap = 0.0                   # its length [s]
@@ -152,12 +152,12 @@ class Watchdog:
     timeout as without the guard.
     """
 
-    __slots__ = ("name", "timeout", "last", "stale_count", "guard", "_gaps", "_grace_from",
-                 "_grace_until", "_verdict")
+    __slots__ = ('name', 'timeout', 'last', 'stale_count', 'guard', '_gaps', '_grace_from',
+                 '_grace_until', '_verdict')
 
     def __init__(self, name: str, timeout: float, guard: StarvationGuard | None = None):
         self.name = name
-        self.timeout = positive(f"{name} timeout", timeout)
+        self.timeout = positive(f'{name} timeout', timeout)
         self.last: float | None = None
         self.stale_count = 0
         self.guard = guard
@@ -210,9 +210,9 @@ class Watchdog:
 class PoseInput:
     """A pose stream: :class:`PoseGate` plus :class:`Watchdog`, re-anchored when stale."""
 
-    __slots__ = ("gate", "watchdog", "x", "y", "t")
+    __slots__ = ('gate', 'watchdog', 'x', 'y', 't')
 
-    def __init__(self, name: str, timeout: float, world_frame: str = "world",
+    def __init__(self, name: str, timeout: float, world_frame: str = 'world',
                  max_speed: float = 1.0, margin: float = 0.05,
                  guard: StarvationGuard | None = None):
         self.gate = PoseGate(world_frame, max_speed, margin)
@@ -272,10 +272,10 @@ class Supervisor:
     def __init__(self, watchdogs: Sequence[Watchdog]):
         names = [w.name for w in watchdogs]
         if len(set(names)) != len(names):
-            raise ParameterError(f"watchdog names must be distinct, got {names}")
+            raise ParameterError(f'watchdog names must be distinct, got {names}')
         self.watchdogs = tuple(watchdogs)
         self.flags: dict[str, str] = {}
-        self.health = Health(WAITING, tuple(f"no {w.name} yet" for w in self.watchdogs))
+        self.health = Health(WAITING, tuple(f'no {w.name} yet' for w in self.watchdogs))
         self.faults = 0
 
     def raise_flag(self, key: str, reason: str) -> None:
@@ -299,9 +299,9 @@ class Supervisor:
         for w in self.watchdogs:
             st = w.state(now)
             if st == FAULT:
-                faults.append(f"{w.name} stale")
+                faults.append(f'{w.name} stale')
             elif st == WAITING:
-                waiting.append(f"no {w.name} yet")
+                waiting.append(f'no {w.name} yet')
         if faults:
             return Health(FAULT, tuple(faults + waiting))
         if waiting:
@@ -321,6 +321,6 @@ class Supervisor:
         new = set(h.reasons)
         appeared = tuple(r for r in h.reasons if r not in old)
         for w in self.watchdogs:
-            if f"{w.name} stale" in appeared:
+            if f'{w.name} stale' in appeared:
                 w.stale_count += 1
         return Change(h, prev, appeared, tuple(r for r in prev.reasons if r not in new))

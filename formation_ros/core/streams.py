@@ -1,6 +1,6 @@
 """The stream model: what a mocap lab delivers, and how its robots really move.
 
-One model used everywhere (``core.sim``, the numpy batch via ``core.timeline``, the
+One model used everywhere (``sim.single``, the numpy batch via ``sim.timeline``, the
 ``khepera_sim`` node and the seeded bag generator), so every consumer sees the same shapes.
 The facts behind each field are in docs/heading.md ("What real streams look like").
 
@@ -46,7 +46,7 @@ from .robot import KHEPERA_III, RobotModel, SimRobot, unicycle_step
 class StreamModel:
     """Every imperfection of a real mocap stream and robot; zero means "not modelled"."""
 
-    name: str = "ideal"
+    name: str = 'ideal'
     capture_rate: float = 50.0        # Hz; frames are captured evenly
     stamped: bool = True              # header stamps = capture times; False: receive times only
     burst_period: float = 0.0         # s between delivery bursts (0: each frame on capture)
@@ -74,20 +74,20 @@ class StreamModel:
     def __post_init__(self) -> None:
         for f in fields(self):
             v = getattr(self, f.name)
-            if f.name in ("name", "stamped", "lever_arm"):
+            if f.name in ('name', 'stamped', 'lever_arm'):
                 continue
-            if f.name in ("capture_rate", "omega_rate", "omega_scale", "gap_min", "gap_max"):
+            if f.name in ('capture_rate', 'omega_rate', 'omega_scale', 'gap_min', 'gap_max'):
                 positive(f.name, v)
-            elif f.name != "clock_offset":
+            elif f.name != 'clock_offset':
                 non_negative(f.name, v)
         if not 0.0 <= self.dropout < 1.0:
-            raise ParameterError(f"dropout must be in [0, 1), got {self.dropout!r}")
+            raise ParameterError(f'dropout must be in [0, 1), got {self.dropout!r}')
         if self.gap_max < self.gap_min:
-            raise ParameterError("gap_max must be >= gap_min")
+            raise ParameterError('gap_max must be >= gap_min')
         if len(self.lever_arm) != 2 or not all(math.isfinite(float(v)) for v in self.lever_arm):
-            raise ParameterError(f"lever_arm must be two finite numbers, got {self.lever_arm!r}")
+            raise ParameterError(f'lever_arm must be two finite numbers, got {self.lever_arm!r}')
 
-    def replace(self, **changes) -> "StreamModel":
+    def replace(self, **changes) -> 'StreamModel':
         return replace(self, **changes)
 
     @property
@@ -101,7 +101,7 @@ class StreamModel:
 IDEAL = StreamModel()
 
 LAB = StreamModel(
-    name="lab", capture_rate=120.0, stamped=False, burst_period=0.1, burst_spread=0.001,
+    name='lab', capture_rate=120.0, stamped=False, burst_period=0.1, burst_spread=0.001,
     gap_rate=1.0 / 60.0, gap_min=1.0, gap_max=5.0, position_noise=0.0005, dropout=0.0,
     lever_arm=(0.03, 0.015), glitch_rate=0.002, glitch_size=0.05, yaw_glitch_rate=0.002,
     yaw_glitch=0.8, clock_offset=3.2e5, clock_jitter=0.001, omega_rate=10.0, omega_scale=1.2,
@@ -109,31 +109,33 @@ LAB = StreamModel(
     slip=0.02)
 
 LAB_SOURCES = {
-    "capture_rate": "real_streams.md: frames captured evenly at 100-240 Hz; 120 Hz is OptiTrack's default",
-    "stamped": "issue 13 item 1: mocap_optitrack's Pose2D has no header, receive times are all there is",
-    "burst_period": "issue 13 item 1: up to ~13 samples within 1 ms, then ~0.1 s of nothing",
-    "burst_spread": "issue 13 item 1: a burst arrives within 1 ms",
-    "gap_rate": "issue 13 item 1: occasional gaps of 1-5 s (one a minute: assumed)",
-    "position_noise": "issue 13 item 7: 0.5 mm of mocap noise",
-    "lever_arm": ("a Khepera III's markers sit on its 0.13 m body, so its pivot is a few cm off "
-                  "the axle (assumed 3 cm ahead, 1.5 cm left); real_streams.md's 0.1-0.17 m are "
-                  "of larger robots: set lever_arm for those"),
-    "glitch_rate": "issue 13 item 6: single-sample position jumps inside a burst (rate, size assumed)",
-    "yaw_glitch": "issue 13 item 6: single-sample yaw jumps of 0.8 rad",
-    "clock_offset": "real_streams.md: robot clock 1e5-1e6 s from the recorder's, +-1 ms jitter",
-    "omega_rate": "issue 13 item 5: odometry omega at 10 Hz on the robot's clock",
-    "omega_scale": "issue 13 item 5: odometry under-reads omega by ~20 % (factor 1.2 seen)",
-    "omega_quant": "issue 13 item 5: quantised at 0.2 deg/s",
-    "motor_tau": "assumed: Khepera wheel speed PID settles in ~0.1-0.2 s",
-    "wheel_quant": "assumed: Khepera firmware speed units of about 1 mm/s",
-    "slip": "assumed: 2 % travel error per wheel on a lab floor",
+    # where each ``LAB`` value comes from: docs/heading.md ("What real streams look like"),
+    # or an assumption where it says so
+    'capture_rate': "frames captured evenly at 100-240 Hz; 120 Hz is OptiTrack's default",
+    'stamped': "mocap_optitrack's Pose2D has no header: receive times are all there is",
+    'burst_period': 'up to ~13 samples within 1 ms, then ~0.1 s of nothing',
+    'burst_spread': 'a burst arrives within 1 ms',
+    'gap_rate': 'occasional gaps of 1-5 s (one a minute: assumed)',
+    'position_noise': '0.5 mm of mocap noise',
+    'lever_arm': ("a Khepera III's markers sit on its 0.13 m body, so its pivot is a few cm off "
+                  'the axle (assumed 3 cm ahead, 1.5 cm left); the 0.1-0.17 m of the docs are '
+                  'of larger robots: set lever_arm for those'),
+    'glitch_rate': 'single-sample position jumps inside a burst (rate, size assumed)',
+    'yaw_glitch': 'single-sample yaw jumps of 0.8 rad',
+    'clock_offset': "robot clock 1e5-1e6 s from the recorder's, +-1 ms jitter",
+    'omega_rate': "odometry omega at 10 Hz on the robot's clock",
+    'omega_scale': 'odometry under-reads omega by ~20 % (factor 1.2)',
+    'omega_quant': 'quantised at 0.2 deg/s',
+    'motor_tau': 'assumed: Khepera wheel speed PID settles in ~0.1-0.2 s',
+    'wheel_quant': 'assumed: Khepera firmware speed units of about 1 mm/s',
+    'slip': 'assumed: 2 % travel error per wheel on a lab floor',
 }
 
-PRESETS = {"ideal": IDEAL, "lab": LAB}
+PRESETS = {'ideal': IDEAL, 'lab': LAB}
 
 
 def stream_preset(name: str) -> StreamModel:
-    return lookup("stream preset", PRESETS, name)
+    return lookup('stream preset', PRESETS, name)
 
 
 class Sample(NamedTuple):
@@ -236,8 +238,8 @@ class LabRobot(SimRobot):
     every second). ``nu``/``omega`` are the commanded values; ``true_nu``/``true_omega``
     what the body does."""
 
-    __slots__ = ("stream", "rng", "wl", "wr", "tl", "tr", "sl", "sr", "slip_t",
-                 "true_nu", "true_omega")
+    __slots__ = ('stream', 'rng', 'wl', 'wr', 'tl', 'tr', 'sl', 'sr', 'slip_t',
+                 'true_nu', 'true_omega')
 
     def __init__(self, model: RobotModel, stream: StreamModel, rng: random.Random,
                  x: float = 0.0, y: float = 0.0, theta: float = 0.0):
@@ -288,17 +290,17 @@ class Segment(NamedTuple):
 
 SCRIPTS: dict[str, list[Segment]] = {
     # start from rest, turn in place, drive, reverse, stop and go: the estimator's test run
-    "lab_run": [Segment(2.0, 0.0, 0.0), Segment(4.0, 0.0, 0.35), Segment(5.0, 0.1, 0.0),
+    'lab_run': [Segment(2.0, 0.0, 0.0), Segment(4.0, 0.0, 0.35), Segment(5.0, 0.1, 0.0),
                 Segment(4.0, 0.08, 0.3), Segment(2.0, 0.0, 0.0), Segment(4.0, -0.08, 0.0),
                 Segment(3.0, -0.06, -0.25), Segment(3.0, 0.0, -0.35), Segment(1.0, 0.0, 0.0),
                 Segment(5.0, 0.1, 0.1), Segment(3.0, 0.0, 0.35), Segment(4.0, 0.1, -0.2)],
-    "rest": [Segment(10.0, 0.0, 0.0)],
-    "turn_in_place": [Segment(10.0, 0.0, 0.35)],
-    "reverse": [Segment(3.0, 0.1, 0.0), Segment(6.0, -0.08, 0.1)],
+    'rest': [Segment(10.0, 0.0, 0.0)],
+    'turn_in_place': [Segment(10.0, 0.0, 0.35)],
+    'reverse': [Segment(3.0, 0.1, 0.0), Segment(6.0, -0.08, 0.1)],
     # the paper's circle (27) from rest: turn toward the path, then 60 s around it
-    "paper_circle": [Segment(1.0, 0.0, 0.0), Segment(2.0, 0.0, 0.5),
+    'paper_circle': [Segment(1.0, 0.0, 0.0), Segment(2.0, 0.0, 0.5),
                      Segment(60.0, 0.3 * math.pi / 15.0, math.pi / 15.0)],
-    "stop_and_go": [Segment(3.0, 0.1, 0.0), Segment(2.0, 0.0, 0.0), Segment(3.0, 0.1, 0.2),
+    'stop_and_go': [Segment(3.0, 0.1, 0.0), Segment(2.0, 0.0, 0.0), Segment(3.0, 0.1, 0.2),
                     Segment(2.0, 0.0, 0.0), Segment(3.0, 0.1, -0.2)],
 }
 
@@ -342,7 +344,7 @@ def generate(segments: Sequence[Segment] | str, model: StreamModel = LAB, seed: 
              robot: RobotModel = KHEPERA_III) -> StreamRun:
     """A seeded open-loop run of a script under ``model``: truth, mocap frames and ω samples."""
     segs = SCRIPTS[segments] if isinstance(segments, str) else list(segments)
-    T = script_duration(segs) if duration is None else positive("duration", duration)
+    T = script_duration(segs) if duration is None else positive('duration', duration)
     rng = random.Random(seed)
     bot = LabRobot(robot, model, random.Random(rng.random()), *pose)
     chan = MocapChannel(model, random.Random(rng.random()))
@@ -390,5 +392,5 @@ def clock_offset(t_recv: Sequence[float], stamps: Sequence[float]) -> float:
     """The constant offset receive − stamp between two clocks: the median, robust to jitter."""
     d = np.asarray(t_recv, dtype=float) - np.asarray(stamps, dtype=float)
     if d.size == 0:
-        raise ParameterError("clock_offset needs at least one stamped message")
+        raise ParameterError('clock_offset needs at least one stamped message')
     return float(np.median(d))

@@ -55,16 +55,16 @@ def simulate_batch(cfg: SimConfig, runs: int = 1000, seed: int = 0,
     """Run ``runs`` experiments of ``cfg`` at once; ``initial`` is ``(runs, robots, 3)``."""
     cfg.validate()
     if cfg.mocap_dropout:
-        raise ParameterError("mocap_dropout is not offered in a batch (it makes the timing differ per run)")
-    if cfg.stream_model is not None or cfg.attitude_observer != "paper":
+        raise ParameterError('mocap_dropout is not offered in a batch (it makes the timing differ per run)')
+    if cfg.stream_model is not None or cfg.attitude_observer != 'paper':
         raise ParameterError("a batch runs today's ideal stream and the paper's observers only "
-                             "(bursts, gaps and the robust estimator differ per run)")
+                             '(bursts, gaps and the robust estimator differ per run)')
     t_start = time.perf_counter()
     ref = make_trajectory(cfg.trajectory) if isinstance(cfg.trajectory, str) else cfg.trajectory
     n = cfg.followers + 1
     init = batch_initial(cfg, runs, seed) if initial is None else np.asarray(initial, dtype=float)
     if init.shape != (runs, n, 3):
-        raise ParameterError(f"initial must have shape {(runs, n, 3)}, got {init.shape}")
+        raise ParameterError(f'initial must have shape {(runs, n, 3)}, got {init.shape}')
     rng = np.random.default_rng(seed + 1)
     X = [init[:, j, 0].copy() for j in range(n)]
     Y = [init[:, j, 1].copy() for j in range(n)]

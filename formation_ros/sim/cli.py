@@ -26,7 +26,7 @@ from .single import SimConfig, SimResult, simulate
 # 1 % of samples lost, every robot's θ̂ starting at 0 (the observer is not told the heading).
 LAB = dict(mocap_noise=0.0005, mocap_rate=100.0, latency=0.03, mocap_dropout=0.01)
 
-PAPER_RUNS = (("circle", 3.0), ("lemniscate", 5.0))
+PAPER_RUNS = (('circle', 3.0), ('lemniscate', 5.0))
 
 WHY_DIFFERENT = """\
 Why the figures differ from the paper's:
@@ -45,48 +45,48 @@ Why the figures differ from the paper's:
 
 
 def _args(argv: list[str] | None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="formation_sim", description=__doc__.splitlines()[0])
-    p.add_argument("--trajectory", default="circle", help="circle, lemniscate or waypoints")
-    p.add_argument("--waypoints-file", default="")
-    p.add_argument("--speed", type=float, default=None, help="waypoint path speed [m/s]")
-    p.add_argument("--followers", type=int, default=2)
-    p.add_argument("--duration", type=float, default=60.0)
-    p.add_argument("--control-period", type=float, default=0.02)
-    p.add_argument("--mocap-rate", type=float, default=50.0)
-    p.add_argument("--noise", type=float, default=0.0, help="mocap noise std per axis [m]")
-    p.add_argument("--dropout", type=float, default=0.0, help="probability a mocap sample is lost")
-    p.add_argument("--latency", type=float, default=0.0, help="command latency [s]")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--delay-form", default="chain", choices=("chain", "paper"))
-    p.add_argument("--a", type=float, default=None, help="delay gain a (default 3, lemniscate 5)")
-    p.add_argument("--k-o", type=float, default=3.0)
-    p.add_argument("--robot", default="khepera3", help="khepera3 or khepera4")
-    p.add_argument("--guard-ahead", type=int, default=3)
-    p.add_argument("--threshold", type=float, default=0.01, help="convergence threshold [m]")
-    p.add_argument("--csv", type=Path, default=None, help="write the time series here")
-    p.add_argument("--paper", action="store_true", help="reproduce the paper's two experiments")
-    p.add_argument("--lab", action="store_true",
+    p = argparse.ArgumentParser(prog='formation_sim', description=__doc__.splitlines()[0])
+    p.add_argument('--trajectory', default='circle', help='circle, lemniscate or waypoints')
+    p.add_argument('--waypoints-file', default='')
+    p.add_argument('--speed', type=float, default=None, help='waypoint path speed [m/s]')
+    p.add_argument('--followers', type=int, default=2)
+    p.add_argument('--duration', type=float, default=60.0)
+    p.add_argument('--control-period', type=float, default=0.02)
+    p.add_argument('--mocap-rate', type=float, default=50.0)
+    p.add_argument('--noise', type=float, default=0.0, help='mocap noise std per axis [m]')
+    p.add_argument('--dropout', type=float, default=0.0, help='probability a mocap sample is lost')
+    p.add_argument('--latency', type=float, default=0.0, help='command latency [s]')
+    p.add_argument('--seed', type=int, default=0)
+    p.add_argument('--delay-form', default='chain', choices=('chain', 'paper'))
+    p.add_argument('--a', type=float, default=None, help='delay gain a (default 3, lemniscate 5)')
+    p.add_argument('--k-o', type=float, default=3.0)
+    p.add_argument('--robot', default='khepera3', help='khepera3 or khepera4')
+    p.add_argument('--guard-ahead', type=int, default=3)
+    p.add_argument('--threshold', type=float, default=0.01, help='convergence threshold [m]')
+    p.add_argument('--csv', type=Path, default=None, help='write the time series here')
+    p.add_argument('--paper', action='store_true', help="reproduce the paper's two experiments")
+    p.add_argument('--lab', action='store_true',
                    help="real-lab streams (stream preset 'lab': bursts, gaps, pivot off the axle, "
-                        "glitches, motor lag, slip); with --paper: paper observer beside robust")
-    p.add_argument("--attitude-observer", default="paper", choices=("paper", "robust"))
-    p.add_argument("--measured-omega", action="store_true",
+                        'glitches, motor lag, slip); with --paper: paper observer beside robust')
+    p.add_argument('--attitude-observer', default='paper', choices=('paper', 'robust'))
+    p.add_argument('--measured-omega', action='store_true',
                    help="give the agents the robots' measured turn rate (stream model)")
-    p.add_argument("--speed-law", default=None, choices=SPEED_LAWS,
-                   help="nu = |u| (paper, (17)) or |u| max(0, cos(theta_d - theta_hat)) "
-                        "(aligned); default paper, aligned with --lab")
+    p.add_argument('--speed-law', default=None, choices=SPEED_LAWS,
+                   help='nu = |u| (paper, (17)) or |u| max(0, cos(theta_d - theta_hat)) '
+                        '(aligned); default paper, aligned with --lab')
     return p.parse_args(argv)
 
 
 def write_csv(result: SimResult, path: Path) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("w", newline="") as f:
+    with path.open('w', newline='') as f:
         w = csv.writer(f)
-        w.writerow(["robot", "t", "x", "y", "theta", "ref_x", "ref_y", "theta_d", "theta_hat",
-                    "nu", "omega", "tau"])
+        w.writerow(['robot', 't', 'x', 'y', 'theta', 'ref_x', 'ref_y', 'theta_d', 'theta_hat',
+                    'nu', 'omega', 'tau'])
         for r in result.robots:
             for row in zip(r.t, r.x, r.y, r.theta, r.ref_x, r.ref_y, r.theta_d, r.theta_hat,
                            r.nu, r.omega, r.tau):
-                w.writerow([r.name, *(f"{v:.6f}" for v in row)])
+                w.writerow([r.name, *(f'{v:.6f}' for v in row)])
 
 
 def run_one(cfg: SimConfig, threshold: float, paper: str | None) -> str:
@@ -94,35 +94,35 @@ def run_one(cfg: SimConfig, threshold: float, paper: str | None) -> str:
     result = simulate(cfg)
     wall = time.perf_counter() - t0
     m = score(result.robots, threshold)
-    return (format_table(m, paper) + f"\nsimulated {cfg.duration:g} s of {cfg.followers + 1} "
-            f"robots in {wall:.3f} s wall ({cfg.duration / wall:.0f}x real time)"), result
+    return (format_table(m, paper) + f'\nsimulated {cfg.duration:g} s of {cfg.followers + 1} '
+            f'robots in {wall:.3f} s wall ({cfg.duration / wall:.0f}x real time)'), result
 
 
 def lab_tables(a: argparse.Namespace) -> str:
     """The paper's two runs on lab streams: paper observer and robust estimator side by side
     with the paper's Tables 2 and 3 (RMS over the whole run)."""
-    law = a.speed_law or "aligned"
+    law = a.speed_law or 'aligned'
     out = [f"Lab streams (stream preset 'lab', {a.duration:g} s, seed {a.seed}, "
            f"30 ms command latency, measured omega {'on' if a.measured_omega else 'off'}, "
-           f"speed law {law}):",
-           "RMS distance [m] / observation [rad], whole run\n"]
+           f'speed law {law}):',
+           'RMS distance [m] / observation [rad], whole run\n']
     for name, aa in PAPER_RUNS:
-        table = "Table 2" if name == "circle" else "Table 3"
+        table = 'Table 2' if name == 'circle' else 'Table 3'
         scores = {}
-        for obs in ("paper", "robust"):
+        for obs in ('paper', 'robust'):
             cfg = SimConfig(trajectory=name, followers=2, duration=a.duration, seed=a.seed,
-                            gains=Gains(delay_a=aa, k_o=a.k_o), stream="lab", latency=0.03,
+                            gains=Gains(delay_a=aa, k_o=a.k_o), stream='lab', latency=0.03,
                             attitude_observer=obs, measured_omega=a.measured_omega,
                             speed_law=law)
             scores[obs] = score(simulate(cfg).robots, a.threshold)
-        out.append(f"== {name}, a = {aa:g}")
+        out.append(f'== {name}, a = {aa:g}')
         out.append(f"{'robot':<12} {'paper obs':>17} {'robust':>17} | {'paper ' + table:>17}")
         for k, row in enumerate(PAPER_TABLES[name]):
-            p, r = scores["paper"].robots[k], scores["robust"].robots[k]
-            out.append(f"{row[0]:<12} {p.rms_distance:8.4f} {p.rms_observation:8.4f} "
-                       f"{r.rms_distance:8.4f} {r.rms_observation:8.4f} | {row[1]:8.4f} {row[3]:8.4f}")
-        out.append("")
-    return "\n".join(out)
+            p, r = scores['paper'].robots[k], scores['robust'].robots[k]
+            out.append(f'{row[0]:<12} {p.rms_distance:8.4f} {p.rms_observation:8.4f} '
+                       f'{r.rms_distance:8.4f} {r.rms_observation:8.4f} | {row[1]:8.4f} {row[3]:8.4f}')
+        out.append('')
+    return '\n'.join(out)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -133,39 +133,39 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         if a.paper:
             print("Reproduction of the paper's experiments (Khepera III model, Table 1 gains,"
-                  f" k_o = {a.k_o}, 20 ms control period, two followers, {a.duration:g} s),")
+                  f' k_o = {a.k_o}, 20 ms control period, two followers, {a.duration:g} s),')
             print(f"lab conditions: mocap {LAB['mocap_rate']:g} Hz, noise "
                   f"{LAB['mocap_noise'] * 1000:g} mm per axis, {LAB['latency'] * 1000:g} ms command "
                   f"latency, {LAB['mocap_dropout'] * 100:g} % samples lost, seed {a.seed}.\n")
             for name, aa in PAPER_RUNS:
-                table = "Table 2" if name == "circle" else "Table 3"
+                table = 'Table 2' if name == 'circle' else 'Table 3'
                 cfg = SimConfig(trajectory=name, followers=2, duration=a.duration, seed=a.seed,
                                 gains=Gains(delay_a=aa, k_o=a.k_o), **LAB)
                 text, _ = run_one(cfg, a.threshold, name)
                 print(f"== {name}, a = {aa:g} (paper's {table} on the right)\n{text}\n")
             print(WHY_DIFFERENT)
             return 0
-        aa = a.a if a.a is not None else (5.0 if a.trajectory == "lemniscate" else 3.0)
+        aa = a.a if a.a is not None else (5.0 if a.trajectory == 'lemniscate' else 3.0)
         traj = make_trajectory(a.trajectory, a.waypoints_file, a.speed)
         cfg = SimConfig(trajectory=traj, followers=a.followers, duration=a.duration,
                         control_period=a.control_period, mocap_rate=a.mocap_rate,
                         mocap_noise=a.noise, mocap_dropout=a.dropout, latency=a.latency,
                         seed=a.seed, delay_form=a.delay_form, robot=preset(a.robot),
                         gains=Gains(delay_a=aa, k_o=a.k_o), guard_ahead=a.guard_ahead,
-                        stream="lab" if a.lab else None, attitude_observer=a.attitude_observer,
+                        stream='lab' if a.lab else None, attitude_observer=a.attitude_observer,
                         measured_omega=a.measured_omega,
-                        speed_law=a.speed_law or ("aligned" if a.lab else "paper"))
-        paper = a.trajectory if a.followers == 2 and a.trajectory in ("circle", "lemniscate") else None
+                        speed_law=a.speed_law or ('aligned' if a.lab else 'paper'))
+        paper = a.trajectory if a.followers == 2 and a.trajectory in ('circle', 'lemniscate') else None
         text, result = run_one(cfg, a.threshold, paper)
         print(text)
         if a.csv:
             write_csv(result, a.csv)
-            print(f"time series written to {a.csv}")
+            print(f'time series written to {a.csv}')
         return 0
     except FormationError as e:
-        print(f"formation_sim: {e}", file=sys.stderr)
+        print(f'formation_sim: {e}', file=sys.stderr)
         return 2
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     sys.exit(main())

@@ -33,7 +33,7 @@ predecessor's pose is older than this is held at zero, as the node holds it."""
 
 @dataclass
 class SimConfig:
-    trajectory: str | Reference = "circle"
+    trajectory: str | Reference = 'circle'
     followers: int = 2
     duration: float = 60.0
     control_period: float = 0.02
@@ -47,14 +47,14 @@ class SimConfig:
     heading_guess: float | None = 0.0   # θ̂(0) of every robot; None = the true heading
     gains: Gains = field(default_factory=Gains)
     robot: RobotModel = KHEPERA_III
-    delay_form: str = "chain"
+    delay_form: str = 'chain'
     spacing: float = 0.2                # default layout: metres between robots along the start
     safety_distance: float | None = None    # proximity guard; None = the robot model's, 0 = off
     guard_ahead: int = 3                # robots ahead the guard watches (1 = the predecessor only)
     stream: str | StreamModel | None = None     # None or "ideal": the fields above; "lab" or a model
-    attitude_observer: str = "paper"    # "paper" (8), (28) or "robust" (core.heading)
+    attitude_observer: str = 'paper'    # "paper" (8), (28) or "robust" (core.heading)
     measured_omega: bool = False        # feed the robots' measured ω (stream model) to the agents
-    speed_law: str = "paper"            # "paper" (17) or "aligned" (controller.SPEED_LAWS)
+    speed_law: str = 'paper'            # "paper" (17) or "aligned" (controller.SPEED_LAWS)
 
     @property
     def stream_model(self) -> StreamModel | None:
@@ -66,17 +66,17 @@ class SimConfig:
 
     def validate(self) -> None:
         if int(self.followers) != self.followers or not 0 <= self.followers <= 500:
-            raise ParameterError(f"followers must be an integer in 0..500, got {self.followers!r}")
-        positive("duration", self.duration)
-        positive("control_period", self.control_period)
-        positive("mocap_rate", self.mocap_rate)
-        non_negative("mocap_noise", self.mocap_noise)
-        non_negative("latency", self.latency)
+            raise ParameterError(f'followers must be an integer in 0..500, got {self.followers!r}')
+        positive('duration', self.duration)
+        positive('control_period', self.control_period)
+        positive('mocap_rate', self.mocap_rate)
+        non_negative('mocap_noise', self.mocap_noise)
+        non_negative('latency', self.latency)
         if not 0.0 <= self.mocap_dropout < 1.0:
-            raise ParameterError(f"mocap_dropout must be in [0, 1), got {self.mocap_dropout!r}")
+            raise ParameterError(f'mocap_dropout must be in [0, 1), got {self.mocap_dropout!r}')
         self.stream_model
         if self.initial is not None and len(self.initial) != self.followers + 1:
-            raise ParameterError(f"initial needs {self.followers + 1} postures, got {len(self.initial)}")
+            raise ParameterError(f'initial needs {self.followers + 1} postures, got {len(self.initial)}')
 
 
 def default_layout(ref: Reference, n: int, spacing: float, rng: random.Random | None) -> list[Pose]:
