@@ -2,7 +2,7 @@
 
 Every core class takes ``xp=numpy`` and then holds one value per run, so a batch of runs
 steps in lock-step through exactly the lines a single run uses (no second copy of any
-equation). The runs share the timing (mocap instants, control ticks, command latency) and
+equation), in the same event loop (:meth:`.timeline.Timeline.run`). The runs share the timing (mocap instants, control ticks, command latency) and
 differ in their initial postures and mocap noise. Mocap dropout makes the timing differ
 per run and is not offered here.
 """

@@ -2,10 +2,11 @@
 
 Timing mirrors the nodes: mocap samples arrive every ``1/mocap_rate`` s (noisy, possibly
 dropped), or as a :class:`~formation_ros.core.streams.StreamModel` delivers them (``stream``:
-bursts, gaps, a pivot off the axle, glitches, a robot with motor lag and slip); a robot steps when its own sample arrives and a control step is due
-(:meth:`RobotAgent.due`); its command reaches the robot ``latency`` s later; the trajectory
-is published into a :class:`ReferenceHistory` every control period, as the trajectory node
-does.
+bursts, gaps, a pivot off the axle, glitches, a robot with motor lag and slip); a robot
+steps when its own sample arrives and a control step is due (:meth:`RobotAgent.due`); its
+command reaches the robot ``latency`` s later; the trajectory is published into a
+:class:`ReferenceHistory` every control period, as the trajectory node does. The loop is
+:meth:`.timeline.Timeline.run`; this module gives it the robots and their streams.
 """
 from __future__ import annotations
 
