@@ -5,9 +5,9 @@ import random
 import numpy as np
 import pytest
 
+from formation_ros.analysis.scoring import observe_heading, score_heading, yaw_offset
 from formation_ros.core.errors import FormationError
 from formation_ros.core.robot import unicycle_step
-from formation_ros.core.scoring import observe_heading, score_heading, yaw_offset
 
 
 def _drive(stamps, offset, rng):
@@ -51,7 +51,7 @@ def test_without_a_rate_the_observer_still_converges():
 
 
 def test_errors():
-    with pytest.raises(FormationError, match="never moves"):
+    with pytest.raises(FormationError, match='never moves'):
         yaw_offset(np.zeros(5), np.zeros(5), np.zeros(5))
-    with pytest.raises(FormationError, match="non-empty"):
+    with pytest.raises(FormationError, match='non-empty'):
         observe_heading([], [], [])

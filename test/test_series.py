@@ -6,19 +6,20 @@ import math
 import numpy as np
 import pytest
 
-from formation_ros.core.metrics import score
-from formation_ros.core.sim import SimConfig, simulate
-from formation_ros.tools.series import (build_series, interpolate, nearest, robot_label,
-                                        yaw_from_quaternion)
+from formation_ros.analysis.metrics import score
+from formation_ros.analysis.series import build_series, interpolate, nearest
+from formation_ros.contract import robot_label
+from formation_ros.convert import quaternion_yaw
+from formation_ros.sim.single import SimConfig, simulate
 
 
-def test_yaw_from_quaternion_round_trip():
+def test_quaternion_yaw_of_arrays_round_trip():
     th = np.linspace(-3.1, 3.1, 41)
-    assert yaw_from_quaternion(0 * th, 0 * th, np.sin(th / 2), np.cos(th / 2)) == pytest.approx(th)
+    assert quaternion_yaw(0 * th, 0 * th, np.sin(th / 2), np.cos(th / 2)) == pytest.approx(th)
     # a tilted body: yaw of a rotation about z (0.5 rad) then about x (0.3 rad)
     cz, sz, cx, sx = math.cos(0.25), math.sin(0.25), math.cos(0.15), math.sin(0.15)
     qw, qx, qy, qz = cz * cx, cz * sx, sz * sx, sz * cx
-    assert float(yaw_from_quaternion(qx, qy, qz, qw)) == pytest.approx(0.5)
+    assert float(quaternion_yaw(qx, qy, qz, qw)) == pytest.approx(0.5)
 
 
 def test_interpolate_linear_gaps_and_range():
@@ -58,7 +59,7 @@ def test_build_series_on_desired_stamps():
     tm = np.arange(0, 1.0001, 0.01) + 0.003          # mocap at 100 Hz, other phase
     xm, ym = 0.1 * tm, np.zeros_like(tm)
     thm = np.full(tm.shape, 0.2)
-    s = build_series("leader", (td, 0.1 * td + 0.01, 0.0 * td, 0.0 * td + 0.25),
+    s = build_series('leader', (td, 0.1 * td + 0.01, 0.0 * td, 0.0 * td + 0.25),
                      (tm, xm, ym, thm), (td, 0.0 * td + 0.15), (td + 0.001, td, -td),
                      (td, 0.0 * td + 0.4), t0=0.5, t_range=(0.1, 0.9))
     assert s.t[0] == pytest.approx(-0.4) and s.t[-1] == pytest.approx(0.4)
@@ -71,7 +72,7 @@ def test_build_series_on_desired_stamps():
 
 def test_build_series_missing_streams_are_nan():
     td = np.arange(0, 1.0, 0.02)
-    s = build_series("follower 1", (td, td, td, td), (td, td, td, td))
+    s = build_series('follower 1', (td, td, td, td), (td, td, td, td))
     assert np.isnan(s.theta_hat).all() and np.isnan(s.nu).all() and np.isnan(s.tau).all()
     assert s.distance_error == pytest.approx(np.zeros(td.shape))
 
