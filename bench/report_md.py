@@ -188,8 +188,19 @@ def write() -> Path:
             lines += [f"## {name}", "", "Not measured yet in this checkout.", ""]
         else:
             lines += fmt(r)
-    OUT.write_text("\n".join(lines) + "\n")
+    OUT.write_text("\n".join(lines) + "\n" + hand_written())
     return OUT
+
+
+#: the first line of the sections written by hand: a rewrite keeps them and what follows
+HAND_WRITTEN = "The sections below are written by hand:"
+
+
+def hand_written() -> str:
+    """The hand-written end of the current BENCHMARKS.md (from :data:`HAND_WRITTEN` on)."""
+    text = OUT.read_text() if OUT.exists() else ""
+    at = text.find(HAND_WRITTEN)
+    return "\n---\n\n" + text[at:] if at >= 0 else ""
 
 
 if __name__ == "__main__":
