@@ -1,7 +1,7 @@
 # Convoy parameters, one file for every node:
 #   --ros-args --params-file config/convoy.yaml
-# Gains are the paper's Table 1 (Hirata-Acosta et al. 2021); see docs/interfaces.md
-# and the design notes for what each one does. Units SI, radians.
+# Gains are the paper's Table 1 (Hirata-Acosta et al. 2021); docs/nodes.md says what each
+# one does. Units SI, radians.
 /**:
   ros__parameters:
     robots: [khepera0, khepera1, khepera2]   # mocap rigid-body names; robots[0] leads

@@ -46,7 +46,7 @@ def test_convoy_converges_from_postures_off_the_path(trajectory, followers, a, d
 
 
 def test_three_followers_paper_delay_form_stacks_two_followers_the_chain_keeps_them_apart():
-    """The design decision behind delay_form='chain' (see equations.md).
+    """The design decision behind delay_form='chain' (docs/design.md, "Delay chain, not the paper's sum").
 
     Proximity guard off, to show the delay law itself: with τ_j = s_j + s_{j−1} followers
     2 and 3 converge onto the same point; with τ_j = τ_{j−1} + s_j they stay one spacing
