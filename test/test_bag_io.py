@@ -11,9 +11,11 @@ import pytest
 
 import _synth as synth
 from formation_ros.bag.errors import BagError
-from formation_ros.bag.io import list_topics, open_bag, read_poses, read_series, salvage_mcap
-from formation_ros.bag.topics import (
-    JOINT_STATE, MULTI_DOF_TRAJECTORY, ODOMETRY, POSE_2D, POSE_STAMPED, TWIST, VECTOR3_STAMPED,
+from formation_ros.bag.decode import read_topic
+from formation_ros.bag.open import open_bag
+from formation_ros.bag.salvage import salvage_mcap
+from formation_ros.contract import (
+    JOINT_STATE, MULTI_DOF_TRAJECTORY, ODOMETRY, POSE_2D, POSE_STAMPED, POSE_TYPES, TWIST, VECTOR3_STAMPED,
 )
 from formation_ros.bag.writer import BagWriter, recover
 
@@ -101,24 +103,24 @@ def test_writer_round_trip_rosbags_mcap_and_our_reader(tmp_path):
     # our reader
     bag = open_bag(bag_dir)
     assert bag.kind == 'rosbag2-mcap' and not bag.warnings
-    assert list_topics(bag)[MOCAP] == POSE_STAMPED
-    poses = read_poses(bag, MOCAP)
+    assert bag.topics[MOCAP] == POSE_STAMPED
+    poses = read_topic(bag, MOCAP, POSE_TYPES)
     tr = np.array(truth['pose'])
-    np.testing.assert_array_equal(poses.t_header, tr[:, 0] * 1e-9)
-    np.testing.assert_array_equal(poses.t_receive, tr[:, 1] * 1e-9)
-    np.testing.assert_allclose(poses.x, tr[:, 2], atol=1e-15)
-    np.testing.assert_allclose(poses.yaw, tr[:, 4], atol=1e-12)
-    cmd = read_series(bag, '/khepera0/cmd_vel')
-    assert np.isnan(cmd.t_header).all()
+    np.testing.assert_array_equal(poses.stamp_ns, [p[0] for p in truth['pose']])
+    np.testing.assert_array_equal(poses.recv_ns, [p[1] for p in truth['pose']])
+    np.testing.assert_allclose(poses['x'], tr[:, 2], atol=1e-15)
+    np.testing.assert_allclose(poses['yaw'], tr[:, 4], atol=1e-12)
+    cmd = read_topic(bag, '/khepera0/cmd_vel')
+    assert cmd.stamp_ns is None  # Twist has no header
     np.testing.assert_allclose(cmd['nu'], [c[1] for c in truth['cmd']])
     np.testing.assert_allclose(cmd['omega'], -0.2)
-    delay = read_series(bag, '/khepera1/delay')
+    delay = read_topic(bag, '/khepera1/delay')
     np.testing.assert_allclose(np.c_[delay['tau'], delay['s'], delay['tau_dot'], delay['s_dot']], truth['delay'])
-    err = read_series(bag, '/khepera0/tracking_error')
+    err = read_topic(bag, '/khepera0/tracking_error')
     np.testing.assert_allclose(err['z'], math.hypot(0.01, 0.02))
-    ref = read_series(bag, '/formation/reference')
+    ref = read_topic(bag, '/formation/reference')
     np.testing.assert_allclose(np.c_[ref['x'], ref['y'], ref['vx'], ref['vy']], truth['ref'])
-    np.testing.assert_allclose(ref['time_from_start'], 0.02 * np.arange(200), atol=1e-9)
+    np.testing.assert_allclose(ref['time_from_start_ns'], 0.02e9 * np.arange(200), atol=1)
     bag.close()
 
 
@@ -182,7 +184,7 @@ def test_truncation_anywhere_gives_a_prefix_of_whole_messages(tmp_path):
             assert lo == 0  # only before the first chunk is complete
             continue
         assert bag.truncated and 'no MCAP summary/footer' in bag.warnings[0]
-        xs = read_poses(bag, MOCAP).x
+        xs = read_topic(bag, MOCAP)['x']
         assert lo <= len(xs) <= hi
         np.testing.assert_array_equal(xs, np.arange(len(xs), dtype=float))
         checked += 1
@@ -223,7 +225,7 @@ def test_recover_makes_a_killed_bag_complete_for_every_reader(tmp_path):
         assert make_reader(fh).get_summary().statistics.message_count == flushed
     bag = open_bag(killed)
     assert not bag.truncated and bag.counts == {MOCAP: 49, '/khepera0/cmd_vel': 49}
-    np.testing.assert_array_equal(read_poses(bag, MOCAP).x, np.arange(49.0))
+    np.testing.assert_array_equal(read_topic(bag, MOCAP)['x'], np.arange(49.0))
     assert recover(killed).action == 'complete'
 
 
@@ -240,15 +242,14 @@ def test_sqlite3_rosbag2_poses_odometry_and_commands(tmp_path):
     assert (path / 'lab_sqlite.db3').exists()
     bag = open_bag(path)
     assert bag.kind == 'rosbag2-sqlite3'
-    p = read_poses(bag, '/Robot_1/pose')
-    np.testing.assert_allclose(p.x, x)
-    np.testing.assert_allclose(p.yaw, yaw, atol=1e-12)
-    np.testing.assert_array_equal(p.t_header, (t - 500) * 1e-9)
-    o = read_poses(bag, '/odom')
-    np.testing.assert_allclose(o.y, y)
-    s = read_series(bag, '/odom')
-    np.testing.assert_allclose(s['omega'], 0.2)
-    np.testing.assert_allclose(read_series(bag, '/cmd_vel')['nu'], 0.06)
+    p = read_topic(bag, '/Robot_1/pose')
+    np.testing.assert_allclose(p['x'], x)
+    np.testing.assert_allclose(p['yaw'], yaw, atol=1e-12)
+    np.testing.assert_array_equal(p.stamp_ns, t - 500)
+    o = read_topic(bag, '/odom')
+    np.testing.assert_allclose(o['y'], y)
+    np.testing.assert_allclose(o['omega'], 0.2)
+    np.testing.assert_allclose(read_topic(bag, '/cmd_vel')['nu'], 0.06)
 
 
 def test_ros1_bag_pose2d_with_bursty_timing(tmp_path):
@@ -263,13 +264,13 @@ def test_ros1_bag_pose2d_with_bursty_timing(tmp_path):
     path = synth.write_ros1_bag(tmp_path / 'optitrack.bag', {'/Robot_1/ground_pose': POSE_2D}, msgs)
     bag = open_bag(path)
     assert bag.kind == 'ros1' and bag.topics == {'/Robot_1/ground_pose': POSE_2D}
-    p = read_poses(bag, '/Robot_1/ground_pose')
+    p = read_topic(bag, '/Robot_1/ground_pose')
     assert len(p) == 2000
-    np.testing.assert_array_equal(p.t_receive, t_ns * 1e-9)
-    np.testing.assert_array_equal(p.t_header, p.t_receive)  # no header: the receive time stands in
-    np.testing.assert_allclose(p.x, x)
-    np.testing.assert_allclose(p.yaw, theta, atol=1e-12)
-    assert np.all(np.diff(p.t_receive) >= 0)
+    np.testing.assert_array_equal(p.recv_ns, t_ns)
+    assert p.stamp_ns is None and p.stamps is p.recv_ns  # no header: the receive time stands in
+    np.testing.assert_allclose(p['x'], x)
+    np.testing.assert_allclose(p['yaw'], theta, atol=1e-12)
+    assert np.all(np.diff(p.recv_ns) >= 0)
 
 
 def test_bare_mcap_file_opens(tmp_path):
@@ -338,7 +339,7 @@ def test_missing_topic_lists_available_topics_and_types(tmp_path):
     _write_convoy_bag(tmp_path / 'b', n=5)
     bag = open_bag(tmp_path / 'b')
     with pytest.raises(BagError) as exc:
-        read_poses(bag, '/vrpn_mocap/khepera9/pose')
+        read_topic(bag, '/vrpn_mocap/khepera9/pose', POSE_TYPES)
     msg = str(exc.value)
     assert '\n' not in msg and 'is not in' in msg
     assert f'{MOCAP} ({POSE_STAMPED}, 5 msgs)' in msg and f'/khepera0/cmd_vel ({TWIST}, 5 msgs)' in msg
@@ -348,4 +349,4 @@ def test_unsupported_type(tmp_path):
     _write_convoy_bag(tmp_path / 'b', n=5)
     bag = open_bag(tmp_path / 'b')
     with pytest.raises(BagError, match=r'/khepera0/cmd_vel has unsupported type geometry_msgs/msg/Twist'):
-        read_poses(bag, '/khepera0/cmd_vel')
+        read_topic(bag, '/khepera0/cmd_vel', POSE_TYPES)

@@ -12,7 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from formation_ros.bag.io import open_bag, read_poses, read_series
+from formation_ros.bag.decode import read_topic
+from formation_ros.bag.open import open_bag
 from formation_ros.bag.writer import recover
 
 REPO = Path(__file__).resolve().parents[1]
@@ -63,11 +64,11 @@ def test_sigkill_mid_run_keeps_every_flushed_message(tmp_path):
 
     bag = open_bag(bag_dir)
     assert bag.truncated
-    poses = read_poses(bag, '/vrpn_mocap/khepera0/pose')
-    cmd = read_series(bag, '/khepera0/cmd_vel')
+    poses = read_topic(bag, '/vrpn_mocap/khepera0/pose')
+    cmd = read_topic(bag, '/khepera0/cmd_vel')
     n_total = len(poses) + len(cmd)
     assert n_total >= last  # every message flushed before the kill is there
-    np.testing.assert_array_equal(poses.x, np.arange(len(poses), dtype=float))  # in order, none missing
+    np.testing.assert_array_equal(poses['x'], np.arange(len(poses), dtype=float))  # in order, none missing
     np.testing.assert_array_equal(cmd['nu'], np.arange(len(cmd), dtype=float))
 
     res = recover(bag_dir)
@@ -77,4 +78,4 @@ def test_sigkill_mid_run_keeps_every_flushed_message(tmp_path):
         assert r.message_count == n_total
     bag2 = open_bag(bag_dir)
     assert not bag2.truncated and not bag2.warnings
-    np.testing.assert_array_equal(read_poses(bag2, '/vrpn_mocap/khepera0/pose').x, poses.x)
+    np.testing.assert_array_equal(read_topic(bag2, '/vrpn_mocap/khepera0/pose')['x'], poses['x'])

@@ -20,7 +20,9 @@ from geometry_msgs.msg import PoseStamped, Twist, Vector3  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
-from formation_ros.bag.io import has_mcap_footer, open_bag, read_poses, read_series  # noqa: E402
+from formation_ros.bag.decode import read_topic  # noqa: E402
+from formation_ros.bag.open import open_bag  # noqa: E402
+from formation_ros.bag.salvage import has_mcap_footer  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -145,15 +147,16 @@ def _assert_run(got, want, topic):
 def _check_bag(bag_dir: Path, n: int):
     bag = open_bag(bag_dir)
     assert '/vrpn_mocap/khepera1/pose' in bag.topics and '/formation/reference' in bag.topics
-    p = read_poses(bag, '/vrpn_mocap/khepera0/pose')
-    assert np.all(np.diff(p.t_receive) > 0)
-    run = p.x >= 0  # the warm-up messages are marked -1
-    assert np.all(p.x[:np.argmax(run)] == -1) and run[np.argmax(run):].all()
-    _assert_run(p.x[run], np.arange(n, dtype=float), 'pose')
-    np.testing.assert_array_equal(p.t_header[run], 100 + np.arange(n) + 5e-9)
-    nu = read_series(bag, '/khepera0/cmd_vel')['nu']
+    p = read_topic(bag, '/vrpn_mocap/khepera0/pose')
+    assert np.all(np.diff(p.recv_ns) > 0)
+    x = p['x']
+    run = x >= 0  # the warm-up messages are marked -1
+    assert np.all(x[:np.argmax(run)] == -1) and run[np.argmax(run):].all()
+    _assert_run(x[run], np.arange(n, dtype=float), 'pose')
+    np.testing.assert_array_equal(p.stamp_ns[run], (100 + np.arange(n)) * 10**9 + 5)
+    nu = read_topic(bag, '/khepera0/cmd_vel')['nu']
     _assert_run(nu[nu >= 0], 0.01 * np.arange(n), 'cmd_vel')
-    tau = read_series(bag, '/khepera1/delay')['tau']
+    tau = read_topic(bag, '/khepera1/delay')['tau']
     _assert_run(tau[tau >= 0], 0.1 * np.arange(n), 'delay')
     return bag
 
@@ -233,6 +236,5 @@ def test_a_best_effort_mocap_publisher_is_recorded_best_effort(ros, tmp_path):
         out, err = proc.communicate(timeout=30)
     assert proc.returncode == 0, err
     assert 'best effort' in err and '/vrpn_mocap/khepera1/pose' in err, err
-    p = read_poses(open_bag(bag_dir), '/vrpn_mocap/khepera1/pose')
-    x = np.asarray(p.x)
+    x = read_topic(open_bag(bag_dir), '/vrpn_mocap/khepera1/pose')['x']
     assert x.size >= 20 and np.all(np.diff(x) > 0)   # in order, no duplicates

@@ -18,11 +18,12 @@ import pytest  # noqa: E402
 
 import _synth as synth  # noqa: E402
 from formation_ros.bag.errors import BagError  # noqa: E402
-from formation_ros.bag.io import open_bag, quat_yaw  # noqa: E402
+from formation_ros.bag.open import open_bag  # noqa: E402
 from formation_ros.bag.playback import Item, loop_period_ns, make_plan, parse_remaps, timeline  # noqa: E402
 from formation_ros.bag.replay import main as replay_main  # noqa: E402
 from formation_ros.bag.topics import JOINT_STATE, ODOMETRY, POSE_2D, POSE_STAMPED, TWIST  # noqa: E402
 from formation_ros.bag.writer import BagWriter  # noqa: E402
+from formation_ros.convert import quaternion_yaw  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 TS = synth.ros2_store()
@@ -178,6 +179,11 @@ def _stamp(m):
     return m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
 
 
+def _yaw(m):
+    q = m.pose.orientation
+    return quaternion_yaw(q.x, q.y, q.z, q.w)
+
+
 def test_replay_publishes_the_same_poses_in_order_at_the_rate_with_clock(tmp_path, listener_factory):
     n, dt = 100, 20_000_000  # 2 s of bag
     bag_dir = _convoy_bag(tmp_path / 'conv', n=n, dt_ns=dt)
@@ -191,8 +197,7 @@ def test_replay_publishes_the_same_poses_in_order_at_the_rate_with_clock(tmp_pat
         assert [m.pose.position.x for m in msgs] == [float(i) for i in range(n)]  # same poses, in order
         assert all(m.pose.position.y == y and m.header.frame_id == 'world' for m in msgs)
         assert [_stamp(m) for m in msgs] == [T0 + i * dt - lag for i in range(n)]  # original stamps
-        np.testing.assert_allclose([quat_yaw(m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z,
-                                             m.pose.orientation.w) for m in msgs], sign * 0.01 * np.arange(n), atol=1e-12)
+        np.testing.assert_allclose([_yaw(m) for m in msgs], sign * 0.01 * np.arange(n), atol=1e-12)
     # WALL CLOCK (the replay paces by wall time): a loaded machine delivers late, never
     # early, so only "not ahead of stamps / 4" is asserted here; the schedule itself (rate,
     # clock, loops) is test_timeline_rate_clock_and_loops, without DDS or wall time
@@ -221,8 +226,7 @@ def test_replay_ros1_pose2d_bursty_with_remap_start_and_frame(tmp_path, listener
     assert [_stamp(m) for m in msgs] == t_ns[keep].tolist()  # Pose2D: stamped with the receive time
     assert all(m.header.frame_id == 'mocap' for m in msgs)
     np.testing.assert_allclose([m.pose.position.x for m in msgs], x[keep])
-    np.testing.assert_allclose([quat_yaw(m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z,
-                                         m.pose.orientation.w) for m in msgs], th[keep], atol=1e-12)
+    np.testing.assert_allclose([_yaw(m) for m in msgs], th[keep], atol=1e-12)
 
 
 def test_replay_sqlite3_odometry_commands_and_loop(tmp_path, listener_factory):

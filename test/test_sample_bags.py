@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from formation_ros.bag.counts import bag_counts, format_counts
-from formation_ros.bag.io import open_bag
+from formation_ros.bag.open import open_bag
 from formation_ros.bag.report import report, run_origin_ns
 
 REPO = Path(__file__).resolve().parent.parent

@@ -1,5 +1,5 @@
-"""Bag tools: recording, reading, replaying and scoring convoy runs (issue 4).
+"""Bag tools: recording, reading, replaying and scoring convoy runs.
 
-Pure modules (no rclpy import): ``errors``, ``topics``, ``io``, ``writer``.
-ROS modules: ``record``, ``replay``.
+Pure modules (no rclpy import): ``errors``, ``open``, ``salvage``, ``decode``, ``writer``,
+``playback``, ``counts``, ``report``. ROS modules: ``record``, ``replay``.
 """

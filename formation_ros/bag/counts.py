@@ -16,7 +16,9 @@ from collections import Counter, defaultdict
 from dataclasses import dataclass, field
 from typing import Sequence
 
-from .io import Bag, open_bag, stamp_ns
+from formation_ros.convert import stamp_ns
+
+from .open import Bag, open_bag
 from .report import find_robots, run_origin_ns
 
 

@@ -12,3 +12,9 @@ class BagError(Exception):
 
     def __init__(self, message: str) -> None:
         super().__init__(' '.join(str(message).split()))
+
+
+def reason(err: BaseException) -> str:
+    """An exception as one short line, for a BagError's message."""
+    text = ' '.join(str(err).split()) or type(err).__name__
+    return text if len(text) < 300 else text[:297] + '...'

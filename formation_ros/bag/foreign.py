@@ -23,11 +23,12 @@ from typing import Sequence
 import numpy as np
 
 from formation_ros.core import recorded
+from formation_ros.contract import IMU, MEASURED_RATE_TYPES, POSE_TYPES, RATE_TYPES
 from formation_ros.core.clocks import ClockError, ClockFit, fit_offset
 
 from .errors import BagError
-from .io import Bag, Timed, read_rates, read_timed_poses
-from .topics import IMU, MEASURED_RATE_TYPES, RATE_TYPES
+from .decode import Timed, read_topic
+from .open import Bag
 
 MIN_OVERLAP = 0.5
 """Share of the poses' time span a turn-rate topic must cover once on the same clock."""
@@ -113,7 +114,7 @@ def estimators(t, x, y, rates, start: int, heading0: float, omega=None) -> tuple
 def score_foreign(bag: Bag, topic: str, omega_topic: str | None = None, *, t_from: float = 5.0,
                   frame: str = 'world') -> ForeignScore:
     """Align, fit and score one recorded robot (module docstring)."""
-    poses = read_timed_poses(bag, topic, frame)
+    poses = read_topic(bag, topic, POSE_TYPES, ('x', 'y', 'yaw'), frame=frame, finite=True)
     if len(poses) < 3:
         raise BagError(f'{topic} has {len(poses)} finite samples ({poses.rejected} rejected as NaN/inf): too few to score')
     t_ns, clock = _on_receive_clock(poses)
@@ -128,7 +129,7 @@ def score_foreign(bag: Bag, topic: str, omega_topic: str | None = None, *, t_fro
     rates = np.zeros(t.size)
     nu_at = None
     if omega_topic:
-        om = read_rates(bag, omega_topic)
+        om = read_topic(bag, omega_topic, RATE_TYPES, ('omega', 'nu'), finite=True)
         if len(om) == 0:
             raise BagError(f'{omega_topic} has no finite turn rate ({om.rejected} rejected as NaN/inf)')
         o_ns, o_clock = _on_receive_clock(om)

@@ -10,8 +10,11 @@ import fnmatch
 from dataclasses import dataclass, field
 from typing import Iterator, Sequence
 
+from formation_ros.convert import stamp_ns
+
+from .decode import pose_sample
 from .errors import BagError
-from .io import Bag, pose_sample, stamp_ns
+from .open import Bag
 from .topics import COMMAND_TYPES, POSE_TYPES, TWIST, TWIST_STAMPED
 
 DEFAULT_MOCAP_PATTERN = '/vrpn_mocap/*/pose'

@@ -29,7 +29,7 @@ from typing import Any, Callable, Sequence
 
 from .cli import split_ros_args
 from .errors import BagError
-from .io import open_bag
+from .open import open_bag
 from .playback import Event, Plan, make_plan, parse_remaps, timeline
 
 

@@ -24,7 +24,6 @@ import fnmatch
 import math
 import os
 import sys
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -32,9 +31,10 @@ import numpy as np
 
 from .errors import BagError
 from .foreign import format_foreign, pick_omega_topic, score_foreign, write_foreign_outputs
-from .io import Bag, open_bag, pose_sample, stamp_ns
+from .decode import Timed, read_topic
+from .open import Bag, open_bag
 from .topics import (
-    COMMAND_TYPES, JOINT_STATE, MULTI_DOF_TRAJECTORY, ODOMETRY, POSE_STAMPED, POSE_TYPES, RATE_TYPES, TWIST,
+    COMMAND_TYPES, JOINT_STATE, MULTI_DOF_TRAJECTORY, ODOMETRY, POSE_STAMPED, POSE_TYPES, RATE_TYPES,
     mocap_topic,
 )
 
@@ -42,28 +42,6 @@ NS = 1_000_000_000
 
 
 # --------------------------------------------------------------------------- reading
-
-
-@dataclass
-class PoseArrays:
-    stamp_ns: np.ndarray  # int64: header stamp (receive time for Pose2D)
-    recv_ns: np.ndarray   # int64
-    x: np.ndarray
-    y: np.ndarray
-    yaw: np.ndarray
-
-
-def pose_arrays(bag: Bag, topic: str, frame: str = 'world') -> PoseArrays:
-    """A pose topic with integer-nanosecond times (no float rounding of epoch stamps)."""
-    typ = bag.require(topic, POSE_TYPES)
-    rows_i, rows_f = [], []
-    for m in bag.messages([topic]):
-        s = pose_sample(typ, m.msg, m.t_ns, frame)
-        rows_i.append((s.stamp_ns, m.t_ns))
-        rows_f.append((s.position[0], s.position[1], s.yaw))
-    ai = np.array(rows_i, dtype=np.int64).reshape(-1, 2)
-    af = np.array(rows_f, dtype=float).reshape(-1, 3)
-    return PoseArrays(ai[:, 0], ai[:, 1], af[:, 0], af[:, 1], af[:, 2])
 
 
 def find_robots(bag: Bag) -> list[str]:
@@ -80,24 +58,16 @@ def run_origin_ns(bag: Bag, robots: Sequence[str]) -> int:
     ``/formation/reference`` point with a non-zero ``time_from_start`` (as the live ``convoy``
     runner takes it: a reference published before the clock started says nothing), else the
     first reference, else the first tick."""
-    first_ref = None
-    if '/formation/reference' in bag.topics and bag.topics['/formation/reference'] == MULTI_DOF_TRAJECTORY:
-        for m in bag.messages(['/formation/reference']):
-            if m.msg.points:
-                tfs = m.msg.points[0].time_from_start
-                t = stamp_ns(m.msg.header.stamp) - (int(tfs.sec) * NS + int(tfs.nanosec))
-                if tfs.sec or tfs.nanosec:
-                    return t
-                if first_ref is None:
-                    first_ref = t
-    if first_ref is not None:
-        return first_ref
-    first = []
-    for r in robots:
-        topic = f'/{r}/desired_pose'
-        for m in bag.messages([topic]):
-            first.append(stamp_ns(m.msg.header.stamp))
-            break
+    ref = '/formation/reference'
+    if ref in bag.topics and bag.topics[ref] == MULTI_DOF_TRAJECTORY:
+        refs = read_topic(bag, ref, columns=('time_from_start_ns',))
+        if len(refs):
+            tfs = refs['time_from_start_ns'].astype(np.int64)
+            moving = np.flatnonzero(tfs)
+            k = int(moving[0]) if moving.size else 0
+            return int(refs.stamps[k] - tfs[k])
+    first = [int(ticks.stamps[0]) for ticks in (read_topic(bag, f'/{r}/desired_pose', columns=()) for r in robots)
+             if len(ticks)]
     if not first:
         raise BagError('no control tick in the bag: every /N/desired_pose topic is empty')
     return min(first)
@@ -140,43 +110,30 @@ def convoy_series(bag: Bag, robots: Sequence[str] | None = None, duration: float
     t_range = (t0, t0 + duration if duration is not None else math.inf)
     series = []
     for j, name in enumerate(names):
-        des = pose_arrays(bag, bag_topic(bag, f'/{name}/desired_pose', (POSE_STAMPED,)))
-        moc = pose_arrays(bag, bag_topic(bag, mocap_topic(name), POSE_TYPES))
-        est = pose_arrays(bag, bag_topic(bag, f'/{name}/estimated_pose', (POSE_STAMPED,)))
+        des = _poses(bag, f'/{name}/desired_pose', (POSE_STAMPED,))
+        moc = _poses(bag, mocap_topic(name), POSE_TYPES)
+        est = _poses(bag, f'/{name}/estimated_pose', (POSE_STAMPED,))
         cmd = None
         cmd_topic = f'/{name}/cmd_vel'
         if cmd_topic in bag.topics:
-            bag.require(cmd_topic, COMMAND_TYPES)
-            recv, cnu, com = [], [], []
-            for m in bag.messages([cmd_topic]):
-                tw = m.msg if bag.topics[cmd_topic] == TWIST else m.msg.twist
-                recv.append(m.t_ns)
-                cnu.append(tw.linear.x)
-                com.append(tw.angular.z)
-            cmd = (_seconds(np.array(recv, dtype=np.int64), base), np.array(cnu, dtype=float),
-                   np.array(com, dtype=float))
+            c = read_topic(bag, cmd_topic, COMMAND_TYPES, ('nu', 'omega'))
+            cmd = (_seconds(c.recv_ns, base), c['nu'], c['omega'])
         delay = None
         delay_topic = f'/{name}/delay'
         if delay_topic in bag.topics and bag.topics[delay_topic] == JOINT_STATE:
-            dt_, dtau = [], []
-            for m in bag.messages([delay_topic]):
-                names_j = list(m.msg.name)
-                k = names_j.index('tau') if 'tau' in names_j else 0
-                if len(m.msg.position) > k:
-                    dt_.append(stamp_ns(m.msg.header.stamp))
-                    dtau.append(float(m.msg.position[k]))
-            delay = (_seconds(np.array(dt_, dtype=np.int64), base), np.array(dtau, dtype=float))
+            d = read_topic(bag, delay_topic, columns=('tau',))
+            delay = (_seconds(d.stamps, base), d['tau'])
         series.append(build_series(
             'leader' if j == 0 else f'follower {j}',
-            (_seconds(des.stamp_ns, base), des.x, des.y, des.yaw),
-            (_seconds(moc.stamp_ns, base), moc.x, moc.y, moc.yaw),
-            (_seconds(est.stamp_ns, base), est.yaw), cmd, delay, t0=t0, t_range=t_range))
+            (_seconds(des.stamps, base), des['x'], des['y'], des['yaw']),
+            (_seconds(moc.stamps, base), moc['x'], moc['y'], moc['yaw']),
+            (_seconds(est.stamps, base), est['yaw']), cmd, delay, t0=t0, t_range=t_range))
     return series, names, origin
 
 
-def bag_topic(bag: Bag, topic: str, types: Sequence[str]) -> str:
-    bag.require(topic, types)
-    return topic
+def _poses(bag: Bag, topic: str, types: Sequence[str]) -> Timed:
+    """x, y, yaw of a pose topic at its header stamps (receive times for a Pose2D)."""
+    return read_topic(bag, topic, types, ('x', 'y', 'yaw'))
 
 
 # --------------------------------------------------------------------------- output

@@ -12,7 +12,7 @@ Why this design (measured, see test/test_bag_kill.py and docs/bags.md):
   ``metadata.yaml`` atomically (write temp, ``os.replace``). ``metadata.yaml`` is written at
   open, too. After a SIGKILL the folder holds a valid metadata.yaml and an MCAP file made of
   complete chunks up to the last flush (plus, at worst, one partial record after it).
-* :func:`formation_ros.bag.io.open_bag` reads such a file record by record up to its
+* :func:`formation_ros.bag.open.open_bag` reads such a file record by record up to its
   truncation point, and :func:`recover` rewrites it into a complete MCAP (summary, footer,
   indexes) with a matching ``metadata.yaml``, so ``ros2 bag info`` / ``play`` and Foxglove
   open it. The original file is kept as ``<name>.mcap.truncated`` unless told otherwise.
@@ -308,7 +308,7 @@ def recover(path: str | os.PathLike[str], *, keep_original: bool = True) -> Reco
     same file name, and ``metadata.yaml`` is rebuilt to match. A bag that is already
     complete is left as it is (only a missing ``metadata.yaml`` is rebuilt).
     """
-    from .io import has_mcap_footer, salvage_mcap, typestore_from_schemas
+    from .salvage import has_mcap_footer, salvage_mcap, typestore_from_schemas
 
     folder = Path(path)
     if folder.is_file() and folder.suffix == '.mcap':
@@ -321,7 +321,7 @@ def recover(path: str | os.PathLike[str], *, keep_original: bool = True) -> Reco
     mcap = mcaps[0]
     if has_mcap_footer(mcap):
         if (folder / 'metadata.yaml').exists():
-            from .io import open_bag
+            from .open import open_bag
 
             with open_bag(folder) as bag:
                 n = sum(bag.counts.values())
@@ -375,7 +375,7 @@ def _channel_qos(meta: dict[str, str]) -> list[Any]:
 
 
 def _write_meta_from_salvage(folder: Path, mcap_name: str, salvage: Any) -> None:
-    from .io import typestore_from_schemas
+    from .salvage import typestore_from_schemas
 
     store = typestore_from_schemas(salvage.schemas.values())
     order = sorted(salvage.channels)
