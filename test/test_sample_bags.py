@@ -14,7 +14,8 @@ import pytest
 
 from formation_ros.bag.counts import bag_counts, format_counts
 from formation_ros.bag.open import open_bag
-from formation_ros.bag.report import report, run_origin_ns
+from formation_ros.bag.report import report
+from formation_ros.bag.report.convoy import run_origin_ns
 
 REPO = Path(__file__).resolve().parent.parent
 BAGS = {"sim_circle_3robots": "circle", "sim_lemniscate_3robots": "lemniscate"}

@@ -19,7 +19,7 @@ from typing import Sequence
 from formation_ros.convert import stamp_ns
 
 from .open import Bag, open_bag
-from .report import find_robots, run_origin_ns
+from .report.convoy import find_robots, run_origin_ns
 
 
 @dataclass

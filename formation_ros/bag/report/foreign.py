@@ -18,17 +18,19 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
+from formation_ros import contract
+from formation_ros.contract import IMU, MEASURED_RATE_TYPES, ODOMETRY, POSE_TYPES, RATE_TYPES
 from formation_ros.core import recorded
-from formation_ros.contract import IMU, MEASURED_RATE_TYPES, POSE_TYPES, RATE_TYPES
 from formation_ros.core.clocks import ClockError, ClockFit, fit_offset
 
-from .errors import BagError
-from .decode import Timed, read_topic
-from .open import Bag
+from ..decode import Timed, read_topic
+from ..errors import BagError
+from ..open import Bag
 
 MIN_OVERLAP = 0.5
 """Share of the poses' time span a turn-rate topic must cover once on the same clock."""
@@ -212,37 +214,10 @@ def format_foreign(scores: Sequence[ForeignScore]) -> str:
     return '\n'.join(lines)
 
 
-def write_foreign_outputs(scores: Sequence[ForeignScore], out, plt) -> list:
-    """paths.png, heading.png (truth and each estimator) and heading.csv."""
+def write_heading_csv(scores: Sequence[ForeignScore], out: Path) -> Path:
+    """heading.csv: each topic's samples, the recorded yaw less its offset and every estimate."""
     import csv
 
-    paths = []
-    colors = plt.rcParams['axes.prop_cycle'].by_key()['color']
-    fig, ax = plt.subplots(figsize=(6.0, 6.0))
-    for j, s in enumerate(scores):
-        ax.plot(s.x, s.y, color=colors[j % len(colors)], lw=1.0, label=s.topic)
-    ax.set_aspect('equal', adjustable='datalim')
-    ax.set(xlabel='x [m]', ylabel='y [m]', title='Recorded paths')
-    ax.legend(fontsize=8)
-    ax.grid(True, alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(out / 'paths.png', dpi=120)
-    plt.close(fig)
-    paths.append(out / 'paths.png')
-    fig, axes = plt.subplots(max(len(scores), 1), 1, figsize=(7.0, 3.2 * max(len(scores), 1)), squeeze=False)
-    for a, s in zip(axes[:, 0], scores):
-        truth = np.arctan2(np.sin(s.yaw - s.offset), np.cos(s.yaw - s.offset)) if s.fit else s.yaw
-        a.plot(s.t, truth, 'k', lw=1.0, label='recorded yaw − offset')
-        for k, (name, th) in enumerate(s.headings.items()):
-            a.plot(s.t, th, color=colors[k % len(colors)], lw=0.8, ls='--', label=name)
-        a.set(ylabel='heading [rad]', title=s.topic)
-        a.legend(fontsize=7)
-        a.grid(True, alpha=0.3)
-    axes[-1, 0].set_xlabel('t [s] (receive clock, from the first sample)')
-    fig.tight_layout()
-    fig.savefig(out / 'heading.png', dpi=120)
-    plt.close(fig)
-    paths.append(out / 'heading.png')
     p = out / 'heading.csv'
     with p.open('w', newline='') as fh:
         w = csv.writer(fh)
@@ -253,5 +228,36 @@ def write_foreign_outputs(scores: Sequence[ForeignScore], out, plt) -> list:
             cols = [s.headings.get(n, np.full(s.t.size, math.nan)) for n in names]
             for row in zip(s.t, s.x, s.y, s.yaw, truth, *cols):
                 w.writerow([s.topic, *(f'{v:.9g}' for v in row)])
-    paths.append(p)
-    return paths
+    return p
+
+
+def _ours(topic: str) -> bool:
+    """A robot node's own pose output (estimate, desired pose), not a recorded pose."""
+    return topic.endswith(tuple(t.partition('{name}')[2] for t in
+                                (contract.ESTIMATED_POSE_TOPIC, contract.DESIRED_POSE_TOPIC)))
+
+
+def foreign_report(bag: Bag, poses: Sequence[str], omega_topic: str, *, t_from: float, frame: str,
+                   out: Path | None) -> str:
+    """The text ``report`` prints for a foreign bag; figures and heading.csv into ``out``.
+
+    ``poses``: the topics to score, by default the bag's mocap poses (an Odometry topic is a
+    turn rate unless it is the only pose there is).
+    """
+    from .figures import write_foreign_figures
+
+    found = [n for n, t in sorted(bag.topics.items()) if t in POSE_TYPES and not _ours(n)]
+    topics = list(poses) or [n for n in found if bag.topics[n] != ODOMETRY] or found
+    if not topics:
+        raise BagError(f'{bag.path} has no pose topic to score; it has: {bag.describe_topics()}')
+    scores = []
+    for topic in topics:
+        om = omega_topic or pick_omega_topic(bag, topic)
+        if omega_topic:
+            bag.require(omega_topic, RATE_TYPES)
+        scores.append(score_foreign(bag, topic, om, t_from=t_from, frame=frame))
+    text = '\n'.join([f'foreign bag {bag.path}:', format_foreign(scores)])
+    if out is not None:
+        files = [*write_foreign_figures(scores, out), write_heading_csv(scores, out)]
+        text += '\nwrote ' + ', '.join(str(f) for f in files)
+    return text
