@@ -16,6 +16,7 @@ from collections import Counter, defaultdict
 from dataclasses import dataclass, field
 from typing import Sequence
 
+from formation_ros import contract
 from formation_ros.convert import stamp_ns
 
 from .open import Bag, open_bag
@@ -40,7 +41,7 @@ def bag_counts(bag: Bag, duration: float | None = None) -> BagCounts:
     n: Counter[str] = Counter()
     lag: dict[str, list[int]] = {}
     stamps: dict[str, set[int]] = defaultdict(set)
-    wanted = {f'/{r}/desired_pose': r for r in robots}
+    wanted = {contract.robot_topic(contract.DESIRED_POSE_TOPIC, r): r for r in robots}
     for m in bag.messages():
         n[m.topic] += 1
         header = getattr(m.msg, 'header', None)

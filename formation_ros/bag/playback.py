@@ -10,15 +10,16 @@ import fnmatch
 from dataclasses import dataclass, field
 from typing import Iterator, Sequence
 
-from formation_ros.convert import stamp_ns
+from formation_ros import contract
+from formation_ros.contract import COMMAND_TYPES, POSE_TYPES, TWIST, TWIST_STAMPED
+from formation_ros.convert import NS, stamp_ns
 
 from .decode import pose_sample
 from .errors import BagError
 from .open import Bag
-from .topics import COMMAND_TYPES, POSE_TYPES, TWIST, TWIST_STAMPED
 
-DEFAULT_MOCAP_PATTERN = '/vrpn_mocap/*/pose'
-DEFAULT_COMMAND_PATTERN = '/*/cmd_vel'
+DEFAULT_MOCAP_PATTERN = contract.mocap_topic('*')
+DEFAULT_COMMAND_PATTERN = contract.robot_topic(contract.CMD_VEL_TOPIC, '*')
 
 
 @dataclass(frozen=True)
@@ -90,6 +91,11 @@ def _select(bag: Bag, topics: Sequence[str], remaps: dict[str, str], commands: b
     return chosen
 
 
+def _twist(tw) -> tuple[float, ...]:
+    """A Twist's six values: linear x, y, z, angular x, y, z."""
+    return tw.linear.x, tw.linear.y, tw.linear.z, tw.angular.x, tw.angular.y, tw.angular.z
+
+
 def make_plan(
     bag: Bag,
     *,
@@ -124,14 +130,11 @@ def make_plan(
             s = pose_sample(m.msgtype, m.msg, m.t_ns, frame)
             items.append(Item(m.t_ns, out, 'pose', (s.stamp_ns, s.frame_id or frame, *s.position, *s.orientation)))
         elif m.msgtype == TWIST:
-            tw = m.msg
-            items.append(Item(m.t_ns, out, 'twist', (tw.linear.x, tw.linear.y, tw.linear.z,
-                                                      tw.angular.x, tw.angular.y, tw.angular.z)))
+            items.append(Item(m.t_ns, out, 'twist', _twist(m.msg)))
         elif m.msgtype == TWIST_STAMPED:
-            tw = m.msg.twist
-            items.append(Item(m.t_ns, out, 'twist_stamped', (
-                stamp_ns(m.msg.header.stamp), m.msg.header.frame_id,
-                tw.linear.x, tw.linear.y, tw.linear.z, tw.angular.x, tw.angular.y, tw.angular.z)))
+            header = m.msg.header
+            items.append(Item(m.t_ns, out, 'twist_stamped',
+                              (stamp_ns(header.stamp), header.frame_id, *_twist(m.msg.twist))))
     if not items:
         raise BagError(f'the selected topics of {bag.path} hold no message: {", ".join(sorted(chosen))}')
     t_first = items[0].t_ns
@@ -172,7 +175,7 @@ def loop_period_ns(items: Sequence[Item]) -> int:
     of a stream would.
     """
     if len(items) < 2:
-        return 1_000_000_000
+        return NS
     by_topic: dict[str, list[int]] = {}
     for it in items:
         by_topic.setdefault(it.topic, []).append(it.t_ns)

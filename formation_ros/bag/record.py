@@ -21,17 +21,14 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.node import Node
-from rclpy.qos import (
-    DurabilityPolicy,
-    HistoryPolicy,
-    QoSProfile,
-    ReliabilityPolicy,
-    qos_profile_sensor_data,
-)
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+from formation_ros import contract
+from formation_ros.contract import DEFAULT_ROBOTS, TopicSpec, convoy_topics, step_topics
+from formation_ros.convert import NS
 
 from .cli import split_ros_args
 from .errors import BagError
-from .topics import DEFAULT_ROBOTS, TopicSpec, convoy_topics, step_topics
 from .writer import DEFAULT_FLUSH_PERIOD_S, BagWriter
 
 
@@ -51,21 +48,15 @@ def subscription_qos(spec: TopicSpec, best_effort: bool = False) -> QoSProfile:
 
     Every topic reliable (latched ones transient local), the mocap included: the contract's
     mocap publishers (``khepera_sim``, ``replay``) are reliable, and a best-effort
-    subscription lost every robot's samples for 0.37 s at once in a recorded 20 s convoy run
-    on the loaded 2-core machine (the live runner, subscribed reliable, got them all, so
-    the report's table differed from the run's). ``best_effort`` (sensor data, volatile) is
-    for a mocap driver that offers only best effort: :class:`Recorder` switches to it when
-    it sees such a publisher. The depth is ``RECORD_DEPTH`` for all: a recorder must not
-    drop samples because its executor fell behind (depth 5, the robot nodes' sensor
-    depth, lost samples in tests; the live runner keeps 1000).
+    subscription can lose samples under load that the live runner, subscribed reliable,
+    scores, so the report's table would differ from the run's. ``best_effort`` (sensor data,
+    volatile) is for a mocap driver that offers only best effort: :class:`Recorder` switches
+    to it when it sees such a publisher. The depth is ``RECORD_DEPTH`` for every topic: a
+    recorder must not drop samples because its executor fell behind.
     """
     if spec.qos == 'sensor' and best_effort:
-        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=RECORD_DEPTH,
-                          reliability=qos_profile_sensor_data.reliability,
-                          durability=qos_profile_sensor_data.durability)
-    durability = DurabilityPolicy.TRANSIENT_LOCAL if spec.qos == 'latched' else DurabilityPolicy.VOLATILE
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=RECORD_DEPTH,
-                      reliability=ReliabilityPolicy.RELIABLE, durability=durability)
+        return contract.qos('sensor', RECORD_DEPTH)
+    return contract.qos('latched' if spec.qos == 'latched' else 'reliable', RECORD_DEPTH)
 
 
 def offered_qos(spec: TopicSpec) -> list[Any]:
@@ -84,7 +75,7 @@ class Recorder:
     The caller owns ``node`` and ``writer``: spin the node, and ``writer.close()`` at the
     end (``close()`` here destroys the subscriptions and closes the writer too).
     ``progress_topic``: publish there (``std_msgs/Header``) the newest instant every topic
-    of :func:`~.topics.step_topics` has reached the bag, so that a lock-step sim clock
+    of :func:`~formation_ros.contract.step_topics` has reached the bag, so that a lock-step sim clock
     can wait for the recorder too: its receive times (simulated) are then the stamps.
     """
 
@@ -155,11 +146,11 @@ class Recorder:
     def _start_progress(self, topic: str) -> None:
         from std_msgs.msg import Header
 
-        from ..nodes.common import RELIABLE_QOS, repeat_while_held
+        from ..nodes.common import repeat_while_held
         self._paced = {t: -1 for t in step_topics(self.robots)}
         self._progress = Header()
         self._progress_ns = -1
-        self._progress_pub = self.node.create_publisher(Header, topic, RELIABLE_QOS)
+        self._progress_pub = self.node.create_publisher(Header, topic, contract.RELIABLE_QOS)
         # the clock's subscription may match after a progress message went out, and the
         # clock then waits for it: while time is held, the newest again
         repeat_while_held(self.node, self._repeat_progress)
@@ -168,14 +159,14 @@ class Recorder:
         """A step topic's message written: its header stamp (the first field after the
         4-byte CDR encapsulation) may move the progress on."""
         sec, nanosec = struct.unpack_from('<iI' if raw[1] & 1 else '>iI', raw, 4)
-        st = sec * 1_000_000_000 + nanosec
+        st = sec * NS + nanosec
         if st <= self._paced[topic]:
             return
         self._paced[topic] = st
         low = min(self._paced.values())
         if low > self._progress_ns:
             self._progress_ns = low
-            self._progress.stamp.sec, self._progress.stamp.nanosec = divmod(low, 1_000_000_000)
+            self._progress.stamp.sec, self._progress.stamp.nanosec = divmod(low, NS)
             self._progress_pub.publish(self._progress)
 
     def _repeat_progress(self) -> None:

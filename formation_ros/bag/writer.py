@@ -2,7 +2,7 @@
 
 No rclpy here (rclpy messages are serialized through a lazy import only when given one).
 
-Why this design (measured, see test/test_bag_kill.py and docs/bags.md):
+Why this design (docs/bags.md; test/test_bag_kill.py checks it):
 
 * ``rosbags``' MCAP writer keeps the open chunk in memory until it reaches 1 MiB, and only
   writes the summary, footer and ``metadata.yaml`` at ``close()``. A SIGKILL would lose the

@@ -35,7 +35,7 @@ def _parse(argv: Sequence[str]) -> argparse.Namespace:
     p.add_argument('--threshold', type=float, default=0.01, help='convergence threshold on ||x~|| [m]')
     p.add_argument('--duration', type=float, default=None,
                    help='convoy run: score the ticks of the first DURATION s from the reference start, '
-                        "as `convoy --duration` does (default: every tick from the start on)")
+                        'as `convoy --duration` does (default: every tick from the start on)')
     p.add_argument('--pose', nargs='+', default=[], metavar='TOPIC',
                    help='foreign bag: pose topic(s) with positions and true orientation to score')
     p.add_argument('--omega-topic', default='', help='foreign bag: turn-rate topic (nav_msgs/Odometry, sensor_msgs/Imu, Twist[Stamped])')
