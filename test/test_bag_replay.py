@@ -7,6 +7,7 @@ import os
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
 import math  # noqa: E402
+import signal  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
 import threading  # noqa: E402
@@ -184,7 +185,10 @@ def _yaw(m):
     return quaternion_yaw(q.x, q.y, q.z, q.w)
 
 
-def test_replay_publishes_the_same_poses_in_order_at_the_rate_with_clock(tmp_path, listener_factory):
+def test_replay_publishes_the_same_poses_in_order_with_a_bag_time_clock(tmp_path, listener_factory):
+    """Judged on what the replay publishes in bag time: every pose, in order, with its own
+    stamp, and /clock at 50 Hz of bag time from the first message to the last; the schedule
+    (rate, tick before message, loops) is test_timeline_rate_clock_and_loops."""
     n, dt = 100, 20_000_000  # 2 s of bag
     bag_dir = _convoy_bag(tmp_path / 'conv', n=n, dt_ns=dt)
     lst = listener_factory({M0: 'pose', M1: 'pose'}, clock=True)
@@ -198,17 +202,24 @@ def test_replay_publishes_the_same_poses_in_order_at_the_rate_with_clock(tmp_pat
         assert all(m.pose.position.y == y and m.header.frame_id == 'world' for m in msgs)
         assert [_stamp(m) for m in msgs] == [T0 + i * dt - lag for i in range(n)]  # original stamps
         np.testing.assert_allclose([_yaw(m) for m in msgs], sign * 0.01 * np.arange(n), atol=1e-12)
-    # WALL CLOCK (the replay paces by wall time): a loaded machine delivers late, never
-    # early, so only "not ahead of stamps / 4" is asserted here; the schedule itself (rate,
-    # clock, loops) is test_timeline_rate_clock_and_loops, without DDS or wall time
-    wall = np.array([w for w, _ in lst.got[M0]])
-    ideal = (np.arange(n) * dt * 1e-9) / 4.0
-    ahead = ideal - (wall - wall[0])
-    assert ahead.max() < 0.05, f'a pose came {ahead.max():.3f} s before its time at rate 4'
-    clock = np.array(lst.clock)
-    assert len(clock) >= 50 and np.all(np.diff(clock) > 0)
-    assert clock[0] == T0 and clock[-1] <= T0 + (n - 1) * dt + 5000
-    assert np.all(np.diff(clock) % 20_000_000 == 0)  # 50 Hz of bag time
+    # --wait-subscribers waits for the /clock subscriber too, so no tick is lost: the last
+    # message (M1 at T0 + 99 dt + 5 us) is preceded by the tick at T0 + 99 dt
+    assert lst.clock == [T0 + k * dt for k in range(n)]
+
+
+def test_replay_paces_a_2s_bag_in_real_time(tmp_path, listener_factory):
+    """WALL CLOCK: the one check of --rate's real-time pacing. A loaded machine delivers
+    late, never early, and a late event goes out at once, so the first to last pose of a
+    1.95 s bag at rate 1 must span [0.8x, 3x] of it (measured 1.95 s beside a busy loop)."""
+    n, dt = 40, 50_000_000
+    bag_dir = _convoy_bag(tmp_path / 'conv', n=n, dt_ns=dt)
+    lst = listener_factory({M0: 'pose'})
+    proc = _replay_proc(bag_dir, '--topics', M0, '--wait-subscribers', '30')
+    lst.wait({M0: n}, 60, proc)
+    _finish(proc)
+    wall = [w for w, _ in lst.got[M0]]
+    span = (n - 1) * dt * 1e-9
+    assert 0.8 * span <= wall[-1] - wall[0] <= 3.0 * span, f'{n} poses over {wall[-1] - wall[0]:.3f} s, bag {span:.3f} s'
 
 
 def test_replay_ros1_pose2d_bursty_with_remap_start_and_frame(tmp_path, listener_factory):
@@ -252,6 +263,43 @@ def test_replay_sqlite3_odometry_commands_and_loop(tmp_path, listener_factory):
     assert [m.header.frame_id for m in poses[:1]] == ['odom']
     cmds = [m for _, m in lst.got['/khepera0/cmd_vel']]
     np.testing.assert_allclose([m.linear.x for m in cmds], np.tile(0.1 + np.arange(n), 2))
+
+
+def test_a_publication_after_sigint_shut_the_context_down_is_an_interruption(tmp_path):
+    """SIGINT can shut the context down between ok() and a publication, which then raises
+    RCLError: the replay stops as interrupted, not with an error."""
+    import rclpy
+    from formation_ros.bag.replay import Replayer
+
+    plan = make_plan(open_bag(_convoy_bag(tmp_path / 'b', n=5)))
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node('replay_race', context=ctx)
+    try:
+        rep = Replayer(node, plan, clock=True)
+        rclpy.shutdown(context=ctx)
+        assert rep.run(timeline(plan.items, clock_hz=50.0), restamp=False, ok=lambda: True) is False
+        assert rep.published == 0
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
+def test_sigint_stops_a_looping_replay_cleanly(tmp_path, listener_factory):
+    """SIGINT mid-publication: exit 0, no error line (the race above, end to end)."""
+    bag_dir = _convoy_bag(tmp_path / 'b', n=50)
+    lst = listener_factory({M0: 'pose'}, clock=True)
+    proc = _replay_proc(bag_dir, '--topics', M0, '--loop', '--rate', '4', '--clock', '--wait-subscribers', '30')
+    try:
+        lst.wait({M0: 60}, 60, proc)  # into the second pass
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, err
+    assert 'Traceback' not in err and 'unexpected' not in err, err
 
 
 # ----------------------------------------------------------------------------- bad input

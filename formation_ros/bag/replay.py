@@ -27,6 +27,9 @@ import sys
 import time
 from typing import Any, Callable, Sequence
 
+from formation_ros import contract
+from formation_ros.convert import NS
+
 from .cli import split_ros_args
 from .errors import BagError
 from .open import open_bag
@@ -72,26 +75,26 @@ class Replayer:
 
     def __init__(self, node: Any, plan: Plan, *, depth: int = 100, clock: bool = False) -> None:
         from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
-        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
         from rosgraph_msgs.msg import Clock
 
         self.node = node
         self.plan = plan
-        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
-                         reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+        qos = contract.qos('reliable', depth)
         classes = {'pose': PoseStamped, 'twist': Twist, 'twist_stamped': TwistStamped}
         self.pubs = {topic: node.create_publisher(classes[kind], topic, qos) for topic, kind in plan.outputs.items()}
-        self.clock_pub = node.create_publisher(Clock, '/clock', QoSProfile(depth=10)) if clock else None
+        self.clock_pub = node.create_publisher(Clock, contract.CLOCK_TOPIC, contract.CLOCK_QOS) if clock else None
         self._classes = classes
         self._clock_cls = Clock
         self.published = 0
 
     def all_subscribed(self) -> bool:
-        return all(p.get_subscription_count() > 0 for p in self.pubs.values())
+        """Every topic replayed, /clock included, has a subscriber."""
+        pubs = [*self.pubs.values(), *([self.clock_pub] if self.clock_pub is not None else [])]
+        return all(p.get_subscription_count() > 0 for p in pubs)
 
     @staticmethod
     def _stamp(msg_stamp: Any, t_ns: int) -> None:
-        msg_stamp.sec, msg_stamp.nanosec = divmod(int(t_ns), 1_000_000_000)
+        msg_stamp.sec, msg_stamp.nanosec = divmod(int(t_ns), NS)
 
     def publish(self, ev: Event, restamp_ns: int | None) -> None:
         it = ev.item
@@ -121,18 +124,29 @@ class Replayer:
         self.published += 1
 
     def run(self, events: Any, *, restamp: bool, ok: Callable[[], bool]) -> bool:
-        """Publish the events on their deadlines; False if interrupted."""
+        """Publish the events on their deadlines; False if interrupted.
+
+        SIGINT can shut the context down between ``ok()`` and a publication, which then
+        raises ``RCLError``: with the node's context down that is an interruption too.
+        """
+        from rclpy._rclpy_pybind11 import RCLError
+
         origin = time.perf_counter()
         use_bag_time = self.clock_pub is not None
         for ev in events:
             if not sleep_until(origin + ev.due_s, ok):
                 return False
-            if not restamp:
-                self.publish(ev, None)
-            elif use_bag_time:
-                self.publish(ev, ev.vt_ns)
-            else:
-                self.publish(ev, self.node.get_clock().now().nanoseconds)
+            try:
+                if not restamp:
+                    self.publish(ev, None)
+                elif use_bag_time:
+                    self.publish(ev, ev.vt_ns)
+                else:
+                    self.publish(ev, self.node.get_clock().now().nanoseconds)
+            except RCLError:
+                if self.node.context.ok():
+                    raise
+                return False
         return True
 
 
@@ -168,6 +182,7 @@ def _main(argv: list[str]) -> int:
         print(f'replay: warning: {note}', file=sys.stderr)
 
     import rclpy
+    from rclpy._rclpy_pybind11 import RCLError
     from rclpy.executors import ExternalShutdownException
 
     rclpy.init(args=['replay', *ros_args])
@@ -195,6 +210,10 @@ def _main(argv: list[str]) -> int:
             time.sleep(0.02)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RCLError:
+        # SIGINT/SIGTERM shut the context down under a graph query: a normal stop
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             node.destroy_node()
