@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 import _synth as synth
-from formation_ros.bag.topics import IMU, ODOMETRY, POSE_2D, POSE_STAMPED
+from formation_ros.contract import IMU, ODOMETRY, POSE_2D, POSE_STAMPED
 
 ORIGIN_NS = 1_600_000_000 * 1_000_000_000
 

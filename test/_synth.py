@@ -12,7 +12,7 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
-from formation_ros.bag.topics import ODOMETRY, POSE_2D, POSE_STAMPED, TWIST
+from formation_ros.contract import ODOMETRY, POSE_2D, POSE_STAMPED, TWIST
 
 
 def ros2_store() -> Any:
@@ -142,9 +142,8 @@ def write_convoy_bag(path: str | Path, series: Sequence[Any], names: Sequence[st
     ``/formation/reference`` with ``time_from_start`` = t. Stamps are ``origin_ns + t``, receive
     times ``recv_lag_ns`` later. Written with :class:`~formation_ros.bag.writer.BagWriter`.
     """
-    from formation_ros.bag.topics import (JOINT_STATE, MULTI_DOF_TRAJECTORY, POSE_STAMPED,
-                                          TWIST, VECTOR3_STAMPED, mocap_topic)
     from formation_ros.bag.writer import BagWriter
+    from formation_ros.contract import JOINT_STATE, MULTI_DOF_TRAJECTORY, POSE_STAMPED, TWIST, VECTOR3_STAMPED, mocap_topic
 
     ts = ros2_store()
     T = ts.types

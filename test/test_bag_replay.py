@@ -22,7 +22,7 @@ from formation_ros.bag.errors import BagError  # noqa: E402
 from formation_ros.bag.open import open_bag  # noqa: E402
 from formation_ros.bag.playback import Item, loop_period_ns, make_plan, parse_remaps, timeline  # noqa: E402
 from formation_ros.bag.replay import main as replay_main  # noqa: E402
-from formation_ros.bag.topics import JOINT_STATE, ODOMETRY, POSE_2D, POSE_STAMPED, TWIST  # noqa: E402
+from formation_ros.contract import JOINT_STATE, ODOMETRY, POSE_2D, POSE_STAMPED, TWIST  # noqa: E402
 from formation_ros.bag.writer import BagWriter  # noqa: E402
 from formation_ros.convert import quaternion_yaw  # noqa: E402
 
@@ -210,7 +210,7 @@ def test_replay_publishes_the_same_poses_in_order_with_a_bag_time_clock(tmp_path
 def test_replay_paces_a_2s_bag_in_real_time(tmp_path, listener_factory):
     """WALL CLOCK: the one check of --rate's real-time pacing. A loaded machine delivers
     late, never early, and a late event goes out at once, so the first to last pose of a
-    1.95 s bag at rate 1 must span [0.8x, 3x] of it (measured 1.95 s beside a busy loop)."""
+    1.95 s bag at rate 1 must span [0.8x, 3x] of it (measured 1.950-1.963 s beside a busy loop)."""
     n, dt = 40, 50_000_000
     bag_dir = _convoy_bag(tmp_path / 'conv', n=n, dt_ns=dt)
     lst = listener_factory({M0: 'pose'})

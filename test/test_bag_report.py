@@ -15,7 +15,7 @@ from _stream_bags import parse_foreign
 from formation_ros.bag.open import open_bag
 from formation_ros.bag.report import main as report_main, report
 from formation_ros.bag.report.convoy import convoy_series
-from formation_ros.bag.topics import POSE_2D, TWIST
+from formation_ros.contract import POSE_2D, TWIST
 from formation_ros.bag.writer import BagWriter
 from formation_ros.core.metrics import format_table, score
 from formation_ros.core.sim import SimConfig, simulate

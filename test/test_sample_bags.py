@@ -18,8 +18,8 @@ from formation_ros.bag.report import report
 from formation_ros.bag.report.convoy import run_origin_ns
 
 REPO = Path(__file__).resolve().parent.parent
-BAGS = {"sim_circle_3robots": "circle", "sim_lemniscate_3robots": "lemniscate"}
-ROBOTS = ("khepera0", "khepera1", "khepera2")
+BAGS = {'sim_circle_3robots': 'circle', 'sim_lemniscate_3robots': 'lemniscate'}
+ROBOTS = ('khepera0', 'khepera1', 'khepera2')
 PERIOD_NS = 20_000_000
 #: control instants in t = 0..60 s at 50 Hz, both ends included (measured: 3001 each)
 STEPS = 3001
@@ -30,32 +30,32 @@ def _code_block(text: str, after: str) -> list[str]:
     """The lines of the first ``` block after the line containing ``after``."""
     lines = text.splitlines()
     i = next(k for k, ln in enumerate(lines) if after in ln)
-    start = next(k for k in range(i, len(lines)) if lines[k].startswith("```")) + 1
-    end = next(k for k in range(start, len(lines)) if lines[k].startswith("```"))
+    start = next(k for k in range(i, len(lines)) if lines[k].startswith('```')) + 1
+    end = next(k for k in range(start, len(lines)) if lines[k].startswith('```'))
     return lines[start:end]
 
 
-@pytest.fixture(scope="module", params=sorted(BAGS))
+@pytest.fixture(scope='module', params=sorted(BAGS))
 def shipped(request):
     name = request.param
-    folder = REPO / "bags" / name
+    folder = REPO / 'bags' / name
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
     counts: Counter[str] = Counter()
     lags: dict[str, list[int]] = defaultdict(list)
     steps: dict[str, set[int]] = defaultdict(set)
-    with (folder / f"{name}.mcap").open("rb") as fh:
+    with (folder / f'{name}.mcap').open('rb') as fh:
         reader = make_reader(fh, decoder_factories=[DecoderFactory()])
         for _, channel, message, msg in reader.iter_decoded_messages():
             counts[channel.topic] += 1
-            header = getattr(msg, "header", None)
+            header = getattr(msg, 'header', None)
             if header is None:
                 continue
             st = header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
             lags[channel.topic].append(message.log_time - st)
-            if channel.topic.endswith("/desired_pose"):
-                steps[channel.topic.split("/")[1]].add(st)
+            if channel.topic.endswith('/desired_pose'):
+                steps[channel.topic.split('/')[1]].add(st)
     return name, folder, counts, lags, steps
 
 
@@ -69,9 +69,9 @@ def test_every_control_step_of_the_run_is_in_the_bag(shipped):
         # on the 50 Hz grid from t = 0, none missing
         assert ts[0] == origin and ts[-1] == origin + 60 * 1_000_000_000, (name, r)
         assert max(b - a for a, b in zip(ts, ts[1:])) <= PERIOD_NS + 1, (name, r)
-        for topic in (f"/{r}/delay", f"/{r}/tracking_error", f"/{r}/estimated_pose"):
+        for topic in (f'/{r}/delay', f'/{r}/tracking_error', f'/{r}/estimated_pose'):
             assert counts[topic] >= STEPS, (name, topic, counts[topic])
-        assert counts[f"/vrpn_mocap/{r}/pose"] >= 2 * STEPS, (name, r)  # 100 Hz mocap
+        assert counts[f'/vrpn_mocap/{r}/pose'] >= 2 * STEPS, (name, r)  # 100 Hz mocap
 
 
 def test_receive_time_is_the_header_stamp_within_one_control_period(shipped):
@@ -84,7 +84,7 @@ def test_receive_time_is_the_header_stamp_within_one_control_period(shipped):
 
 def test_readme_counts_and_table_are_the_bags(shipped):
     name, folder, counts, lags, _ = shipped
-    readme = (folder / "README.md").read_text()
+    readme = (folder / 'README.md').read_text()
     with open_bag(folder) as bag:
         c = bag_counts(bag, 60.0)
     # bag.counts agrees with the independent reading above
@@ -93,6 +93,6 @@ def test_readme_counts_and_table_are_the_bags(shipped):
     assert c.worst_lag == pytest.approx(max(max(abs(min(d)), max(d)) for d in lags.values()) * 1e-9)
     block = format_counts(c)
     assert block in readme, f"{name}: README counts differ from the bag's:\n{block}"
-    text = report([str(folder), "--duration", "60", "--paper", BAGS[name]])
-    table = text[text.index("robot "):].splitlines()
-    assert _code_block(readme, "## Table") == table, (name, table)
+    text = report([str(folder), '--duration', '60', '--paper', BAGS[name]])
+    table = text[text.index('robot '):].splitlines()
+    assert _code_block(readme, '## Table') == table, (name, table)
