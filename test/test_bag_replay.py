@@ -103,40 +103,66 @@ def test_timeline_rate_clock_and_loops():
 
 
 class Listener:
-    """Subscribes in this process (its own context) and keeps what arrives, with wall times."""
+    """Subscribes in this process (its own context) and keeps what arrives, with wall times.
+
+    It subscribes only once the replay's publishers are known here: a reader made after a
+    writer was discovered matches it at once, so the replay (which waits for subscribers on
+    its side) cannot publish before this side matched; reliable volatile samples sent to a
+    reader that has not matched yet are not redelivered.
+    """
 
     def __init__(self, topics, clock=False):
         import rclpy
-        from geometry_msgs.msg import PoseStamped, Twist
         from rclpy.executors import SingleThreadedExecutor
-        from rclpy.qos import QoSProfile, ReliabilityPolicy
-        from rosgraph_msgs.msg import Clock
 
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx)
         self.node = rclpy.create_node('replay_listener', context=self.ctx)
+        self.topics = dict(topics)
+        self.want_clock = clock
+        self.subscribed = False
         self.got = {t: [] for t in topics}
         self.clock = []
-        qos = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
-        for topic, typ in topics.items():
-            cls = {'pose': PoseStamped, 'twist': Twist}[typ]
-            self.node.create_subscription(cls, topic, lambda m, t=topic: self.got[t].append((time.perf_counter(), m)), qos)
-        if clock:
-            self.node.create_subscription(Clock, '/clock', lambda m: self.clock.append(m.clock.sec * 10**9 + m.clock.nanosec), qos)
         self.ex = SingleThreadedExecutor(context=self.ctx)
         self.ex.add_node(self.node)
         self.thread = threading.Thread(target=self.ex.spin, daemon=True)
         self.thread.start()
 
-    def wait(self, counts, timeout, proc=None):
+    def _subscribe(self, timeout, proc):
+        from geometry_msgs.msg import PoseStamped, Twist
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from rosgraph_msgs.msg import Clock
+
+        names = [*self.topics, *(['/clock'] if self.want_clock else [])]
         deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if all(len(self.got[t]) >= n for t, n in counts.items()):
-                return
+        while any(self.node.count_publishers(t) == 0 for t in names):
+            assert time.monotonic() < deadline, f'no replay publisher on {names} after {timeout} s'
+            if proc is not None and proc.poll() is not None:
+                raise AssertionError(f'replay exited with {proc.returncode}: {proc.stderr.read()}')
+            time.sleep(0.02)
+        qos = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
+        for topic, typ in self.topics.items():
+            cls = {'pose': PoseStamped, 'twist': Twist}[typ]
+            self.node.create_subscription(cls, topic, lambda m, t=topic: self.got[t].append((time.perf_counter(), m)), qos)
+        if self.want_clock:
+            self.node.create_subscription(Clock, '/clock', lambda m: self.clock.append(m.clock.sec * 10**9 + m.clock.nanosec), qos)
+        self.subscribed = True
+
+    def wait(self, counts, timeout, proc=None):
+        """Subscribe (see the class), then wait for ``counts`` messages per topic; the
+        deadline extends while messages arrive."""
+        if not self.subscribed:
+            self._subscribe(timeout, proc)
+        deadline, seen = time.monotonic() + timeout, -1
+        while not all(len(self.got[t]) >= n for t, n in counts.items()):
+            total = sum(map(len, self.got.values()))
+            if total != seen:
+                deadline, seen = time.monotonic() + timeout, total
+            if time.monotonic() > deadline:
+                raise AssertionError(f'timed out: got { {t: len(v) for t, v in self.got.items()} }, want {counts}')
             if proc is not None and proc.poll() not in (None, 0):
                 raise AssertionError(f'replay exited with {proc.returncode}: {proc.stderr.read()}')
             time.sleep(0.02)
-        raise AssertionError(f'timed out: got { {t: len(v) for t, v in self.got.items()} }, want {counts}')
 
     def close(self):
         import rclpy
@@ -202,8 +228,9 @@ def test_replay_publishes_the_same_poses_in_order_with_a_bag_time_clock(tmp_path
         assert all(m.pose.position.y == y and m.header.frame_id == 'world' for m in msgs)
         assert [_stamp(m) for m in msgs] == [T0 + i * dt - lag for i in range(n)]  # original stamps
         np.testing.assert_allclose([_yaw(m) for m in msgs], sign * 0.01 * np.arange(n), atol=1e-12)
-    # --wait-subscribers waits for the /clock subscriber too, so no tick is lost: the last
-    # message (M1 at T0 + 99 dt + 5 us) is preceded by the tick at T0 + 99 dt
+    # --wait-subscribers waits for the /clock subscriber too (and the listener subscribes
+    # after discovery), so no tick is lost: the last message (M1 at T0 + 99 dt + 5 us)
+    # comes after the tick at T0 + 99 dt
     assert lst.clock == [T0 + k * dt for k in range(n)]
 
 
