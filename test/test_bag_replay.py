@@ -319,14 +319,10 @@ def test_sigint_stops_a_looping_replay_cleanly(tmp_path, listener_factory):
     proc = _replay_proc(bag_dir, '--topics', M0, '--loop', '--rate', '4', '--clock', '--wait-subscribers', '30')
     try:
         lst.wait({M0: 60}, 60, proc)  # into the second pass
-        proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=30)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
-    assert proc.returncode == 0, err
-    assert 'Traceback' not in err and 'unexpected' not in err, err
+        proc.send_signal(signal.SIGINT)
+    err = _finish(proc, timeout=30)  # exit 0, no traceback
+    assert 'unexpected' not in err, err
 
 
 # ----------------------------------------------------------------------------- bad input
