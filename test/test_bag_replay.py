@@ -7,6 +7,7 @@ import os
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
 import math  # noqa: E402
+import signal  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
 import threading  # noqa: E402
@@ -18,11 +19,12 @@ import pytest  # noqa: E402
 
 import _synth as synth  # noqa: E402
 from formation_ros.bag.errors import BagError  # noqa: E402
-from formation_ros.bag.io import open_bag, quat_yaw  # noqa: E402
+from formation_ros.bag.open import open_bag  # noqa: E402
 from formation_ros.bag.playback import Item, loop_period_ns, make_plan, parse_remaps, timeline  # noqa: E402
 from formation_ros.bag.replay import main as replay_main  # noqa: E402
-from formation_ros.bag.topics import JOINT_STATE, ODOMETRY, POSE_2D, POSE_STAMPED, TWIST  # noqa: E402
+from formation_ros.contract import JOINT_STATE, ODOMETRY, POSE_2D, POSE_STAMPED, TWIST  # noqa: E402
 from formation_ros.bag.writer import BagWriter  # noqa: E402
+from formation_ros.convert import quaternion_yaw  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 TS = synth.ros2_store()
@@ -101,40 +103,66 @@ def test_timeline_rate_clock_and_loops():
 
 
 class Listener:
-    """Subscribes in this process (its own context) and keeps what arrives, with wall times."""
+    """Subscribes in this process (its own context) and keeps what arrives, with wall times.
+
+    It subscribes only once the replay's publishers are known here: a reader made after a
+    writer was discovered matches it at once, so the replay (which waits for subscribers on
+    its side) cannot publish before this side matched; reliable volatile samples sent to a
+    reader that has not matched yet are not redelivered.
+    """
 
     def __init__(self, topics, clock=False):
         import rclpy
-        from geometry_msgs.msg import PoseStamped, Twist
         from rclpy.executors import SingleThreadedExecutor
-        from rclpy.qos import QoSProfile, ReliabilityPolicy
-        from rosgraph_msgs.msg import Clock
 
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx)
         self.node = rclpy.create_node('replay_listener', context=self.ctx)
+        self.topics = dict(topics)
+        self.want_clock = clock
+        self.subscribed = False
         self.got = {t: [] for t in topics}
         self.clock = []
-        qos = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
-        for topic, typ in topics.items():
-            cls = {'pose': PoseStamped, 'twist': Twist}[typ]
-            self.node.create_subscription(cls, topic, lambda m, t=topic: self.got[t].append((time.perf_counter(), m)), qos)
-        if clock:
-            self.node.create_subscription(Clock, '/clock', lambda m: self.clock.append(m.clock.sec * 10**9 + m.clock.nanosec), qos)
         self.ex = SingleThreadedExecutor(context=self.ctx)
         self.ex.add_node(self.node)
         self.thread = threading.Thread(target=self.ex.spin, daemon=True)
         self.thread.start()
 
-    def wait(self, counts, timeout, proc=None):
+    def _subscribe(self, timeout, proc):
+        from geometry_msgs.msg import PoseStamped, Twist
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from rosgraph_msgs.msg import Clock
+
+        names = [*self.topics, *(['/clock'] if self.want_clock else [])]
         deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if all(len(self.got[t]) >= n for t, n in counts.items()):
-                return
+        while any(self.node.count_publishers(t) == 0 for t in names):
+            assert time.monotonic() < deadline, f'no replay publisher on {names} after {timeout} s'
+            if proc is not None and proc.poll() is not None:
+                raise AssertionError(f'replay exited with {proc.returncode}: {proc.stderr.read()}')
+            time.sleep(0.02)
+        qos = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
+        for topic, typ in self.topics.items():
+            cls = {'pose': PoseStamped, 'twist': Twist}[typ]
+            self.node.create_subscription(cls, topic, lambda m, t=topic: self.got[t].append((time.perf_counter(), m)), qos)
+        if self.want_clock:
+            self.node.create_subscription(Clock, '/clock', lambda m: self.clock.append(m.clock.sec * 10**9 + m.clock.nanosec), qos)
+        self.subscribed = True
+
+    def wait(self, counts, timeout, proc=None):
+        """Subscribe (see the class), then wait for ``counts`` messages per topic; the
+        deadline extends while messages arrive."""
+        if not self.subscribed:
+            self._subscribe(timeout, proc)
+        deadline, seen = time.monotonic() + timeout, -1
+        while not all(len(self.got[t]) >= n for t, n in counts.items()):
+            total = sum(map(len, self.got.values()))
+            if total != seen:
+                deadline, seen = time.monotonic() + timeout, total
+            if time.monotonic() > deadline:
+                raise AssertionError(f'timed out: got { {t: len(v) for t, v in self.got.items()} }, want {counts}')
             if proc is not None and proc.poll() not in (None, 0):
                 raise AssertionError(f'replay exited with {proc.returncode}: {proc.stderr.read()}')
             time.sleep(0.02)
-        raise AssertionError(f'timed out: got { {t: len(v) for t, v in self.got.items()} }, want {counts}')
 
     def close(self):
         import rclpy
@@ -178,7 +206,15 @@ def _stamp(m):
     return m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
 
 
-def test_replay_publishes_the_same_poses_in_order_at_the_rate_with_clock(tmp_path, listener_factory):
+def _yaw(m):
+    q = m.pose.orientation
+    return quaternion_yaw(q.x, q.y, q.z, q.w)
+
+
+def test_replay_publishes_the_same_poses_in_order_with_a_bag_time_clock(tmp_path, listener_factory):
+    """Judged on what the replay publishes in bag time: every pose, in order, with its own
+    stamp, and /clock at 50 Hz of bag time from the first message to the last; the schedule
+    (rate, tick before message, loops) is test_timeline_rate_clock_and_loops."""
     n, dt = 100, 20_000_000  # 2 s of bag
     bag_dir = _convoy_bag(tmp_path / 'conv', n=n, dt_ns=dt)
     lst = listener_factory({M0: 'pose', M1: 'pose'}, clock=True)
@@ -191,19 +227,26 @@ def test_replay_publishes_the_same_poses_in_order_at_the_rate_with_clock(tmp_pat
         assert [m.pose.position.x for m in msgs] == [float(i) for i in range(n)]  # same poses, in order
         assert all(m.pose.position.y == y and m.header.frame_id == 'world' for m in msgs)
         assert [_stamp(m) for m in msgs] == [T0 + i * dt - lag for i in range(n)]  # original stamps
-        np.testing.assert_allclose([quat_yaw(m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z,
-                                             m.pose.orientation.w) for m in msgs], sign * 0.01 * np.arange(n), atol=1e-12)
-    # WALL CLOCK (the replay paces by wall time): a loaded machine delivers late, never
-    # early, so only "not ahead of stamps / 4" is asserted here; the schedule itself (rate,
-    # clock, loops) is test_timeline_rate_clock_and_loops, without DDS or wall time
-    wall = np.array([w for w, _ in lst.got[M0]])
-    ideal = (np.arange(n) * dt * 1e-9) / 4.0
-    ahead = ideal - (wall - wall[0])
-    assert ahead.max() < 0.05, f'a pose came {ahead.max():.3f} s before its time at rate 4'
-    clock = np.array(lst.clock)
-    assert len(clock) >= 50 and np.all(np.diff(clock) > 0)
-    assert clock[0] == T0 and clock[-1] <= T0 + (n - 1) * dt + 5000
-    assert np.all(np.diff(clock) % 20_000_000 == 0)  # 50 Hz of bag time
+        np.testing.assert_allclose([_yaw(m) for m in msgs], sign * 0.01 * np.arange(n), atol=1e-12)
+    # --wait-subscribers waits for the /clock subscriber too (and the listener subscribes
+    # after discovery), so no tick is lost: the last message (M1 at T0 + 99 dt + 5 us)
+    # comes after the tick at T0 + 99 dt
+    assert lst.clock == [T0 + k * dt for k in range(n)]
+
+
+def test_replay_paces_a_2s_bag_in_real_time(tmp_path, listener_factory):
+    """WALL CLOCK: the one check of --rate's real-time pacing. A loaded machine delivers
+    late, never early, and a late event goes out at once, so the first to last pose of a
+    1.95 s bag at rate 1 must span [0.8x, 3x] of it (measured 1.950-1.963 s beside a busy loop)."""
+    n, dt = 40, 50_000_000
+    bag_dir = _convoy_bag(tmp_path / 'conv', n=n, dt_ns=dt)
+    lst = listener_factory({M0: 'pose'})
+    proc = _replay_proc(bag_dir, '--topics', M0, '--wait-subscribers', '30')
+    lst.wait({M0: n}, 60, proc)
+    _finish(proc)
+    wall = [w for w, _ in lst.got[M0]]
+    span = (n - 1) * dt * 1e-9
+    assert 0.8 * span <= wall[-1] - wall[0] <= 3.0 * span, f'{n} poses over {wall[-1] - wall[0]:.3f} s, bag {span:.3f} s'
 
 
 def test_replay_ros1_pose2d_bursty_with_remap_start_and_frame(tmp_path, listener_factory):
@@ -221,8 +264,7 @@ def test_replay_ros1_pose2d_bursty_with_remap_start_and_frame(tmp_path, listener
     assert [_stamp(m) for m in msgs] == t_ns[keep].tolist()  # Pose2D: stamped with the receive time
     assert all(m.header.frame_id == 'mocap' for m in msgs)
     np.testing.assert_allclose([m.pose.position.x for m in msgs], x[keep])
-    np.testing.assert_allclose([quat_yaw(m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z,
-                                         m.pose.orientation.w) for m in msgs], th[keep], atol=1e-12)
+    np.testing.assert_allclose([_yaw(m) for m in msgs], th[keep], atol=1e-12)
 
 
 def test_replay_sqlite3_odometry_commands_and_loop(tmp_path, listener_factory):
@@ -248,6 +290,39 @@ def test_replay_sqlite3_odometry_commands_and_loop(tmp_path, listener_factory):
     assert [m.header.frame_id for m in poses[:1]] == ['odom']
     cmds = [m for _, m in lst.got['/khepera0/cmd_vel']]
     np.testing.assert_allclose([m.linear.x for m in cmds], np.tile(0.1 + np.arange(n), 2))
+
+
+def test_a_publication_after_sigint_shut_the_context_down_is_an_interruption(tmp_path):
+    """SIGINT can shut the context down between ok() and a publication, which then raises
+    RCLError: the replay stops as interrupted, not with an error."""
+    import rclpy
+    from formation_ros.bag.replay import Replayer
+
+    plan = make_plan(open_bag(_convoy_bag(tmp_path / 'b', n=5)))
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node('replay_race', context=ctx)
+    try:
+        rep = Replayer(node, plan, clock=True)
+        rclpy.shutdown(context=ctx)
+        assert rep.run(timeline(plan.items, clock_hz=50.0), restamp=False, ok=lambda: True) is False
+        assert rep.published == 0
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
+def test_sigint_stops_a_looping_replay_cleanly(tmp_path, listener_factory):
+    """SIGINT mid-publication: exit 0, no error line (the race above, end to end)."""
+    bag_dir = _convoy_bag(tmp_path / 'b', n=50)
+    lst = listener_factory({M0: 'pose'}, clock=True)
+    proc = _replay_proc(bag_dir, '--topics', M0, '--loop', '--rate', '4', '--clock', '--wait-subscribers', '30')
+    try:
+        lst.wait({M0: 60}, 60, proc)  # into the second pass
+    finally:
+        proc.send_signal(signal.SIGINT)
+    err = _finish(proc, timeout=30)  # exit 0, no traceback
+    assert 'unexpected' not in err, err
 
 
 # ----------------------------------------------------------------------------- bad input
