@@ -5,7 +5,7 @@
 Two modes, over real Fast DDS on loopback, wall clock (no /clock), 20 ms control period:
 
 * **multi-process**: one process per robot node, one per simulator, one for the
-  trajectory. Each is ``python -m formation_ros.tools.host`` hosting exactly one node
+  trajectory. Each is ``bench/host.py`` hosting exactly one node
   (``--only j``): the same RobotNode / KheperaSim classes as the ``follower`` and
   ``khepera_sim`` executables, plus the tick meter, and with the simulator's timer in
   phase with its sample instants (the stock executable emits a sample up to one mocap
@@ -179,7 +179,7 @@ def rss_kib(pid: int) -> float:
 
 
 def host_cmd(n: int, *extra: str) -> list[str]:
-    return [sys.executable, "-m", "formation_ros.tools.host", "--robots", str(n),
+    return [sys.executable, str(HERE / "host.py"), "--robots", str(n),
             "--circle-radius", str(radius_for(n)), "--path-speed", str(PATH_SPEED),
             "--set", f"delay_a:={DELAY_A}", *extra]
 

@@ -1,4 +1,4 @@
-"""tools/host.py: 3 robot nodes + 3 simulators + the trajectory in ONE process, over DDS.
+"""bench/host.py: 3 robot nodes + 3 simulators + the trajectory in ONE process, over DDS.
 
 The host runs as a subprocess (its own rclpy context, SingleThreadedExecutor, the stock
 settings); this test watches the robots' topics from its own context: the convoy forms
@@ -35,7 +35,7 @@ def test_three_robots_and_sims_in_one_process_form_and_stop_on_sigint(tmp_path: 
     env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
     env["PYTHONUNBUFFERED"] = "1"
     out = open(tmp_path / "host.out", "w")
-    proc = subprocess.Popen([sys.executable, "-m", "formation_ros.tools.host", "--robots", "3",
+    proc = subprocess.Popen([sys.executable, str(REPO / "bench" / "host.py"), "--robots", "3",
                              "--with-sim"], stdout=out, stderr=subprocess.STDOUT, env=env,
                             start_new_session=True)
     ctx = Context()

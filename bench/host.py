@@ -1,12 +1,13 @@
 """``host``: many robot nodes (and their simulators, and the trajectory) in ONE process.
 
-    python -m formation_ros.tools.host --robots N [--with-sim] [--duration S]
+    python bench/host.py --robots N [--with-sim] [--duration S]
 
 Each robot is a :class:`~formation_ros.nodes.robot_node.RobotNode` with its own
 ``parameter_overrides`` (``robots``, ``index``, ``use_sim_time``, ...), each simulator a
 :class:`~formation_ros.nodes.khepera_sim.KheperaSim`, the trajectory a
 :class:`~formation_ros.nodes.trajectory_node.TrajectoryNode`; all of them are added to one
-executor (``SingleThreadedExecutor`` by default) spun by one Python thread. The same nodes
+executor (:func:`formation_ros.nodes.common.make_executor`; ``--executor``, default
+``single``) spun by one Python thread. The same nodes
 and code as the one-process-per-node executables; only the process boundary is gone.
 
 Shutdown (the Jazzy idiom of :func:`formation_ros.nodes.common.run`, for many nodes):
@@ -23,8 +24,8 @@ executor scans on every wait). ``--meter FILE`` records, for every command, the 
 (system time after the own-pose callback that produced it minus the header stamp of that
 mocap sample) and ‖x̃‖, for ``bench/bench_scale.py``.
 
-:func:`run_host` is the programmatic entry (the convoy runner or a test can call it with a
-:class:`HostConfig`).
+:func:`run_host` is the programmatic entry (a bench script or a test can call it with a
+:class:`HostConfig`). A bench harness, not part of the installed package.
 """
 from __future__ import annotations
 
@@ -43,7 +44,8 @@ from typing import Callable, Sequence
 
 import yaml
 
-NS = 1_000_000_000
+from formation_ros.contract import robot_node_name
+from formation_ros.convert import NS
 
 #: Settings that cut the per-robot message load without touching the node code (all are
 #: existing parameters): 50 Hz mocap (one sample per 20 ms control period), the proximity
@@ -150,7 +152,7 @@ class TickMeter:
 class Host:
     """The nodes of one :class:`HostConfig` in one context and one executor."""
 
-    def __init__(self, cfg: HostConfig, context=None):
+    def __init__(self, cfg: HostConfig):
         import rclpy
         from rclpy.parameter import Parameter
 
@@ -159,16 +161,12 @@ class Host:
         from formation_ros.nodes.khepera_sim import KheperaSim
         from formation_ros.nodes.robot_node import FOLLOWER, LEADER, RobotNode
         from formation_ros.nodes.trajectory_node import TrajectoryNode
-        from formation_ros.tools.plan import robot_node_name
 
         self.cfg = cfg
         self.rclpy = rclpy
-        self.context = context
         robots = cfg.robots
         n = len(robots)
         kw = {}
-        if context is not None:
-            kw["context"] = context
         if not cfg.param_services:
             kw["start_parameter_services"] = False
 
@@ -217,20 +215,20 @@ class Host:
         for nd in self.nodes:
             self.executor.add_node(nd)
 
-    def _make_executor(self, kind: str):
-        kw = {"context": self.context} if self.context is not None else {}
-        if kind == "events":
-            from rclpy.experimental import EventsExecutor
-            return EventsExecutor(**kw)
-        from rclpy.executors import SingleThreadedExecutor
-        return SingleThreadedExecutor(**kw)
+    @staticmethod
+    def _make_executor(kind: str):
+        """The nodes' own executor choice, ``kind`` (single | events) forced through its
+        ``FORMATION_EXECUTOR`` switch."""
+        from formation_ros.nodes.common import make_executor
+
+        os.environ['FORMATION_EXECUTOR'] = kind
+        return make_executor()
 
     def spin(self, until: Callable[[], bool], slice_s: float = 0.1) -> None:
         """Spin the one executor until ``until()`` is true (checked at least every
         ``slice_s`` s) or the context shuts down."""
-        ok = (self.context.ok if self.context is not None else self.rclpy.ok)
         ex = self.executor
-        while not until() and ok():
+        while not until() and self.rclpy.ok():
             ex.spin_once(timeout_sec=slice_s)
 
     def spin_for(self, seconds: float) -> None:
