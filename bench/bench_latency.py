@@ -26,8 +26,8 @@ import threading
 import time
 from pathlib import Path
 
-if "ROS_DOMAIN_ID" not in os.environ:     # 1..100, held until exit (tools/domains.py)
-    from formation_ros.tools.domains import reserve  # noqa: E402
+if "ROS_DOMAIN_ID" not in os.environ:     # 1..100, held until exit (convoy/domains.py)
+    from formation_ros.convoy.domains import reserve  # noqa: E402
     _DOMAIN = reserve()
     os.environ["ROS_DOMAIN_ID"] = str(_DOMAIN.domain)
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")

@@ -62,7 +62,7 @@ sys.path.insert(0, str(ROOT))
 
 from common import save  # noqa: E402
 
-from formation_ros.tools.dds import localhost_profile_env  # noqa: E402
+from formation_ros.convoy.dds import localhost_profile_env  # noqa: E402
 
 PERIOD = 0.02
 LATE_MS = 5.0
@@ -84,7 +84,7 @@ def _env(domain: int) -> dict:
     e = dict(os.environ)
     e["ROS_DOMAIN_ID"] = str(domain)
     e["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    localhost_profile_env(e)      # past 32 processes LOCALHOST discovery splits (tools/dds.py)
+    localhost_profile_env(e)      # past 32 processes LOCALHOST discovery splits (convoy/dds.py)
     e["PYTHONPATH"] = str(ROOT) + os.pathsep + e.get("PYTHONPATH", "")
     e["PYTHONUNBUFFERED"] = "1"
     e["RCUTILS_COLORIZED_OUTPUT"] = "0"
@@ -475,11 +475,11 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="short runs (development)")
     ap.add_argument("--domain", type=int, default=None,
-                    help="ROS_DOMAIN_ID (default: a free one in 1..100, tools/domains.py)")
+                    help="ROS_DOMAIN_ID (default: a free one in 1..100, convoy/domains.py)")
     a = ap.parse_args(argv)
     lease = None
     if a.domain is None:
-        from formation_ros.tools.domains import reserve
+        from formation_ros.convoy.domains import reserve
         lease = reserve()
         a.domain = lease.domain
     motion = 15.0 if a.quick else 30.0

@@ -376,7 +376,7 @@ def _kv(items: Sequence[str] | None) -> dict:
 
 
 def config_from_args(a: argparse.Namespace, workdir: Path) -> HostConfig:
-    from formation_ros.tools.plan import default_params_file
+    from formation_ros.convoy.plan import default_params_file
 
     n = a.robots
     robots = [f"khepera{j}" for j in range(n)]

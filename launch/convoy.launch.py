@@ -9,7 +9,7 @@ and, with sim:=true (the default), one simulated Khepera per robot.
     ros2 launch formation_ros convoy.launch.py lab:=true            # real-lab streams
     ros2 launch formation_ros convoy.launch.py host:=true           # robots in one process
 
-The nodes and their parameters come from formation_ros.tools.plan.convoy_plan, the same
+The nodes and their parameters come from formation_ros.convoy.plan.convoy_plan, the same
 plan the `convoy` runner runs: the robots from the params file's `robots` (robots[0]
 leads), every node the params file and then its own overrides (index, use_sim_time, the
 trajectory's defaults such as the lemniscate's delay_a). use_sim_time:=true also starts
@@ -17,7 +17,7 @@ trajectory's defaults such as the lemniscate's delay_a). use_sim_time:=true also
 robots. host:=true runs every robot node in one `robot_host` process (same node names and
 parameters; it is not renamed, as a rename would apply to every node it hosts). With
 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and more than 32 processes every node
-also gets the package's Fast DDS profile (formation_ros.tools.dds).
+also gets the package's Fast DDS profile (formation_ros.convoy.dds).
 """
 from __future__ import annotations
 
@@ -30,7 +30,7 @@ from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
 from formation_ros.paths import config_file
-from formation_ros.tools.plan import PACKAGE, ClockOptions, convoy_plan
+from formation_ros.convoy.plan import PACKAGE, ClockOptions, convoy_plan
 
 
 def _is_true(text: str) -> bool:

@@ -10,7 +10,8 @@ import pytest
 
 from formation_ros.core.metrics import PAPER_TABLES, score
 from formation_ros.core.streams import stream_preset
-from formation_ros.tools import convoy, lab
+from formation_ros.convoy import lab
+from formation_ros.tools import convoy
 
 
 def test_lab_plan(tmp_path):

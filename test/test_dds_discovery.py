@@ -1,4 +1,4 @@
-"""LOCALHOST discovery past 32 participants, and the profile that fixes it (tools/dds.py).
+"""LOCALHOST discovery past 32 participants, and the profile that fixes it (convoy/dds.py).
 
 The DDS test runs a probe in a subprocess (Fast DDS reads its profile file once per
 process): 36 rclpy contexts, each its own DDS participant, each with one node; it waits
@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from formation_ros.tools import dds
+from formation_ros.convoy import dds
 
 ROOT = Path(__file__).resolve().parent.parent
 N = 36

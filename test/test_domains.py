@@ -1,4 +1,4 @@
-"""Domain reservations (formation_ros.tools.domains): safe range, exclusive, released on
+"""Domain reservations (formation_ros.convoy.domains): safe range, exclusive, released on
 close and when the holder dies, however it dies. Real lock files in tmp_path."""
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import sys
 
 import pytest
 
-from formation_ros.tools import domains
+from formation_ros.convoy import domains
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -70,7 +70,7 @@ def test_exclude_and_exhaustion(locks):
 
 HOLDER = """
 import sys, time
-from formation_ros.tools.domains import try_reserve
+from formation_ros.convoy.domains import try_reserve
 r = try_reserve(int(sys.argv[1]))
 print("held" if r else "busy", flush=True)
 time.sleep(60)

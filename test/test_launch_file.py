@@ -17,8 +17,8 @@ import pytest
 
 from formation_ros.paths import config_file
 from formation_ros.tools import convoy
-from formation_ros.tools.dds import PROFILE, PROFILE_VARS
-from formation_ros.tools.plan import file_params
+from formation_ros.convoy.dds import PROFILE, PROFILE_VARS
+from formation_ros.convoy.plan import file_params
 
 LAUNCH_FILE = Path(__file__).resolve().parent.parent / 'launch' / 'convoy.launch.py'
 

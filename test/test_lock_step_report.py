@@ -1,6 +1,6 @@
 """The runner reports what the clock says when lock step lets go: the sim_clock's own
 warning lines, read back from its log, up to the end of the scored run; and fails a run
-in which a robot stalled or missed a control instant (tools/lock_step_verdict.py)."""
+in which a robot stalled or missed a control instant (convoy/verdict.py)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -9,7 +9,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from formation_ros.nodes.sim_clock import NS, PaceStream, SimClock
-from formation_ros.tools import lock_step_verdict
+from formation_ros.convoy import verdict as lock_step_verdict
 from formation_ros.tools.convoy import Runner
 
 

@@ -43,7 +43,8 @@ from formation_ros.core.agent import Gains
 from formation_ros.core.metrics import format_table, score
 from formation_ros.core.reference import make_trajectory
 from formation_ros.tools import dds, domains, lab, lock_step_verdict
-from formation_ros.tools.plan import (DEFAULT_ROBOTS, PACKAGE_ROOT, ClockOptions, ConvoyPlan,
+from formation_ros.contract import DEFAULT_ROBOTS
+from formation_ros.tools.plan import (PACKAGE_ROOT, ClockOptions, ConvoyPlan,
                                       NodeSpec, convoy_plan, robot_nodes)
 from formation_ros.bag.topics import RECORD_PROGRESS_TOPIC
 from formation_ros.tools.series import build_series, robot_label, yaw_from_quaternion
