@@ -88,7 +88,7 @@ def soak(duration: float, speed: float, history_duration: float | None = None,
     work = Path(workdir or tempfile.mkdtemp(prefix="soak-"))
     work.mkdir(parents=True, exist_ok=True)
     out_json = work / "convoy.json"
-    cmd = [sys.executable, "-m", "formation_ros.tools.convoy", "--duration", str(duration),
+    cmd = [sys.executable, "-m", "formation_ros.convoy", "--duration", str(duration),
            "--speed", str(speed), "--quiet", "--json", str(out_json), "--log-dir",
            str(work / "logs")]
     if history_duration is not None:

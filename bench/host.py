@@ -53,8 +53,8 @@ from formation_ros.convert import NS
 #: (Hermite-interpolated in each robot's history), no per-node parameter services, and
 #: each robot's visualisation topics (estimated and desired pose, tracking error) at 10 Hz
 #: instead of every step (the command and the delay chain still go out every step).
-LEAN = {"mocap_rate": 50.0, "guard_ahead": 1, "publish_rate": 10.0,
-        "param_services": False, "telemetry_rate": 10.0}
+LEAN = {'mocap_rate': 50.0, 'guard_ahead': 1, 'publish_rate': 10.0,
+        'param_services': False, 'telemetry_rate': 10.0}
 
 
 def circle_waypoints(path: str | Path, radius: float, speed: float, points: int = 72) -> Path:
@@ -65,27 +65,27 @@ def circle_waypoints(path: str | Path, radius: float, speed: float, points: int 
             round(radius * math.sin(2 * math.pi * k / points), 6)] for k in range(points)]
     pts.append(pts[0])
     p = Path(path)
-    p.write_text(yaml.safe_dump({"speed": float(speed), "loop": True, "waypoints": pts},
+    p.write_text(yaml.safe_dump({'speed': float(speed), 'loop': True, 'waypoints': pts},
                                 default_flow_style=None))
     return p
 
 
 def parse_indices(spec: str | None, n: int) -> list[int]:
     """``"0,3-5"`` -> ``[0, 3, 4, 5]``; None = all of ``range(n)``."""
-    if spec is None or spec == "all":
+    if spec is None or spec == 'all':
         return list(range(n))
-    if spec == "none":
+    if spec == 'none':
         return []
     out: list[int] = []
-    for part in spec.split(","):
+    for part in spec.split(','):
         part = part.strip()
         if not part:
             continue
-        lo, sep, hi = part.partition("-")
+        lo, sep, hi = part.partition('-')
         rng = range(int(lo), int(hi) + 1) if sep else [int(lo)]
         for i in rng:
             if not 0 <= i < n:
-                raise ValueError(f"index {i} not in 0..{n - 1}")
+                raise ValueError(f'index {i} not in 0..{n - 1}')
             if i not in out:
                 out.append(i)
     return sorted(out)
@@ -105,7 +105,7 @@ class HostConfig:
     initial: list[tuple[float, float, float]] | None = None   # per robot (sims)
     seed: int = 0
     param_services: bool = True
-    executor: str = "single"              # single | events
+    executor: str = 'single'              # single | events
     meter: bool = False
 
 
@@ -117,14 +117,14 @@ class TickMeter:
 
     def __init__(self, node) -> None:
         self.node = node
-        self.stamp = array("q")
-        self.late = array("q")
-        self.err = array("d")
-        self.wait = array("q")      # callback entry minus stamp: transport and queueing
-        own = node.get_parameter("mocap_topic").value.format(name=node.name_)
+        self.stamp = array('q')
+        self.late = array('q')
+        self.err = array('d')
+        self.wait = array('q')      # callback entry minus stamp: transport and queueing
+        own = node.get_parameter('mocap_topic').value.format(name=node.name_)
         subs = [s for s in node.subscriptions if s.topic_name == own]
         if len(subs) != 1:
-            raise RuntimeError(f"{node.get_name()}: no unique subscription on {own}")
+            raise RuntimeError(f'{node.get_name()}: no unique subscription on {own}')
         sub = subs[0]
         inner = sub.callback
         counts = node.counts
@@ -134,10 +134,10 @@ class TickMeter:
         wa_a = self.wait.append
 
         def timed(msg, inner=inner):
-            before = counts["steps"]
+            before = counts['steps']
             t0 = time_ns()
             inner(msg)
-            if counts["steps"] != before:
+            if counts['steps'] != before:
                 t = time_ns()
                 s = msg.header.stamp
                 ts = s.sec * NS + s.nanosec
@@ -168,17 +168,17 @@ class Host:
         n = len(robots)
         kw = {}
         if not cfg.param_services:
-            kw["start_parameter_services"] = False
+            kw['start_parameter_services'] = False
 
         def overrides(*dicts) -> list:
             merged = {}
             for d in dicts:
                 merged.update(d)
             if not cfg.param_services:
-                merged.setdefault("start_type_description_service", False)
+                merged.setdefault('start_type_description_service', False)
             return [Parameter(k, value=v) for k, v in merged.items()]
 
-        base = {"robots": list(robots), **cfg.common}
+        base = {'robots': list(robots), **cfg.common}
         self.trajectory_node = None
         self.robot_nodes: list = []
         self.sim_nodes: list = []
@@ -186,23 +186,23 @@ class Host:
         try:
             if cfg.trajectory:
                 self.trajectory_node = TrajectoryNode(
-                    "trajectory", parameter_overrides=overrides(base, cfg.traj_params), **kw)
+                    'trajectory', parameter_overrides=overrides(base, cfg.traj_params), **kw)
             initial = cfg.initial
             if cfg.sim_indices and initial is None:
-                t = base.get("trajectory", "circle")
-                ref = make_trajectory(t, base.get("waypoints_file", ""))
+                t = base.get('trajectory', 'circle')
+                ref = make_trajectory(t, base.get('waypoints_file', ''))
                 initial = default_layout(ref, n, 0.2, random.Random(cfg.seed))
             for j in cfg.sim_indices:
                 x, y, th = initial[j]
                 self.sim_nodes.append(KheperaSim(
-                    f"khepera_sim_{j}", parameter_overrides=overrides(
-                        base, {"index": j, "x": float(x), "y": float(y), "theta": float(th),
-                               "seed": int(cfg.seed)}, cfg.sim_params), **kw))
+                    f'khepera_sim_{j}', parameter_overrides=overrides(
+                        base, {'index': j, 'x': float(x), 'y': float(y), 'theta': float(th),
+                               'seed': int(cfg.seed)}, cfg.sim_params), **kw))
             for j in cfg.robot_indices:
                 role = LEADER if j == 0 else FOLLOWER
                 name = robot_node_name(j)
                 node = RobotNode(role, name, parameter_overrides=overrides(
-                    base, {"index": j}, cfg.robot_params), **kw)
+                    base, {'index': j}, cfg.robot_params), **kw)
                 self.robot_nodes.append(node)
                 if cfg.meter:
                     self.meters[robots[j]] = TickMeter(node)
@@ -244,7 +244,7 @@ class Host:
         published, which a real mocap system does not do. Resetting each timer just after
         an instant (``offset_s``) makes every sample leave at its stamp (+ the offset and
         the executor's wake-up delay). Wall clock only; a no-op with ``use_sim_time``."""
-        sims = [s for s in self.sim_nodes if not s.get_parameter("use_sim_time").value]
+        sims = [s for s in self.sim_nodes if not s.get_parameter('use_sim_time').value]
         for period in sorted({s.period_ns for s in sims}):
             group = [s for s in sims if s.period_ns == period]
             now = time.time_ns()
@@ -271,10 +271,10 @@ class Host:
         node in this process still exists. 0, or 1 if a hook failed."""
         from formation_ros.nodes.common import shutdown_hooks
 
-        return shutdown_hooks(self.robot_nodes, "host")
+        return shutdown_hooks(self.robot_nodes, 'host')
 
     def destroy(self) -> None:
-        ex = getattr(self, "executor", None)
+        ex = getattr(self, 'executor', None)
         if ex is not None:
             try:
                 ex.shutdown(timeout_sec=1.0)
@@ -293,12 +293,12 @@ class Host:
 
         data = {}
         for name, m in self.meters.items():
-            data[f"stamp_{name}"] = np.frombuffer(m.stamp, dtype=np.int64).copy()
-            data[f"late_{name}"] = np.frombuffer(m.late, dtype=np.int64).copy()
-            data[f"err_{name}"] = np.frombuffer(m.err, dtype=np.float64).copy()
-            data[f"wait_{name}"] = np.frombuffer(m.wait, dtype=np.int64).copy()
-        data["names"] = np.array(list(self.meters))
-        data["counts"] = np.array([str({n.name_: n.counts for n in self.robot_nodes})])
+            data[f'stamp_{name}'] = np.frombuffer(m.stamp, dtype=np.int64).copy()
+            data[f'late_{name}'] = np.frombuffer(m.late, dtype=np.int64).copy()
+            data[f'err_{name}'] = np.frombuffer(m.err, dtype=np.float64).copy()
+            data[f'wait_{name}'] = np.frombuffer(m.wait, dtype=np.int64).copy()
+        data['names'] = np.array(list(self.meters))
+        data['counts'] = np.array([str({n.name_: n.counts for n in self.robot_nodes})])
         np.savez(path, **data)
 
 
@@ -320,9 +320,9 @@ def run_host(cfg: HostConfig, duration: float | None = None, args: Sequence[str]
 
     rargs = list(args or [])
     if cfg.params_file:
-        rargs = ["--ros-args", "--params-file", cfg.params_file] + (
-            rargs[1:] if rargs[:1] == ["--ros-args"] else rargs)
-    rclpy.init(args=["host"] + rargs, signal_handler_options=SignalHandlerOptions.NO)
+        rargs = ['--ros-args', '--params-file', cfg.params_file] + (
+            rargs[1:] if rargs[:1] == ['--ros-args'] else rargs)
+    rclpy.init(args=['host'] + rargs, signal_handler_options=SignalHandlerOptions.NO)
     flag = StopRequest()
     flag.install()
     host = None
@@ -331,11 +331,11 @@ def run_host(cfg: HostConfig, duration: float | None = None, args: Sequence[str]
         try:
             host = Host(cfg)
         except FormationError as e:
-            print(f"host: refused: {e}", file=sys.stderr)
+            print(f'host: refused: {e}', file=sys.stderr)
             return 2
-        print(f"host: {len(host.robot_nodes)} robot node(s), {len(host.sim_nodes)} "
+        print(f'host: {len(host.robot_nodes)} robot node(s), {len(host.sim_nodes)} '
               f"simulator(s){', trajectory' if host.trajectory_node else ''} in pid "
-              f"{os.getpid()}, {cfg.executor} executor", flush=True)
+              f'{os.getpid()}, {cfg.executor} executor', flush=True)
         host.align_sim_timers()
         if ready is not None:
             ready(host)
@@ -368,9 +368,9 @@ def run_host(cfg: HostConfig, duration: float | None = None, args: Sequence[str]
 def _kv(items: Sequence[str] | None) -> dict:
     out = {}
     for item in items or []:
-        k, sep, v = item.partition(":=")
+        k, sep, v = item.partition(':=')
         if not sep or not k:
-            raise SystemExit(f"host: want NAME:=VALUE, got {item!r}")
+            raise SystemExit(f'host: want NAME:=VALUE, got {item!r}')
         out[k] = yaml.safe_load(v)
     return out
 
@@ -379,28 +379,28 @@ def config_from_args(a: argparse.Namespace, workdir: Path) -> HostConfig:
     from formation_ros.convoy.plan import default_params_file
 
     n = a.robots
-    robots = [f"khepera{j}" for j in range(n)]
-    common = {"use_sim_time": bool(a.use_sim_time)}
+    robots = [f'khepera{j}' for j in range(n)]
+    common = {'use_sim_time': bool(a.use_sim_time)}
     traj = {}
     if a.circle_radius:
-        wp = circle_waypoints(workdir / "circle.yaml", a.circle_radius, a.path_speed)
-        common.update(trajectory="waypoints", waypoints_file=str(wp))
+        wp = circle_waypoints(workdir / 'circle.yaml', a.circle_radius, a.path_speed)
+        common.update(trajectory='waypoints', waypoints_file=str(wp))
     elif a.waypoints:
-        common.update(trajectory="waypoints", waypoints_file=str(Path(a.waypoints).resolve()))
+        common.update(trajectory='waypoints', waypoints_file=str(Path(a.waypoints).resolve()))
     robot_p, sim_p = {}, {}
     services = not a.no_param_services
     if a.lean:
-        sim_p["mocap_rate"] = LEAN["mocap_rate"]
-        robot_p["guard_ahead"] = LEAN["guard_ahead"]
-        robot_p["telemetry_rate"] = LEAN["telemetry_rate"]
-        traj["publish_rate"] = LEAN["publish_rate"]
-        services = services and LEAN["param_services"]
+        sim_p['mocap_rate'] = LEAN['mocap_rate']
+        robot_p['guard_ahead'] = LEAN['guard_ahead']
+        robot_p['telemetry_rate'] = LEAN['telemetry_rate']
+        traj['publish_rate'] = LEAN['publish_rate']
+        services = services and LEAN['param_services']
     common.update(_kv(a.set))
     robot_p.update(_kv(a.robot_set))
     sim_p.update(_kv(a.sim_set))
     traj.update(_kv(a.traj_set))
     if a.wait_start is not None:
-        traj["autostart"] = False
+        traj['autostart'] = False
     ridx = [] if a.sims_only else parse_indices(a.only, n)
     sidx = parse_indices(a.only, n) if (a.with_sim or a.sims_only) else []
     return HostConfig(robots=robots, robot_indices=ridx, sim_indices=sidx,
@@ -411,56 +411,56 @@ def config_from_args(a: argparse.Namespace, workdir: Path) -> HostConfig:
 
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(prog="host", description="Many robot nodes (and optionally "
-                                 "their simulators and the trajectory) in one process with one "
-                                 "executor.")
-    ap.add_argument("--robots", type=int, required=True, help="robots in the convoy")
-    ap.add_argument("--only", default=None, help="indices hosted here, e.g. 0,3-5 "
-                    "(default all; none = only the trajectory)")
-    ap.add_argument("--with-sim", action="store_true", help="also a khepera_sim per hosted robot")
-    ap.add_argument("--sims-only", action="store_true", help="only the simulators, no robot nodes")
-    ap.add_argument("--with-trajectory", action=argparse.BooleanOptionalAction, default=True,
-                    help="the trajectory node in this process (default yes)")
-    ap.add_argument("--wait-start", type=float, default=None, metavar="S",
-                    help="hold the trajectory at its first point, start it S wall seconds "
-                    "after the nodes exist (default: it starts at once); -1 = only by its "
-                    "~/start service")
-    ap.add_argument("--duration", type=float, default=None, help="wall seconds, then stop "
-                    "as on SIGINT (default: until SIGINT/SIGTERM)")
-    ap.add_argument("--params-file", default=None, help="default: the package's convoy.yaml")
-    ap.add_argument("--set", action="append", metavar="NAME:=VALUE", help="every node")
-    ap.add_argument("--robot-set", action="append", metavar="NAME:=VALUE", help="robot nodes")
-    ap.add_argument("--sim-set", action="append", metavar="NAME:=VALUE", help="simulators")
-    ap.add_argument("--traj-set", action="append", metavar="NAME:=VALUE", help="trajectory")
-    ap.add_argument("--circle-radius", type=float, default=None,
-                    help="trajectory: a circle of this radius [m] (a waypoint file)")
-    ap.add_argument("--path-speed", type=float, default=2 * math.pi * 0.3 / 30.0,
+    ap = argparse.ArgumentParser(prog='host', description='Many robot nodes (and optionally '
+                                 'their simulators and the trajectory) in one process with one '
+                                 'executor.')
+    ap.add_argument('--robots', type=int, required=True, help='robots in the convoy')
+    ap.add_argument('--only', default=None, help='indices hosted here, e.g. 0,3-5 '
+                    '(default all; none = only the trajectory)')
+    ap.add_argument('--with-sim', action='store_true', help='also a khepera_sim per hosted robot')
+    ap.add_argument('--sims-only', action='store_true', help='only the simulators, no robot nodes')
+    ap.add_argument('--with-trajectory', action=argparse.BooleanOptionalAction, default=True,
+                    help='the trajectory node in this process (default yes)')
+    ap.add_argument('--wait-start', type=float, default=None, metavar='S',
+                    help='hold the trajectory at its first point, start it S wall seconds '
+                    'after the nodes exist (default: it starts at once); -1 = only by its '
+                    '~/start service')
+    ap.add_argument('--duration', type=float, default=None, help='wall seconds, then stop '
+                    'as on SIGINT (default: until SIGINT/SIGTERM)')
+    ap.add_argument('--params-file', default=None, help="default: the package's convoy.yaml")
+    ap.add_argument('--set', action='append', metavar='NAME:=VALUE', help='every node')
+    ap.add_argument('--robot-set', action='append', metavar='NAME:=VALUE', help='robot nodes')
+    ap.add_argument('--sim-set', action='append', metavar='NAME:=VALUE', help='simulators')
+    ap.add_argument('--traj-set', action='append', metavar='NAME:=VALUE', help='trajectory')
+    ap.add_argument('--circle-radius', type=float, default=None,
+                    help='trajectory: a circle of this radius [m] (a waypoint file)')
+    ap.add_argument('--path-speed', type=float, default=2 * math.pi * 0.3 / 30.0,
                     help="speed on --circle-radius [m/s] (default the paper's 0.0628)")
-    ap.add_argument("--waypoints", default=None, help="trajectory: this waypoint file")
-    ap.add_argument("--use-sim-time", action="store_true")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--lean", action="store_true", help="cut the message load with existing "
-                    f"parameters: {LEAN}")
-    ap.add_argument("--no-param-services", action="store_true",
-                    help="no parameter or type-description services on the nodes")
-    ap.add_argument("--executor", choices=("single", "events"), default="single")
-    ap.add_argument("--meter", default=None, metavar="FILE.npz",
+    ap.add_argument('--waypoints', default=None, help='trajectory: this waypoint file')
+    ap.add_argument('--use-sim-time', action='store_true')
+    ap.add_argument('--seed', type=int, default=0)
+    ap.add_argument('--lean', action='store_true', help='cut the message load with existing '
+                    f'parameters: {LEAN}')
+    ap.add_argument('--no-param-services', action='store_true',
+                    help='no parameter or type-description services on the nodes')
+    ap.add_argument('--executor', choices=('single', 'events'), default='single')
+    ap.add_argument('--meter', default=None, metavar='FILE.npz',
                     help="record each command's lateness and |x~| to FILE at exit")
     a = ap.parse_args(argv)
     if a.robots < 1:
-        ap.error("--robots must be >= 1")
+        ap.error('--robots must be >= 1')
     if a.duration is not None and not a.duration > 0:
-        ap.error("--duration must be > 0")
+        ap.error('--duration must be > 0')
     return a
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     a = parse_args(sys.argv[1:] if argv is None else argv)
-    workdir = Path(tempfile.mkdtemp(prefix="host-"))
+    workdir = Path(tempfile.mkdtemp(prefix='host-'))
     try:
         cfg = config_from_args(a, workdir)
     except ValueError as e:
-        print(f"host: {e}", file=sys.stderr)
+        print(f'host: {e}', file=sys.stderr)
         return 2
     start_after = a.wait_start if (a.wait_start is not None and a.wait_start >= 0) else None
     try:
@@ -469,5 +469,5 @@ def main(argv: Sequence[str] | None = None) -> int:
         shutil.rmtree(workdir, ignore_errors=True)
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     sys.exit(main())

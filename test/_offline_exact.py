@@ -12,7 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from formation_ros.tools import convoy
+from formation_ros.convoy.cli import parse_args
+from formation_ros.convoy.plan import make_plan
+from formation_ros.convoy.predict import offline_prediction
 
 COLUMNS = ("x", "y", "theta", "ref_x", "ref_y", "theta_d", "theta_hat", "tau")
 
@@ -21,9 +23,9 @@ def steps_apart(series: Path, runner_args: list[str], workdir: Path) -> dict:
     """Per robot: ``steps`` (the run's) and ``offline_steps``, ``missing`` (offline
     instants the run lacks) and ``worst`` (column -> largest difference at a common
     instant; angles modulo 2 pi)."""
-    a = convoy.parse_args(list(runner_args))
+    a = parse_args(list(runner_args))
     workdir.mkdir(parents=True, exist_ok=True)
-    off = convoy.offline_prediction(convoy.make_plan(a, workdir), a)
+    off = offline_prediction(make_plan(a, workdir), a)
     run = np.load(series)
     out = {}
     for j, r in enumerate(off.robots):

@@ -11,12 +11,14 @@ import pytest
 from formation_ros.core.metrics import PAPER_TABLES, score
 from formation_ros.core.streams import stream_preset
 from formation_ros.convoy import lab
-from formation_ros.tools import convoy
+from formation_ros.convoy.cli import parse_args
+from formation_ros.convoy.plan import make_plan
+from formation_ros.convoy.predict import offline_prediction
 
 
 def test_lab_plan(tmp_path):
-    a = convoy.parse_args(["--lab", "--speed", "4"])
-    plan = convoy.make_plan(a, tmp_path)
+    a = parse_args(["--lab", "--speed", "4"])
+    plan = make_plan(a, tmp_path)
     sims = [c.params for c in plan.children if c.exe == "khepera_sim"]
     robots = [c.params for c in plan.children if c.exe in ("leader", "follower")]
     assert len(sims) == len(robots) == 3
@@ -24,7 +26,7 @@ def test_lab_plan(tmp_path):
     assert all((r["attitude_observer"], r["speed_law"]) == ("robust", "aligned") for r in robots)
     clock = plan.children[0].params
     assert clock["max_lag"] == pytest.approx(2 * stream_preset("lab").burst_period + 0.02 + a.clock_step)
-    plain = convoy.make_plan(convoy.parse_args(["--speed", "4"]), tmp_path)
+    plain = make_plan(parse_args(["--speed", "4"]), tmp_path)
     assert not any({"stream", "attitude_observer", "speed_law"} & set(c.params) for c in plain.children)
     assert plain.children[0].params["max_lag"] < 0.02
 
@@ -37,16 +39,16 @@ def test_lab_offline_prediction_is_the_lab_set_up(tmp_path, monkeypatch):
         return argparse.Namespace(robots=[])
 
     monkeypatch.setattr("formation_ros.core.sim.simulate", fake_simulate)
-    a = convoy.parse_args(["--lab", "--duration", "5"])
-    convoy.offline_prediction(convoy.make_plan(a, tmp_path), a)
+    a = parse_args(["--lab", "--duration", "5"])
+    offline_prediction(make_plan(a, tmp_path), a)
     cfg = seen["cfg"]
     assert (cfg.stream, cfg.attitude_observer, cfg.measured_omega, cfg.speed_law) == (
         lab.OFFLINE["stream"], "robust", False, "aligned")
 
 
 def _offline(trajectory: str, tmp_path):
-    a = convoy.parse_args(["--lab", "--trajectory", trajectory])
-    return convoy.offline_prediction(convoy.make_plan(a, tmp_path), a).robots
+    a = parse_args(["--lab", "--trajectory", trajectory])
+    return offline_prediction(make_plan(a, tmp_path), a).robots
 
 
 @pytest.mark.parametrize("trajectory", ["circle", "lemniscate"])

@@ -18,20 +18,25 @@ import pytest  # noqa: E402
 import yaml  # noqa: E402
 from _sim_support import free_domain  # noqa: E402
 
-from formation_ros.tools import convoy  # noqa: E402
+from formation_ros import contract  # noqa: E402
+from formation_ros.convoy import discovery  # noqa: E402
+from formation_ros.convoy.cli import parse_args  # noqa: E402
+from formation_ros.convoy.plan import make_plan  # noqa: E402
+from formation_ros.convoy.processes import child_argv, find_executable, ros_value  # noqa: E402
+from formation_ros.convoy.runner import Runner  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 # ---------------------------------------------------------------- no processes
 def test_ros_values_keep_their_type():
-    assert convoy.ros_value(True) == "true"
-    assert convoy.ros_value(3) == "3"
-    assert convoy.ros_value(3.0) == "3.0"
-    assert convoy.ros_value(1e-05) == "1e-05"
-    assert convoy.ros_value(["a:/b", "c"]) == "['a:/b', 'c']"
+    assert ros_value(True) == "true"
+    assert ros_value(3) == "3"
+    assert ros_value(3.0) == "3.0"
+    assert ros_value(1e-05) == "1e-05"
+    assert ros_value(["a:/b", "c"]) == "['a:/b', 'c']"
     with pytest.raises(ValueError):
-        convoy.ros_value(float("nan"))
+        ros_value(float("nan"))
 
 
 def test_find_executable_prefers_console_scripts(tmp_path, monkeypatch):
@@ -42,15 +47,15 @@ def test_find_executable_prefers_console_scripts(tmp_path, monkeypatch):
     script.write_text("#!/bin/sh\n")
     script.chmod(script.stat().st_mode | stat.S_IXUSR)
     monkeypatch.setattr(sys, "executable", str(fake / "python"))
-    assert convoy.find_executable("leader") == [str(script)]
+    assert find_executable("leader") == [str(script)]
     # no console script: this interpreter runs the module
-    assert convoy.find_executable("follower") == [str(fake / "python"), "-m",
-                                                  "formation_ros.nodes.robot_node", "follower"]
-    assert convoy.find_executable("khepera_sim")[1:] == ["-m", "formation_ros.nodes.khepera_sim"]
+    assert find_executable("follower") == [str(fake / "python"), "-m",
+                                           "formation_ros.nodes.robot_node", "follower"]
+    assert find_executable("khepera_sim")[1:] == ["-m", "formation_ros.nodes.khepera_sim"]
 
 
 def plan_for(tmp_path, *argv):
-    return convoy.make_plan(convoy.parse_args(list(argv)), tmp_path)
+    return make_plan(parse_args(list(argv)), tmp_path)
 
 
 def test_plan_processes_parameters_and_seeded_postures(tmp_path):
@@ -64,7 +69,7 @@ def test_plan_processes_parameters_and_seeded_postures(tmp_path):
     assert clock["min_subscribers"] == len(plan.children)   # every node and the monitor
     # every robot's desired pose, the reference, and the monitor with its own lag
     assert len(clock["pace_topics"]) == 6
-    assert clock["pace_topics"][-1] == f"std_msgs/msg/Header:{convoy.PROGRESS_TOPIC}:0.06"
+    assert clock["pace_topics"][-1] == f"std_msgs/msg/Header:{contract.PROGRESS_TOPIC}:0.06"
     assert plan.paces_monitor()
     assert not plan_for(tmp_path, "--robots", "4", "--no-pace").paces_monitor()
     over = yaml.safe_load(Path(plan.params_files[-1]).read_text())["/**"]["ros__parameters"]
@@ -81,7 +86,7 @@ def test_plan_processes_parameters_and_seeded_postures(tmp_path):
     assert again.initial == plan.initial and other.initial != plan.initial
     # off the path: the robots start behind its first point, not on the circle
     assert all(abs((x * x + y * y) ** 0.5 - 0.3) > 0.005 for x, y, _ in plan.initial[1:])
-    argv = convoy.child_argv(plan.children[3], plan)
+    argv = child_argv(plan.children[3], plan)
     assert argv[-2:] == ["-r", "__node:=follower_1"] and "index:=1" in argv
 
 
@@ -98,7 +103,7 @@ def test_plan_for_lemniscate_and_wall_clock(tmp_path):
                                   ["--set", "k_a=3"], ["--params-file", "/nonexistent.yaml"],
                                   ["--prefix", "leader"], ["--restart-unseen", "-1"]])
 def test_bad_arguments_exit_2(argv):
-    p = subprocess.run([sys.executable, "-m", "formation_ros.tools.convoy", *argv],
+    p = subprocess.run([sys.executable, "-m", "formation_ros.convoy", *argv],
                        env=dict(os.environ, PYTHONPATH=ROOT), capture_output=True, text=True,
                        timeout=60)
     assert p.returncode == 2, p.stderr
@@ -115,7 +120,7 @@ class Run:
         self.json = tmp_path / "result.json"
         domain = free_domain()
         self.p = subprocess.Popen(
-            [sys.executable, "-m", "formation_ros.tools.convoy", "--json", str(self.json),
+            [sys.executable, "-m", "formation_ros.convoy", "--json", str(self.json),
              "--log-dir", str(tmp_path / "logs"), *argv],
             env=dict(os.environ, PYTHONPATH=ROOT, ROS_DOMAIN_ID=str(domain)),
             stdout=subprocess.PIPE,
@@ -269,7 +274,7 @@ def test_record_writes_every_convoy_topic_to_a_bag_and_a_run_that_does_not_form_
         c = bag_counts(b)
     assert c.worst_lag <= 0.02 + 1e-9, c.lag
     # a bag is never overwritten: refused before anything starts
-    again = subprocess.run([sys.executable, "-m", "formation_ros.tools.convoy", "--record",
+    again = subprocess.run([sys.executable, "-m", "formation_ros.convoy", "--record",
                             str(bag)], env=dict(os.environ, PYTHONPATH=ROOT),
                            capture_output=True, text=True, timeout=60)
     assert again.returncode == 2 and "exists already" in again.stderr
@@ -340,20 +345,20 @@ def test_a_node_never_discovered_is_shown_with_its_log_and_stacks(tmp_path, monk
     that it runs, the end of its log, and every thread's Python stack (SIGUSR1, which each
     node's main loop registers with faulthandler): the real khepera_sim here."""
     monkeypatch.setenv("PYTHONPATH", ROOT)
-    runner = convoy.Runner(convoy.parse_args(["--robots", "1", "--log-dir",
-                                              str(tmp_path / "logs"), "--quiet"]))
+    runner = Runner(parse_args(["--robots", "1", "--log-dir",
+                                str(tmp_path / "logs"), "--quiet"]))
     if runner.domain_lease is not None:
         monkeypatch.delenv("ROS_DOMAIN_ID")   # the runner set it for itself
     sim = next(c for c in runner.plan.children if c.name == "khepera_sim_0")
     try:
-        runner.procs.start(sim.name, convoy.child_argv(sim, runner.plan), "sim")
+        runner.procs.start(sim.name, child_argv(sim, runner.plan), "sim")
         log = runner.procs.logs[sim.name]
         deadline = time.monotonic() + 60
         while "-> /vrpn_mocap/khepera0/pose" not in log.read_text(errors="replace"):
             assert runner.procs._reap(sim.name) is None, log.read_text()
             assert time.monotonic() < deadline, log.read_text()
             time.sleep(0.05)
-        text = runner._why_unseen(["khepera_sim_0"])
+        text = discovery.why_unseen(runner.procs, ["khepera_sim_0"])
         pid = runner.procs.procs[sim.name].pid
         assert f"khepera_sim_0: process {pid} running" in text, text
         assert "-> /vrpn_mocap/khepera0/pose" in text         # its log
@@ -404,7 +409,7 @@ def test_a_child_nobody_discovers_is_shown_and_restarted_once(tmp_path):
 
 
 def test_prefix_for_an_unknown_child_is_refused(tmp_path):
-    p = subprocess.run([sys.executable, "-m", "formation_ros.tools.convoy", "--prefix",
+    p = subprocess.run([sys.executable, "-m", "formation_ros.convoy", "--prefix",
                         "follower_9=valgrind", "--log-dir", str(tmp_path)],
                        env=dict(os.environ, PYTHONPATH=ROOT), capture_output=True, text=True,
                        timeout=60)

@@ -111,7 +111,7 @@ def run_convoy(tmp_path, *extra):
     obs = Observer(domain)
     try:
         proc = subprocess.Popen(
-            [sys.executable, "-m", "formation_ros.tools.convoy", "--duration", str(DURATION),
+            [sys.executable, "-m", "formation_ros.convoy", "--duration", str(DURATION),
              "--speed", str(SPEED), "--quiet", "--json", str(out), "--log-dir",
              str(tmp_path / "logs"), "--save-series", str(tmp_path / "series.npz"), *extra],
             env=runner_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,

@@ -16,9 +16,10 @@ from typing import Any, Callable
 import pytest
 
 from formation_ros.paths import config_file
-from formation_ros.tools import convoy
+from formation_ros import contract
+from formation_ros.convoy.cli import parse_args
 from formation_ros.convoy.dds import PROFILE, PROFILE_VARS
-from formation_ros.convoy.plan import file_params
+from formation_ros.convoy.plan import MONITOR_LAG, file_params, make_plan
 
 LAUNCH_FILE = Path(__file__).resolve().parent.parent / 'launch' / 'convoy.launch.py'
 
@@ -225,7 +226,7 @@ def effective(parameters: list[Any]) -> dict[str, Any]:
 
 
 def runner_nodes(tmp_path: Path, *argv: str) -> dict[str, tuple[str, dict[str, Any]]]:
-    plan = convoy.make_plan(convoy.parse_args(list(argv)), tmp_path)
+    plan = make_plan(parse_args(list(argv)), tmp_path)
     files = [] if not plan.params_files else plan.params_files
     return {c.name: (c.exe, c.params if c.exe == 'sim_clock' else effective([*files, c.params]))
             for c in plan.children}
@@ -257,7 +258,7 @@ def test_the_launch_file_runs_the_runners_convoy(monkeypatch: pytest.MonkeyPatch
             assert (params.pop('paused'), mine.pop('paused')) == (True, False)
             assert params.pop('min_subscribers') == mine.pop('min_subscribers') + 1
             assert params['pace_topics'].pop() == (
-                f'std_msgs/msg/Header:{convoy.PROGRESS_TOPIC}:{convoy.MONITOR_LAG:g}')
+                f'std_msgs/msg/Header:{contract.PROGRESS_TOPIC}:{MONITOR_LAG:g}')
         else:
             for key, value in RUNNER_ONLY_COMMON.items():
                 assert params.pop(key) == value and key not in mine, name

@@ -10,7 +10,6 @@ import numpy as np
 
 from formation_ros.nodes.sim_clock import NS, PaceStream, SimClock
 from formation_ros.convoy import verdict as lock_step_verdict
-from formation_ros.tools.convoy import Runner
 
 
 def _clock_log(path: Path, events: list[tuple[int, PaceStream]]) -> None:
@@ -35,17 +34,16 @@ def test_let_go_lines_up_to_the_end_of_the_run_are_reported(tmp_path: Path) -> N
     late = (60_720_000_000, robot2)             # the robots being stopped after the run
     log = tmp_path / "sim_clock.log"
     _clock_log(log, [early, never, late])
-    fake = SimpleNamespace(procs=SimpleNamespace(logs={"sim_clock": log}))
-    got = Runner._lock_step_let_go(fake, 60.02)
+    got = lock_step_verdict.let_go(log, 60.02)
     assert got == ["/khepera1/desired_pose at 12.340 s simulated: quiet for 3 s wall, "
                    "0.040 s simulated behind",
                    "/formation/reference at 0.020 s simulated: never heard"], got
-    assert Runner._lock_step_let_go(fake, 70.0)[-1].startswith("/khepera2/desired_pose at 60.720")
+    assert lock_step_verdict.let_go(log, 70.0)[-1].startswith("/khepera2/desired_pose at 60.720")
 
 
 def test_no_clock_log_no_report(tmp_path: Path) -> None:
-    fake = SimpleNamespace(procs=SimpleNamespace(logs={}))
-    assert Runner._lock_step_let_go(fake, 10.0) == []
+    assert lock_step_verdict.let_go(None, 10.0) == []            # no clock in this run
+    assert lock_step_verdict.let_go(tmp_path / "sim_clock.log", 10.0) == []   # no log written
 
 
 def test_a_let_go_names_the_robot_and_the_instant_into_the_run() -> None:

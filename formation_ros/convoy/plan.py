@@ -6,7 +6,8 @@ clock, lab options such as ``waypoints_file``) into the node list: each node's e
 name and own parameters, the parameters every node gets on top of the params file, and the
 participant count for the Fast DDS profile. The per-trajectory defaults live here only:
 the lemniscate's ``delay_a = 5`` (the paper's; ``config/convoy.yaml`` has the circle's 3)
-and the example waypoint file for ``trajectory:=waypoints``.
+and the example waypoint file for ``trajectory:=waypoints``. :func:`make_plan` adds what
+only the runner needs (its :class:`Plan`: the clock paused and paced on its monitor).
 """
 from __future__ import annotations
 
@@ -21,7 +22,7 @@ from typing import Any, Sequence
 import yaml
 
 from formation_ros import contract
-# robot_node_name and ROBOT_EXES: also imported from here by nodes/robot_host.py
+# robot_node_name: nodes/robot_host.py imports it from here too, until it takes the contract's
 from formation_ros.contract import ROBOT_EXES, robot_exe, robot_node_name
 from formation_ros.core.reference import make_trajectory
 from formation_ros.core.sim import default_layout
@@ -278,3 +279,107 @@ def _clock_node(c: ClockOptions, robots: list[str], merged: dict, subscribers: i
     # hold until the clock's publisher has matched every node's /clock subscription
     p['min_subscribers'] = subscribers
     return NodeSpec('sim_clock', 'sim_clock', p, group='clock')
+
+
+# --------------------------------------------------------------------------- the runner's plan
+#: simulated seconds the clock may run ahead of the runner's monitor: a few steps, so its
+#: latency is off the robots' critical path, yet fewer samples than the publishers keep
+#: (depth 10 of the reliable profile: 3 steps, 6 mocap samples), so a sample the monitor
+#: lacks (a lost datagram) is still there to resend
+MONITOR_LAG = 0.06
+#: the same with --lab or --dropout, where robots skip instants (no sample, no step) and
+#: the progress follows the tracking errors only: a gap then holds the clock no longer
+#: than this lag behind the robots' newest steps
+LOOSE_MONITOR_LAG = 0.5
+
+
+@dataclass
+class Plan:
+    """What the ``convoy`` runner starts: the shared plan's nodes as child processes."""
+
+    robots: list[str]
+    trajectory: str
+    duration: float
+    speed: float
+    sim_time: bool
+    children: list[NodeSpec]
+    params_files: list[str]
+    initial: list[tuple[float, float, float]]
+    merged: dict = field(default_factory=dict)    # every node's parameters, as far as known
+    prefix: dict = field(default_factory=dict)    # child name -> command run in front of it
+
+    def paces_on(self, topic: str) -> bool:
+        """The clock waits for ``topic`` (a pace stream of its lock step)."""
+        return any(topic in item for c in self.children if c.exe == 'sim_clock'
+                   for item in c.params.get('pace_topics', []))
+
+    def paces_monitor(self) -> bool:
+        """The clock waits for the monitor's progress (lock step on simulated time)."""
+        return self.paces_on(contract.PROGRESS_TOPIC)
+
+
+def runner_plan(a) -> ConvoyPlan:
+    """The shared convoy plan of the runner's arguments ``a`` with what only the runner
+    adds: every node on simulated time with a paused clock that it starts, paced also on
+    its monitor (or, with ``--wall-clock``, a trajectory that it starts and a latched
+    e-stop that holds the robots until then), telemetry of every step, the simulators'
+    noise options and ``--set``."""
+    extra: dict = {'telemetry_rate': 0.0}   # the monitor scores every robot's every step
+    if a.wall_clock:
+        # the runner's latched e-stop holds the robots until the trajectory starts; a robot
+        # whose inputs arrive before it has discovered the runner must not move meanwhile
+        extra['estop_required'] = True
+    for item in a.set or []:
+        key, _, val = item.partition(':=')
+        extra[key] = yaml.safe_load(val)
+    sim_options: dict = {}
+    if a.noise:
+        sim_options['mocap_noise'] = float(a.noise)
+    if a.random_orientation:
+        sim_options['random_orientation'] = True
+    if a.latency:
+        sim_options['latency'] = float(a.latency)
+    if a.dropout:
+        sim_options['dropout'] = float(a.dropout)
+    clock = None
+    skips = bool(a.lab or a.dropout)          # robots skip instants: no complete steps
+    if not a.wall_clock:
+        # the clock also waits for the monitor (one that fell behind would score a run whose
+        # end it has not received) and for a recorder, whose receive times are then the stamps
+        header = contract.HEADER
+        lag = LOOSE_MONITOR_LAG if skips else MONITOR_LAG
+        pace = [f'{header}:{contract.PROGRESS_TOPIC}:{lag:g}']
+        if a.record:
+            pace.append(f'{header}:{contract.RECORD_PROGRESS_TOPIC}')
+        clock = ClockOptions(speed=float(a.speed), step=a.clock_step, paused=True,
+                             pace=not a.no_pace, pace_lag=a.pace_lag, latency=a.latency,
+                             dropout=a.dropout, extra_subscribers=1, extra_pace=pace)
+    plan = convoy_plan(params_file=a.params_file, trajectory=a.trajectory, robots=a.robots,
+                       sim=True, use_sim_time=not a.wall_clock, clock=clock,
+                       waypoints_file=a.waypoints, spacing=a.spacing, seed=a.seed,
+                       sim_options=sim_options, common=extra, observers=1,
+                       default_robots=contract.DEFAULT_ROBOTS, lab=a.lab, host=a.host)
+    if a.wall_clock:
+        plan.nodes[0].params['autostart'] = False
+    return plan
+
+
+def make_plan(a, workdir: Path) -> Plan:
+    """The runner's :class:`Plan` of its arguments ``a``; the parameters every node gets on
+    top of the params file go to ``workdir/convoy_overrides.yaml``. Sets ``a.clock_step``."""
+    shared = runner_plan(a)
+    overrides = workdir / 'convoy_overrides.yaml'
+    overrides.write_text(yaml.safe_dump({'/**': {'ros__parameters': shared.common}}))
+    files = ([shared.params_file] if shared.params_file else []) + [str(overrides)]
+    children = shared.nodes
+    if children[0].exe == 'sim_clock':
+        a.clock_step = children[0].params['step']
+    elif a.clock_step is None:
+        a.clock_step = float(shared.merged.get('control_period', 0.02))
+    prefix = dict(getattr(a, 'prefix', None) or {})
+    unknown = sorted(set(prefix) - {c.name for c in children})
+    if unknown:
+        raise ValueError(f"--prefix for {unknown}: this convoy's processes are "
+                         f'{[c.name for c in children]}')
+    return Plan(shared.robots, shared.trajectory, a.duration, a.speed, not a.wall_clock,
+                children, files, shared.initial, shared.merged, prefix)

@@ -9,11 +9,30 @@ with what these functions say: which robot stalled, and when.
 from __future__ import annotations
 
 import re
+from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
 _LET_GO = re.compile(r'^(\S+) at ([0-9.]+) s simulated: (.*)$')
+#: the sim_clock's log line when it lets go of a pace stream
+_CLOCK_LET_GO = re.compile(r'lock step let go of (\S+) at ([0-9.]+) s simulated: (.*)$')
+
+
+def let_go(clock_log: Path | None, t_end: float) -> list[str]:
+    """The sim_clock's 'lock step let go of <topic> at <t> s simulated' warnings up to
+    ``t_end`` (simulated time ran on without a pace stream: a robot, the reference or the
+    monitor), from its log ``clock_log``; later ones are the robots being stopped."""
+    try:
+        text = clock_log.read_text(errors='replace') if clock_log is not None else ''
+    except OSError:
+        return []
+    out = []
+    for ln in text.splitlines():
+        m = _CLOCK_LET_GO.search(ln)
+        if m and float(m.group(2)) <= t_end + 1e-6:
+            out.append(f'{m.group(1)} at {m.group(2)} s simulated: {m.group(3).strip()}')
+    return out
 
 
 def _owner(topic: str, robots: Sequence[str]) -> str:
@@ -23,7 +42,7 @@ def _owner(topic: str, robots: Sequence[str]) -> str:
 
 
 def stalls(let_go: Sequence[str], robots: Sequence[str], t0: float) -> list[str]:
-    """One line per let-go of the clock (:func:`formation_ros.convoy.verdict.let_go` lines, simulated
+    """One line per let-go of the clock (:func:`let_go` lines, simulated
     time absolute), naming the robot (or stream) and the instant into the run."""
     out = []
     for line in let_go:

@@ -1,1 +1,2 @@
-"""Command-line tools: the ``convoy`` runner and the helpers the bag tools share."""
+"""Aliases of modules that moved to :mod:`formation_ros.convoy` (they go with the redesign's
+last commit), and ``series`` until it moves too."""

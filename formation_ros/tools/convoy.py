@@ -1,7 +1,7 @@
-"""Moved to :mod:`formation_ros.convoy.runner` (this alias goes with the redesign's last commit)."""
+"""Moved to :mod:`formation_ros.convoy.cli` (this alias goes with the redesign's last commit)."""
 import sys
 
-from formation_ros.convoy import runner as _moved
+from formation_ros.convoy import cli as _moved
 
 if __name__ == '__main__':      # python -m formation_ros.tools.convoy
     sys.exit(_moved.main())
