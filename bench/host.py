@@ -25,7 +25,8 @@ executor scans on every wait). ``--meter FILE`` records, for every command, the 
 mocap sample) and ‖x̃‖, for ``bench/bench_scale.py``.
 
 :func:`run_host` is the programmatic entry (a bench script or a test can call it with a
-:class:`HostConfig`). A bench harness, not part of the installed package.
+:class:`HostConfig`). A bench harness, not part of the installed package; the tick meter is
+in ``host_meter.py``.
 """
 from __future__ import annotations
 
@@ -37,12 +38,13 @@ import shutil
 import sys
 import tempfile
 import time
-from array import array
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Sequence
 
 import yaml
+
+from host_meter import TickMeter, save_meters  # bench/, this script's folder
 
 from formation_ros.contract import robot_node_name
 from formation_ros.convert import NS
@@ -107,46 +109,6 @@ class HostConfig:
     param_services: bool = True
     executor: str = 'single'              # single | events
     meter: bool = False
-
-
-class TickMeter:
-    """Per robot node: for every command published in response to an own mocap sample,
-    ``(stamp_ns, lateness_ns, |x~|)``. Lateness = system time right after the own-pose
-    callback returned (command, delay and telemetry published) minus the sample's header
-    stamp (its capture instant). Wraps the subscription's callback; the node is unchanged."""
-
-    def __init__(self, node) -> None:
-        self.node = node
-        self.stamp = array('q')
-        self.late = array('q')
-        self.err = array('d')
-        self.wait = array('q')      # callback entry minus stamp: transport and queueing
-        own = node.get_parameter('mocap_topic').value.format(name=node.name_)
-        subs = [s for s in node.subscriptions if s.topic_name == own]
-        if len(subs) != 1:
-            raise RuntimeError(f'{node.get_name()}: no unique subscription on {own}')
-        sub = subs[0]
-        inner = sub.callback
-        counts = node.counts
-        err_msg = node._err.vector          # the node's preallocated tracking-error message
-        time_ns = time.time_ns
-        st_a, la_a, er_a = self.stamp.append, self.late.append, self.err.append
-        wa_a = self.wait.append
-
-        def timed(msg, inner=inner):
-            before = counts['steps']
-            t0 = time_ns()
-            inner(msg)
-            if counts['steps'] != before:
-                t = time_ns()
-                s = msg.header.stamp
-                ts = s.sec * NS + s.nanosec
-                st_a(ts)
-                la_a(t - ts)
-                wa_a(t0 - ts)
-                er_a(err_msg.z)
-
-        sub.callback = timed
 
 
 class Host:
@@ -289,17 +251,7 @@ class Host:
 
     # ---- figures
     def save_meter(self, path: str | Path) -> None:
-        import numpy as np
-
-        data = {}
-        for name, m in self.meters.items():
-            data[f'stamp_{name}'] = np.frombuffer(m.stamp, dtype=np.int64).copy()
-            data[f'late_{name}'] = np.frombuffer(m.late, dtype=np.int64).copy()
-            data[f'err_{name}'] = np.frombuffer(m.err, dtype=np.float64).copy()
-            data[f'wait_{name}'] = np.frombuffer(m.wait, dtype=np.int64).copy()
-        data['names'] = np.array(list(self.meters))
-        data['counts'] = np.array([str({n.name_: n.counts for n in self.robot_nodes})])
-        np.savez(path, **data)
+        save_meters(path, self.meters, self.robot_nodes)
 
 
 def run_host(cfg: HostConfig, duration: float | None = None, args: Sequence[str] | None = None,
