@@ -13,15 +13,15 @@ DOC = REPO / "docs" / "nodes.md"
 sys.path.insert(0, str(REPO))
 
 from formation_ros.core.robot import KHEPERA_III  # noqa: E402
-from formation_ros.nodes.common import param_table  # noqa: E402
-from formation_ros.nodes.robot_node import control_params, robot_params  # noqa: E402
-from formation_ros.nodes.trajectory_node import trajectory_params  # noqa: E402
+from formation_ros.nodes.params import param_table  # noqa: E402
+from formation_ros.nodes.robot.config import control_params, robot_params  # noqa: E402
+from formation_ros.nodes.trajectory import trajectory_params  # noqa: E402
 
 
 def tables() -> dict[str, str]:
     return {
         "robot parameters": param_table(robot_params("follower")
-                                        + control_params(KHEPERA_III.body_diameter)),
+                                        + control_params(KHEPERA_III)),
         "trajectory parameters": param_table(trajectory_params()),
     }
 

@@ -147,7 +147,7 @@ def test_on_simulated_time_the_clock_message_itself_publishes_every_instant(traj
     clock.set_ros_time_override(Time(nanoseconds=9 * NS + 5_000_000))
     assert h.sent["ref"] == n + 3                # far ahead: 9.00 only
     assert (h.node._msg.header.stamp.sec, h.node._msg.header.stamp.nanosec) == (9, 0)
-    h.node._repeat_reference()                   # held: the newest again, same stamp
+    h.node.repeats.publish()                   # held: the newest again, same stamp
     assert h.sent["ref"] == n + 4 and h.node._msg.header.stamp.sec == 9
 
 
@@ -189,7 +189,7 @@ def test_on_held_simulated_time_a_late_subscriber_still_gets_the_reference(liste
     still), or the clock and the robot wait for each other."""
     from rosgraph_msgs.msg import Clock
 
-    from formation_ros.nodes.sim_clock import CLOCK_QOS
+    from formation_ros.contract import CLOCK_QOS
 
     clock_pub = listener.node.create_publisher(Clock, "/clock", CLOCK_QOS)
     held_ns = 20_000_000

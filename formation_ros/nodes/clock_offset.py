@@ -1,39 +1,6 @@
-"""Test-only: a robot node's clock set off from the machine's (issue 16, multi-host tests).
+"""Moved to :mod:`formation_ros.nodes.robot.clock_offset` (this alias goes with the redesign's last commit)."""
+import sys
 
-Simulated hosts (network namespaces) share one kernel clock, so a clock offset between
-"computers" must be injected: with ``FORMATION_TEST_CLOCK_OFFSET=<seconds>`` in its
-environment a robot node reads its time (watchdogs, control steps, reference lookup, the
-stamps it publishes) ``seconds`` ahead of the machine's clock, as a computer whose clock is
-off by that much would. Unset (always, outside tests) the node's own clock is used as is.
-"""
-from __future__ import annotations
+from formation_ros.nodes.robot import clock_offset as _moved
 
-import os
-
-from rclpy.time import Time
-
-ENV = "FORMATION_TEST_CLOCK_OFFSET"
-
-
-class OffsetClock:
-    """``clock`` read ``offset_ns`` nanoseconds ahead; everything else is ``clock``'s."""
-
-    def __init__(self, clock, offset_ns: int):
-        self._clock = clock
-        self.offset_ns = offset_ns
-
-    def now(self) -> Time:
-        t = self._clock.now()
-        return Time(nanoseconds=t.nanoseconds + self.offset_ns, clock_type=t.clock_type)
-
-    def __getattr__(self, name):
-        return getattr(self._clock, name)
-
-
-def node_clock(node):
-    """The clock a robot node reads its time from: its own, offset if :data:`ENV` says so."""
-    value = os.environ.get(ENV, "").strip()
-    clock = node.get_clock()
-    if not value:
-        return clock
-    return OffsetClock(clock, round(float(value) * 1e9))
+sys.modules[__name__] = _moved

@@ -26,21 +26,10 @@ from typing import Callable, Iterable
 
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Bool
 
+from .. import contract
 from ..core.estop import Acks, EstopCommand, EstopLatch
-from .common import LATCHED_QOS, RELIABLE_QOS
-
-#: the e-stop command: reliable + volatile matches volatile and transient-local publishers
-COMMAND_QOS = RELIABLE_QOS
-#: the state's and the statuses' publishers (latched, one sample)
-STATE_QOS = LATCHED_QOS
-#: their subscriptions: transient local, deep enough that a node starting beside several
-#: latched publishers takes every one of their samples
-LATCHED_SUB_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
-                             reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 ENGAGED = "engaged"
 RELEASED = "released"
@@ -103,9 +92,11 @@ class EstopRelay:
         self.heard = 0            # commands heard directly
         self._pub = None
         self._name = node.get_fully_qualified_name()
-        node.create_subscription(DiagnosticStatus, state_topic, self._on_state, LATCHED_SUB_QOS)
+        node.create_subscription(DiagnosticStatus, state_topic, self._on_state,
+                                 contract.LATCHED_SUB_QOS)
         if command_topic:
-            node.create_subscription(Bool, command_topic, self._on_command, COMMAND_QOS)
+            node.create_subscription(Bool, command_topic, self._on_command,
+                                     contract.RELIABLE_QOS)
 
     def command(self, engaged: bool, force: bool = False) -> EstopCommand | None:
         """A command heard directly: adopted and passed on (None if it changed nothing)."""
@@ -132,7 +123,8 @@ class EstopRelay:
         if self.on_change is not None:
             self.on_change(cmd.engaged)
         if self._pub is None:
-            self._pub = self.node.create_publisher(DiagnosticStatus, self.state_topic, STATE_QOS)
+            self._pub = self.node.create_publisher(DiagnosticStatus, self.state_topic,
+                                                   contract.LATCHED_QOS)
         self._pub.publish(state_msg(cmd, self._name))
 
     def others_hold_state(self) -> bool:
@@ -150,13 +142,14 @@ class EstopCommander:
     the part the ``/formation/estop`` service and the ``estop`` tool share."""
 
     def __init__(self, node: Node, robots: Iterable[str], state_topic: str,
-                 status_topic: str = "/{name}/status"):
+                 status_topic: str = contract.STATUS_TOPIC):
         self.relay = EstopRelay(node, None, state_topic)
         self.acks = Acks(robots)
         self.robots = self.acks.robots
         for r in self.robots:
-            node.create_subscription(DiagnosticStatus, status_topic.format(name=r),
-                                     lambda m, r=r: self._on_status(r, m), LATCHED_SUB_QOS)
+            node.create_subscription(DiagnosticStatus, contract.robot_topic(status_topic, r),
+                                     lambda m, r=r: self._on_status(r, m),
+                                     contract.LATCHED_SUB_QOS)
 
     def _on_status(self, robot: str, msg: DiagnosticStatus) -> None:
         got = parse_status(msg)
@@ -193,7 +186,7 @@ class EstopService:
     POLL = 0.02     # wall seconds between looks at the acknowledgements
 
     def __init__(self, host: Node, robots: Iterable[str], state_topic: str,
-                 timeout: float, service: str = "/formation/estop"):
+                 timeout: float, service: str = contract.ESTOP_SERVICE):
         import rclpy
         from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
         from rclpy.executors import SingleThreadedExecutor

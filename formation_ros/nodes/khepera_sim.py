@@ -35,7 +35,6 @@ and quantised. ``mocap_rate``, ``mocap_noise`` and ``dropout`` are then the mode
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 import random
 import sys
@@ -47,27 +46,17 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.time import Time
 
+from formation_ros import contract
+from formation_ros.convert import NS, yaw_quaternion
 from formation_ros.core.errors import ParameterError
-from formation_ros.bag.topics import ODOM_TOPIC
-from formation_ros.core.robot import PRESETS, SimRobot, preset
+from formation_ros.core.robot import SimRobot
 from formation_ros.core.streams import PRESETS as STREAMS, stream_preset
-from formation_ros.nodes.common import (RELIABLE_QOS, Param, ParameterSet, any_number,
-                                        index_from_args, int_at_least, name_list,
-                                        non_negative, on_clock_advance, one_of, positive,
-                                        repeat_while_held, run)
+from formation_ros.nodes.params import (Param, ParameterSet, any_number, int_at_least,
+                                        name_list, non_negative, one_of, positive_number,
+                                        robot_model, robot_model_params)
+from formation_ros.nodes.runtime import (indexed_node_name, on_clock_advance,
+                                         repeat_last_while_held, run)
 from formation_ros.nodes.sim_stream import SimStream
-
-NS = 1_000_000_000
-DEFAULT_ROBOTS = ["khepera0", "khepera1", "khepera2"]
-
-#: The mocap publisher is reliable, so it matches both best-effort (sensor-data) and
-#: reliable subscribers; keep-last, so a slow reader never blocks the simulator.
-MOCAP_PUB_QOS = RELIABLE_QOS
-
-
-def yaw_quaternion(theta: float) -> tuple[float, float, float, float]:
-    """``(x, y, z, w)`` of a rotation by ``theta`` about z."""
-    return 0.0, 0.0, math.sin(0.5 * theta), math.cos(0.5 * theta)
 
 
 def random_quaternion(rng: random.Random) -> tuple[float, float, float, float]:
@@ -83,20 +72,13 @@ def sim_params() -> list[Param]:
     overrides, world_frame, the topic patterns, cmd_vel_stamped) mean the same here, so
     one ``--params-file`` configures the whole convoy."""
     return [
-        Param("robots", list(DEFAULT_ROBOTS), "mocap rigid-body names in convoy order",
+        Param("robots", list(contract.DEFAULT_ROBOTS), "mocap rigid-body names in convoy order",
               name_list, read_only=True),
         Param("index", 0, "this robot's place in robots (0 = leader)", int_at_least(0),
               read_only=True),
-        Param("robot_model", "khepera3", "robot preset: wheel-speed limits and geometry",
-              one_of(*sorted(PRESETS)), read_only=True),
-        Param("max_wheel_speed", 0.0, "top wheel rim speed [m/s]; 0 = the robot_model's",
-              non_negative, lo=0.0, hi=10.0, read_only=True),
-        Param("axle_length", 0.0, "wheel separation [m]; 0 = the robot_model's",
-              non_negative, lo=0.0, hi=10.0, read_only=True),
-        Param("body_diameter", 0.0, "robot body diameter [m]; 0 = the robot_model's",
-              non_negative, lo=0.0, hi=10.0, read_only=True),
+    ] + robot_model_params() + [
         Param("world_frame", "world", "frame_id of the published poses", read_only=True),
-        Param("mocap_rate", 100.0, "mocap sample rate [Hz]", positive, lo=0.1, hi=10000.0,
+        Param("mocap_rate", 100.0, "mocap sample rate [Hz]", positive_number, lo=0.1, hi=10000.0,
               read_only=True),
         Param("mocap_noise", 0.0, "std of the position noise on each axis [m]", non_negative,
               lo=0.0, hi=1.0),
@@ -112,21 +94,21 @@ def sim_params() -> list[Param]:
         Param("seed", 0, "seed of the noise, dropouts and random orientations",
               int_at_least(0), read_only=True),
         Param("cmd_timeout", 0.5, "stop the robot when the last command is older [s]",
-              positive, lo=0.001, hi=3600.0),
+              positive_number, lo=0.001, hi=3600.0),
         Param("cmd_vel_stamped", False, "listen to geometry_msgs/TwistStamped, not Twist",
               read_only=True),
         Param("lock_step_period", 0.0, "lock step: wait at most this long [s] of simulated "
               "time after a command for the next, which takes effect then; 0 = off",
               non_negative, lo=0.0, hi=10.0, read_only=True),
-        Param("mocap_topic", "/vrpn_mocap/{name}/pose", "pose topic; {name} = robots[index]",
+        Param("mocap_topic", contract.MOCAP_TOPIC, "pose topic; {name} = robots[index]",
               read_only=True),
-        Param("cmd_vel_topic", "/{name}/cmd_vel", "command topic; {name} = robots[index]",
+        Param("cmd_vel_topic", contract.CMD_VEL_TOPIC, "command topic; {name} = robots[index]",
               read_only=True),
         Param("stream", "ideal", "mocap stream model (core.streams): ideal = exact samples "
               "as above; lab = a real OptiTrack lab's bursts, gaps, pivot lever arm, noise, "
               "glitches, motor lag, and odometry on the robot's own clock",
               one_of(*sorted(STREAMS)), read_only=True),
-        Param("odom_topic", ODOM_TOPIC, "odometry topic under a stream model (ideal: none); "
+        Param("odom_topic", contract.ODOM_TOPIC, "odometry topic under a stream model (ideal: none); "
               "{name} = robots[index]", read_only=True),
     ]
 
@@ -147,9 +129,7 @@ class KheperaSim(Node):
                                      f"got {p[topic]!r}")
         self.index: int = p["index"]
         self.robot_name: str = robots[self.index]
-        model = preset(p["robot_model"])
-        over = {k: p[k] for k in ("max_wheel_speed", "axle_length", "body_diameter") if p[k] > 0}
-        self.model = dataclasses.replace(model, **over) if over else model
+        self.model, _ = robot_model(p.values)
         self.frame = p["world_frame"]
         model = stream_preset(p["stream"])
         self.stream = None if model.name == "ideal" else SimStream(
@@ -176,20 +156,24 @@ class KheperaSim(Node):
         self.outbox: deque[tuple[int, PoseStamped]] = deque()
         self.counters = {"samples": 0, "dropped": 0, "published": 0, "commands": 0,
                          "ignored_commands": 0, "stale_stops": 0, "clock_jumps_back": 0,
-                         "repeated": 0, "odometry": 0, "late_commands": 0,
+                         "odometry": 0, "late_commands": 0,
                          "hold_releases": 0}
         self.stopped_stale = False
 
         name = self.robot_name
-        self.pose_topic = p["mocap_topic"].format(name=name)
-        self.cmd_topic = p["cmd_vel_topic"].format(name=name)
-        self.pub = self.create_publisher(PoseStamped, self.pose_topic, MOCAP_PUB_QOS)
-        self.odom_topic = p["odom_topic"].format(name=name) if self.stream else ""
-        self.odom_pub = (self.create_publisher(Odometry, self.odom_topic, MOCAP_PUB_QOS)
+        self.pose_topic = contract.robot_topic(p["mocap_topic"], name)
+        self.cmd_topic = contract.robot_topic(p["cmd_vel_topic"], name)
+        # reliable: matches best-effort (sensor-data) and reliable subscribers; keep-last,
+        # so a slow reader never blocks the simulator
+        self.pub = self.create_publisher(PoseStamped, self.pose_topic, contract.RELIABLE_QOS)
+        self.odom_topic = contract.robot_topic(p["odom_topic"], name) if self.stream else ""
+        self.odom_pub = (self.create_publisher(Odometry, self.odom_topic, contract.RELIABLE_QOS)
                          if self.stream else None)
         self.sub = self.create_subscription(TwistStamped if self.stamped else Twist,
-                                            self.cmd_topic, self._on_cmd, RELIABLE_QOS)
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE_QOS)
+                                            self.cmd_topic, self._on_cmd,
+                                            contract.RELIABLE_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS_TOPIC,
+                                              contract.RELIABLE_QOS)
         # simulated time: the samples due at each /clock message, from that message (a
         # ROS-time timer can miss a tick the clock is held at); wall time: a timer
         self.timer = (None if on_clock_advance(self, self._on_timer)
@@ -200,7 +184,8 @@ class KheperaSim(Node):
         # simulated time held: the newest sample again, same stamp (robot nodes count it
         # as a duplicate if they had it)
         self.last_msg: PoseStamped | None = None
-        repeat_while_held(self, self._repeat_sample)
+        self.repeats = repeat_last_while_held(
+            self, lambda: () if self.last_msg is None else ((self.pub, self.last_msg),))
         self.get_logger().info(
             f"{name}: {self.model.name} at ({p['x']:.3f}, {p['y']:.3f}, {p['theta']:.3f}), "
             f"{self.cmd_topic} -> {self.pose_topic} at {self.rate:g} Hz"
@@ -329,11 +314,6 @@ class KheperaSim(Node):
             self.odom_pub.publish(od)
             self.counters["odometry"] += 1
 
-    def _repeat_sample(self) -> None:
-        if self.last_msg is not None:
-            self.pub.publish(self.last_msg)
-            self.counters["repeated"] += 1
-
     # ------------------------------------------------------------------ callbacks
     def _on_timer(self) -> None:
         self.advance_to(self._now_ns())
@@ -377,6 +357,7 @@ class KheperaSim(Node):
             st.level, st.message = DiagnosticStatus.OK, "running"
         rb = self.robot
         st.values = [KeyValue(key=k, value=str(v)) for k, v in self.counters.items()]
+        st.values.append(KeyValue(key="repeated", value=str(self.repeats.count)))
         st.values += [KeyValue(key="x", value=f"{rb.x:.4f}"), KeyValue(key="y", value=f"{rb.y:.4f}"),
                       KeyValue(key="theta", value=f"{rb.theta:.4f}"),
                       KeyValue(key="nu", value=f"{rb.nu:.4f}"),
@@ -387,26 +368,9 @@ class KheperaSim(Node):
         self.diag_pub.publish(arr)
 
 
-def _node_name(context=None, args=None) -> str:
-    """``khepera_sim_<index>``, so that several simulators get distinct node names (and
-    parameter services); the index comes from ``-p index:=N`` or else is read by a
-    short-lived hidden probe node, as the followers do. A bad value is reported by the
-    real node."""
-    import rclpy
-
-    given = index_from_args(args)
-    if given is not None:
-        return f"khepera_sim_{given}" if given >= 0 else "khepera_sim"
-
-    probe = rclpy.create_node("_formation_sim_probe", context=context,
-                              start_parameter_services=False, enable_rosout=False)
-    try:
-        value = probe.declare_parameter("index", 0).value
-    except Exception:  # noqa: BLE001 - the real node reports the bad parameter
-        value = None
-    finally:
-        probe.destroy_node()
-    return f"khepera_sim_{value}" if isinstance(value, int) and value >= 0 else "khepera_sim"
+def _node_name(args=None) -> str:
+    """``khepera_sim_<index>``: several simulators get distinct node names."""
+    return indexed_node_name(lambda i: f"khepera_sim_{i}", "khepera_sim", 0, args)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -1,9 +1,9 @@
-"""``robot_host``: several robot nodes in one process, on one executor (issue 15).
+"""``robot_host``: several robot nodes in one process, on one executor.
 
     ros2 run formation_ros robot_host --ros-args --params-file config/convoy.yaml -p indices:=[0,1,2]
 
 The rclpy counterpart of a ROS 2 component container. Each hosted robot is a
-:class:`~formation_ros.nodes.robot_node.RobotNode` named as its own executable names it
+:class:`~formation_ros.nodes.robot.node.RobotNode` named as its own executable names it
 (``leader``, ``follower_<j>``), so a params file's per-node sections (``follower_2:``) and
 its ``/**`` section apply to it as they would in its own process; ``index`` is set per
 node, every ``-p`` of the command line applies to every node. Its topics, status and
@@ -17,7 +17,7 @@ latched status turns ERROR naming the exception, and from then on it only keeps 
 zero every control period (the robot behind stops on that status, as it does when a
 separate process dies); the other robots go on. SIGINT/SIGTERM, or the ``shutdown``
 parameter of every hosted robot, stop the process with a zero command from every robot
-(:func:`~formation_ros.nodes.common.run_nodes`).
+(:func:`~formation_ros.nodes.runtime.run_nodes`).
 """
 from __future__ import annotations
 
@@ -30,11 +30,13 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.time_source import TimeSource
 
+from ..contract import robot_node_name
 from ..core.errors import ParameterError
-from ..tools.plan import robot_node_name
-from .common import Param, ParameterSet, run_nodes
 from .estop import status_values
-from .robot_node import FOLLOWER, LEADER, RobotNode, robot_params
+from .params import Param, ParameterSet
+from .robot.config import FOLLOWER, LEADER, robot_params
+from .robot.node import RobotNode
+from .runtime import run_nodes
 
 #: test-only: ``<node name>:<steps>`` makes that hosted robot's control step raise once it
 #: has made ``<steps>`` steps (a fault the tests inject; never set it on a real convoy)
@@ -141,14 +143,14 @@ def inject_test_fault(node: RobotNode, spec: str) -> None:
     if name != node.get_name():
         return
     steps = int(after or 0)
-    inner = node._control
+    inner = node._step
 
-    def control(*args, **kwargs):
+    def step(*args, **kwargs):
         if node.counts["steps"] >= steps:
             raise RuntimeError(f"injected test fault ({TEST_FAULT_ENV}={spec})")
         return inner(*args, **kwargs)
 
-    node._control = control
+    node._step = step
 
 
 class RobotHostNode(Node):

@@ -18,7 +18,7 @@ until that many ``/clock`` subscriptions have matched this publisher, so no node
 the beginning of the run.
 
 The publishing loop runs in its own thread with ``time.sleep``; the executor of
-:func:`~formation_ros.nodes.common.run` only serves the parameter services, so the clock's
+:func:`~formation_ros.nodes.runtime.run` only serves the parameter services, so the clock's
 pace does not depend on callbacks. SIGINT/SIGTERM end it cleanly (exit 0).
 """
 from __future__ import annotations
@@ -31,20 +31,18 @@ import threading
 import time
 
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
+from formation_ros import contract
+from formation_ros.convert import NS
 from formation_ros.core.errors import ParameterError
-from formation_ros.nodes.common import (Param, ParameterSet, int_at_least, non_negative,
-                                        positive, run)
+from formation_ros.nodes.params import (Param, ParameterSet, int_at_least, non_negative,
+                                        positive_number)
+from formation_ros.nodes.runtime import run
 
-NS = 1_000_000_000
 #: while the pace streams hold the clock, the held time again every 10 ms of wall time (a
-#: lock-step round trip takes 1-5 ms; a node that lost the last tick costs this much)
+#: node that lost the last tick costs this much)
 HELD_REPEAT_NS = 10_000_000
-#: rclpy's and rclcpp's TimeSource subscribe best effort, depth 1; a reliable publisher
-#: matches them and any reliable subscriber (e.g. a recorder).
-CLOCK_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
 
 class ClockSchedule:
@@ -152,17 +150,17 @@ class ClockSchedule:
 
 def clock_params() -> list[Param]:
     return [
-        Param("speed", 1.0, "simulated seconds per wall second", positive, lo=1e-3, hi=1000.0),
-        Param("step", 0.001, "simulated seconds per /clock message, at most", positive,
+        Param("speed", 1.0, "simulated seconds per wall second", positive_number, lo=1e-3, hi=1000.0),
+        Param("step", 0.001, "simulated seconds per /clock message, at most", positive_number,
               lo=1e-6, hi=1.0),
-        Param("max_rate", 1000.0, "most /clock messages per wall second", positive,
+        Param("max_rate", 1000.0, "most /clock messages per wall second", positive_number,
               lo=1.0, hi=100000.0),
         Param("start", 0.0, "simulated time at the start [s]", non_negative, lo=0.0, hi=1e9,
               read_only=True),
         Param("paused", False, "hold the clock (settable at run time)"),
         Param("lock_to_wall", False, "keep exactly speed x wall time, jumping when late "
               "(default: slip one step at a time, never jump)", read_only=True),
-        Param("hold_rate", 20.0, "messages per wall second while paused", positive,
+        Param("hold_rate", 20.0, "messages per wall second while paused", positive_number,
               lo=0.1, hi=1000.0),
         Param("min_subscribers", 0, "hold at the start until this many /clock "
               "subscriptions match", int_at_least(0), lo=0, hi=100000, read_only=True),
@@ -171,14 +169,14 @@ def clock_params() -> list[Param]:
               "('pkg/msg/Type:/topic:LAG': LAG simulated seconds for this one)",
               pace_list, read_only=True),
         Param("max_lag", 0.06, "simulated seconds the clock may run ahead of a pace stream",
-              positive, lo=1e-3, hi=60.0),
+              positive_number, lo=1e-3, hi=60.0),
         Param("wait_for_first", False, "hold at the first step until every pace stream "
               "has published once (a convoy that starts at one instant)", read_only=True),
         Param("first_timeout", 15.0, "wall seconds wait_for_first waits at most (DDS "
-              "discovery between two processes can take a few seconds)", positive,
+              "discovery between two processes can take a few seconds)", positive_number,
               lo=1e-3, hi=600.0, read_only=True),
         Param("silent_after", 3.0, "wall seconds after which a quiet pace stream is not "
-              "waited for (until it publishes again)", positive, lo=1e-3, hi=60.0),
+              "waited for (until it publishes again)", positive_number, lo=1e-3, hi=60.0),
     ]
 
 
@@ -296,7 +294,7 @@ def let_go(streams, sim_ns: int, max_lag_ns: int, silent_ns: int, wall_ns: int,
 
 class SimClock(Node):
     """The clock node; the publishing loop runs in its own thread from construction until
-    :meth:`on_shutdown` (called by :func:`~formation_ros.nodes.common.run`)."""
+    :meth:`on_shutdown` (called by :func:`~formation_ros.nodes.runtime.run`)."""
 
     def __init__(self, node_name: str = "sim_clock", start_thread: bool = True, **kwargs) -> None:
         super().__init__(node_name, **kwargs)
@@ -312,7 +310,7 @@ class SimClock(Node):
         self.lock = threading.Lock()
         self.wake = threading.Event()
         self.stop = threading.Event()
-        self.pub = self.create_publisher(Clock, "/clock", CLOCK_QOS)
+        self.pub = self.create_publisher(Clock, contract.CLOCK_TOPIC, contract.CLOCK_QOS)
         v.on_change(("paused", "speed", "step", "max_rate", "hold_rate", "max_lag",
                      "silent_after"), self._apply)
         self.max_lag_ns = int(v["max_lag"] * NS)
@@ -331,8 +329,8 @@ class SimClock(Node):
             st = PaceStream(topic, self.wake, None if lag is None else int(round(lag * NS)))
             self.streams.append(st)
             # reliable (the publishers are), raw: only the stamp is read
-            st.sub = self.create_subscription(cls, topic, st.on_raw, QoSProfile(
-                depth=10, reliability=ReliabilityPolicy.RELIABLE), raw=True)
+            st.sub = self.create_subscription(cls, topic, st.on_raw, contract.RELIABLE_QOS,
+                                              raw=True)
         self.wait_for_first = bool(v["wait_for_first"])
         self.first_wait_ns = int(v["first_timeout"] * NS)
         self.started_wall: int | None = None   # wall time the clock first ran
