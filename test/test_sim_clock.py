@@ -12,8 +12,9 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 import pytest  # noqa: E402
 
+from formation_ros.nodes.cdr import header_stamp_ns  # noqa: E402
 from formation_ros.nodes.sim_clock import (ClockSchedule, PaceStream, behind,  # noqa: E402
-                                           header_stamp_ns, let_go, pace_list)
+                                           let_go, pace_list)
 
 NS = 1_000_000_000
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

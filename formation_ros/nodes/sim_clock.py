@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import importlib
 import math
-import struct
 import sys
 import threading
 import time
@@ -36,6 +35,7 @@ from rosgraph_msgs.msg import Clock
 from formation_ros import contract
 from formation_ros.convert import NS
 from formation_ros.core.errors import ParameterError
+from formation_ros.nodes.cdr import header_stamp_ns
 from formation_ros.nodes.params import (Param, ParameterSet, int_at_least, non_negative,
                                         positive_number)
 from formation_ros.nodes.runtime import run
@@ -212,22 +212,11 @@ def pace_list(v) -> list[str]:
 def starts_with_header(typ: str, cls) -> bool:
     """A pace type: ``std_msgs/msg/Header`` itself (the convoy runner's progress) or a
     message whose first field is a ``std_msgs/Header``; either way its CDR begins with
-    the stamp that :func:`header_stamp_ns` reads."""
+    the stamp that :func:`.cdr.header_stamp_ns` reads."""
     if typ == "std_msgs/msg/Header":
         return True
     fields = cls.get_fields_and_field_types()
     return next(iter(fields), None) == "header" and fields["header"] == "std_msgs/Header"
-
-
-def header_stamp_ns(raw: bytes) -> int | None:
-    """The ``header.stamp`` of a serialized message whose first field is a std_msgs/Header
-    (CDR: 4 bytes of encapsulation, then int32 sec and uint32 nanosec) without
-    deserializing it."""
-    if len(raw) < 12:
-        return None
-    endian = "<" if raw[1] & 1 else ">"
-    sec, nsec = struct.unpack_from(endian + "iI", raw, 4)
-    return sec * NS + nsec
 
 
 class PaceStream:
