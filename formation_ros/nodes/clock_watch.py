@@ -2,7 +2,7 @@
 
 With ``use_sim_time:=true`` and nothing publishing ``/clock`` a node's time stands still at
 zero, so it never steps and never reports: the convoy waits silently. :func:`watch_clock`
-(called by :func:`formation_ros.nodes.common.run` for every node) looks once, after
+(called by :func:`formation_ros.nodes.runtime.run` for every node) looks once, after
 :data:`CLOCK_WAIT` wall seconds, and logs one line: a warning naming the topic if it has
 no publisher and the node's time has not moved, else the number of publishers.
 """
@@ -11,7 +11,8 @@ from __future__ import annotations
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
-CLOCK_TOPIC = "/clock"
+from ..contract import CLOCK_TOPIC
+
 #: wall seconds a node on simulated time waits for a /clock publisher before it warns
 CLOCK_WAIT = 2.0
 

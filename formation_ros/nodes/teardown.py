@@ -33,7 +33,7 @@ LIBC = _load_libc()
 class StopRequest:
     """SIGINT/SIGTERM handler: the first signal asks the spin loop to stop; a second one
     while the node still spins raises KeyboardInterrupt (the user insists), which
-    :func:`~formation_ros.nodes.common.run` handles the same way. After
+    :func:`~formation_ros.nodes.runtime.run` handles the same way. After
     :meth:`shutting_down` both signals are ignored (``SIG_IGN``, which Python's own
     finalization keeps, so a late Ctrl-C cannot kill the process with -2 either): the
     shutdown that follows (zero command, teardown) is bounded by :class:`TeardownGuard`."""
@@ -83,9 +83,9 @@ class TeardownGuard:
     Fast DDS 2.14 (Jazzy's) can deadlock while it destroys a participant: the main thread
     waits in ``DomainParticipant::set_listener`` for a discovery callback that waits for a
     lock the main thread holds. It happens when other participants leave at the same
-    moment (a convoy stopped at once); seen here twice in about 290 exits of processes
-    stopped ten at a time, then spinning at 100 % CPU forever. The stuck thread holds the
-    GIL, so no Python thread can help. So this guard arms, in C: faulthandler prints every thread's stack at
+    moment (a convoy stopped at once), and the process then spins at 100 % CPU forever.
+    The stuck thread holds the GIL, so no Python thread can help. So this guard arms, in
+    C: faulthandler prints every thread's stack at
     ``timeout - 1`` s, and a POSIX timer whose expiry calls ``_exit(code)`` from a thread
     of libc's own (``SIGEV_THREAD``) at ``timeout`` s, with the exit code the node had
     earned (its zero command was already sent and acknowledged). :meth:`cancel` disarms

@@ -29,10 +29,9 @@ from __future__ import annotations
 
 import math
 import sys
-import time
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import PoseStamped
 from rclpy.duration import Duration
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -40,28 +39,23 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from ... import contract
 from ...convert import stamp_to_sec
-from ...core.agent import Gains, RobotAgent
 from ...core.delay import DelayInfo
 from ...core.errors import FormationError, NonFiniteError, ParameterError
 from ...core.reference import ReferenceHistory
-from ...core.safety import DUPLICATE, FAULT, RUNNING, WAITING, PoseInput, StarvationGuard, Supervisor, Watchdog
-from ..estop import EstopRelay
+from ...core.safety import DUPLICATE, RUNNING, PoseInput
 from ..params import ParameterSet, robot_model
 from ..runtime import indexed_node_name, repeat_last_while_held, run
 from . import status
 from .clock_offset import node_clock
-from .config import (AGENT_NAMES, FOLLOWER, GAIN_NAMES, LEADER, TIMEOUT_NAMES,  # noqa: F401
+from .config import (AGENT_NAMES, FOLLOWER, LEADER, TIMEOUT_NAMES,  # noqa: F401 - re-exported
                      control_params, robot_params)
+from .health import Health
 from .lockstep import LockStep
-from .source_watch import ABSENT, GONE, watch_source
-from .telemetry import StepOutputs
-from .turn_rate import TurnRateInput, agent_options
-
-#: wall seconds a ready node waits for the latched e-stop state of a publisher it sees
-ESTOP_GRACE = 1.0
+from .source_watch import watch_source
+from .wiring import Wiring
 
 
-class RobotNode(Node):
+class RobotNode(Wiring, Health, Node):
     """One robot: ``role`` is :data:`LEADER` (index 0) or :data:`FOLLOWER` (index ≥ 1)."""
 
     def __init__(self, role: str, node_name: str | None = None, **kwargs):
@@ -122,151 +116,6 @@ class RobotNode(Node):
             f"heading: {cp['attitude_observer']} observer, omega {self._omega_topic or 'commanded'}"
             + (f"; follows '{self.pred_name}'" if self.pred is not None else ''))
         self._publish_status()
-
-    # ------------------------------------------------------------------ construction
-
-    def _make_inputs(self, cp: ParameterSet, robots: list[str], index: int) -> None:
-        """The pose inputs and watchdogs, and the supervisor that judges them."""
-        # wall time: a node that was descheduled takes in its queue before judging its
-        # inputs (it must not fault on the samples waiting there)
-        self.starving = None if self._sim_time else StarvationGuard(2.0 * self.control_period)
-        gate = dict(world_frame=self.world_frame, max_speed=cp['max_speed'],
-                    margin=cp['jump_margin'], guard=self.starving)
-        self.own = PoseInput('own pose', cp['pose_timeout'], **gate)
-        self.ref_dog = Watchdog('reference', cp['reference_timeout'], self.starving)
-        dogs = [self.own.watchdog, self.ref_dog]
-        self.pred = None
-        self.delay_dog = None
-        self.others: list[PoseInput] = []
-        self._others_xy: list[list[float]] = []     # received positions ahead, mutated in place
-        self._other_slot: list[list[float] | None] = []
-        if index > 0:
-            self.pred_name = robots[index - 1]
-            self.pred = PoseInput('predecessor pose', cp['predecessor_timeout'], **gate)
-            self.delay_dog = Watchdog('delay chain', cp['delay_timeout'], self.starving)
-            dogs += [self.pred.watchdog, self.delay_dog]
-            for k in range(2, min(cp['guard_ahead'], index) + 1):
-                self.others.append(PoseInput(f'pose of {robots[index - k]}',
-                                             cp['predecessor_timeout'], **gate))
-                self._other_slot.append(None)
-        self.sup = Supervisor(dogs)
-        self.state = self.sup.health.state
-        self._pred_xy = [0.0, 0.0]
-        self._upstream: DelayInfo | None = None
-        self.counts = {'steps': 0, 'zero_commands': 0, 'reference_rejected': 0,
-                       'reference_repeated': 0, 'delay_rejected': 0, 'control_errors': 0,
-                       'estops': 0, 'gain_updates': 0}
-        self._logged_rejections: set[tuple[str, str]] = set()
-        self._held = False
-        self._control_error = False
-        self._fault_since: float | None = None
-        self._last_own_age = math.nan
-
-    def _make_publishers(self, cp: ParameterSet, name: str) -> None:
-        """The command, the per-step outputs, the status and diagnostics; messages are
-        preallocated, the hot path only writes their fields."""
-        self.stamped = cp['cmd_vel_stamped']
-        cmd_topic = contract.robot_topic(cp['cmd_vel_topic'], name)
-        if self.stamped:
-            self._cmd = TwistStamped()
-            self._cmd.header.frame_id = 'base_link'
-            self._twist = self._cmd.twist
-        else:
-            self._cmd = Twist()
-            self._twist = self._cmd
-        self.cmd_pub = self.create_publisher(type(self._cmd), cmd_topic, contract.RELIABLE_QOS)
-        self.outputs = out = StepOutputs(self, name, self.world_frame, cp['telemetry_rate'],
-                                         self.control_period)
-        # the names outside code reads (the bench harness, tests)
-        self.delay_pub, self.est_pub, self.des_pub, self.err_pub = (
-            out.delay_pub, out.est_pub, out.des_pub, out.err_pub)
-        self._err = out.err
-        # latched: a subscriber that comes later (a monitor, the e-stop service) gets it
-        self.status_pub = self.create_publisher(
-            DiagnosticStatus, contract.robot_topic(contract.STATUS_TOPIC, name), contract.LATCHED_QOS)
-        self.diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS_TOPIC,
-                                              contract.RELIABLE_QOS)
-
-    def _make_subscriptions(self, cp: ParameterSet, robots: list[str], index: int,
-                            name: str) -> None:
-        mocap = cp['mocap_topic']
-        sensor = contract.SENSOR_QOS
-        self.create_subscription(PoseStamped, contract.robot_topic(mocap, name),
-                                 self._on_own_pose, sensor)
-        self._ref_sub = self.create_subscription(MultiDOFJointTrajectory, cp['reference_topic'],
-                                                 self._on_reference, contract.REFERENCE_QOS)
-        self.estop = EstopRelay(self, cp['estop_topic'], cp['estop_state_topic'],
-                                self._on_estop)
-        if self.pred is not None:
-            pred = self.pred_name
-            self.create_subscription(PoseStamped, contract.robot_topic(mocap, pred),
-                                     self._on_pred_pose, sensor)
-            self.create_subscription(JointState, contract.robot_topic(contract.DELAY_TOPIC, pred),
-                                     self._on_delay, contract.RELIABLE_QOS)
-            self.create_subscription(DiagnosticStatus,
-                                     contract.robot_topic(contract.STATUS_TOPIC, pred),
-                                     self._on_pred_status, contract.RELIABLE_QOS)
-            for k, inp in enumerate(self.others):
-                self.create_subscription(
-                    PoseStamped, contract.robot_topic(mocap, robots[index - 2 - k]),
-                    lambda msg, k=k: self._on_other_pose(k, msg), sensor)
-        self._omega_topic = contract.robot_topic(cp['omega_topic'], name)
-        self.turn_rate = (TurnRateInput(self, self._omega_topic, cp['omega_type'],
-                                        lambda t, w: self.agent.on_omega(t, w), self._now)
-                          if self._omega_topic else None)
-
-    # ------------------------------------------------------------------ agent and gains
-
-    def _gains(self, values: dict, s0: float) -> Gains:
-        return Gains(**{n: values[n] for n in GAIN_NAMES}, delay_s0=s0)
-
-    def _make_agent(self, values: dict, init_heading: float, s0: float) -> RobotAgent:
-        return RobotAgent(self.index, self._gains(values, s0), robot=self.model,
-                          delay_form=values['delay_form'],
-                          control_period=values['control_period'],
-                          init_heading=init_heading,
-                          safety_distance=values['safety_distance'],
-                          clearance=values['guard_clearance'],
-                          **agent_options(values))
-
-    def _check_gains(self, values: dict) -> None:
-        self._gains(values, 0.0)     # raises ParameterError naming the gain
-
-    def _rebuild_agent(self, values: dict) -> None:
-        """A valid gain update: the running agent takes the new gains in place, keeping
-        every observer, β and delay state, so the command neither jumps nor restarts."""
-        agent = self.agent
-        agent.set_gains(self._gains(values, agent.gains.delay_s0))
-        agent.safety_distance = values['safety_distance']
-        agent.clearance = values['guard_clearance']
-        self.counts['gain_updates'] += 1
-        self.get_logger().info('parameters updated: ' + ', '.join(
-            f'{n}={values[n]}' for n in AGENT_NAMES))
-
-    def _on_shutdown_param(self, values: dict) -> None:
-        """``shutdown:=true`` at run time: stop the robot and end the node, as SIGTERM does
-        (:func:`~formation_ros.nodes.runtime.run` sees the request and runs :meth:`on_shutdown`)."""
-        if values['shutdown'] and not self.shutdown_requested:
-            self.shutdown_requested = True
-            self.publish_zero()
-            self.get_logger().warning('shutdown requested by parameter: zero command sent, exiting')
-
-    def _apply_timeouts(self, values: dict) -> None:
-        self.own.watchdog.timeout = values['pose_timeout']
-        self.ref_dog.timeout = values['reference_timeout']
-        if self.pred is not None:
-            self.pred.watchdog.timeout = values['predecessor_timeout']
-            self.delay_dog.timeout = values['delay_timeout']
-            for o in self.others:
-                o.watchdog.timeout = values['predecessor_timeout']
-
-    def _apply_gate(self, values: dict) -> None:
-        for inp in self._pose_inputs():
-            inp.gate.max_speed = values['max_speed']
-            inp.gate.margin = values['jump_margin']
-
-    def _pose_inputs(self) -> list[PoseInput]:
-        return [self.own] + ([self.pred] if self.pred is not None else []) + self.others
 
     # ------------------------------------------------------------------ hot path
 
@@ -458,111 +307,6 @@ class RobotNode(Node):
         self.lock.on_delay(stamp_to_sec(msg.header.stamp))
         self.delay_dog.feed(now)
         self._after_pred_input(now)
-
-    def _on_pred_status(self, msg: DiagnosticStatus) -> None:
-        self.lock.on_pred_status(msg.message.startswith('running'))
-        # a stable reason (not the predecessor's changing text): one warning per fault
-        self._flag('upstream', f'{self.pred_name} in fault'
-                   if msg.level == DiagnosticStatus.ERROR else None)
-
-    def _on_source(self, kind: str | None, text: str | None) -> None:
-        """The reference's publisher went away (a fault: zero command, status ERROR, one
-        log line) or never came (zero command, a note on the waiting status, one warning);
-        see :mod:`.source_watch`. Called on wall time: simulated time may be held."""
-        was_absent, self._source_note = self._source_note, (text if kind == ABSENT else None)
-        if kind == ABSENT:
-            self.get_logger().warning(f'{text}; robot held at zero')
-        elif kind != GONE and was_absent:
-            self.get_logger().info('the reference has a publisher now')
-        self._flag('source', text if kind == GONE else None)
-        if self.state != RUNNING:
-            self.publish_zero()
-            self._publish_status()
-
-    def _on_estop(self, engaged: bool) -> None:
-        """The convoy e-stop state changed (:class:`~..estop.EstopRelay`): stop at once."""
-        if engaged and 'estop' not in self.sup.flags:
-            self.counts['estops'] += 1
-        self._flag('estop', 'e-stop engaged' if engaged else None)
-        self._publish_status()          # the acknowledgement, even if the state is unchanged
-
-    # ------------------------------------------------------------------ health
-
-    def _tick(self) -> None:
-        now = self._now()
-        self._judge(now)
-        if self.state != RUNNING:
-            self.publish_zero()
-
-    def _late(self, dog: Watchdog, now: float) -> None:
-        """A sample for ``dog`` came: if it is late, the stale spell is judged (and counted)
-        before the sample is taken in."""
-        if self.state == RUNNING and not dog.fresh(now):
-            self._judge(now)
-
-    def _flag(self, name: str, text: str | None) -> None:
-        """Raise flag ``name`` with ``text`` (None: clear it), then judge the health."""
-        if text is None:
-            self.sup.clear_flag(name)
-        else:
-            self.sup.raise_flag(name, text)
-        self._judge(self._now())
-
-    def _judge(self, now: float) -> None:
-        """The supervisor's verdict at ``now``; a change is acted on: stopping sends zero
-        and the status at once, pauses the agent and logs one warning per fault."""
-        if self.state != RUNNING and self.sup.ok(now) and self._estop_unheard():
-            return          # ready, but not before the e-stop's latched state is known
-        ch = self.sup.update(now)
-        if ch is None:
-            return
-        h = ch.health
-        was = ch.previous.state
-        self.state = h.state
-        log = self.get_logger()
-        if h.state != RUNNING:
-            if was == RUNNING:
-                self.publish_zero()
-                self._publish_status()     # before anything slower: the robot behind stops
-                self.agent.pause()
-                self._fault_since = now
-            else:
-                self._publish_status()
-            if h.state == FAULT and ch.previous.state != FAULT:
-                log.warning(f"fault: {', '.join(ch.new_reasons)}; robot stopped"
-                            + self._stale_detail(now))
-            elif h.state == FAULT and ch.new_reasons:     # one warning per fault
-                log.info(f"still stopped, now also: {', '.join(ch.new_reasons)}")
-            elif h.state == WAITING:
-                log.info(h.message)
-        else:
-            self._publish_status()
-            since = self._fault_since
-            log.info('running' + (f' again after {now - since:.2f} s' if since is not None
-                                  and was == FAULT else ''))
-
-    def _stale_detail(self, now: float) -> str:
-        ages = [f'{w.name} {w.age(now):.2f} s old' for w in self.sup.watchdogs
-                if w.last is not None and not w.fresh(now)]
-        return f" ({'; '.join(ages)})" if ages else ''
-
-    def _estop_unheard(self) -> bool:
-        """Another node holds an e-stop state (it has a state publisher), or an e-stop
-        command publisher is in the graph, but no state has come yet: a latched state can
-        reach a node after the poses and the reference, so a node started after the
-        e-stop waits for it, up to ESTOP_GRACE s of wall time. With ``estop_required`` it
-        waits, without a time limit, until it knows a state. Asked only while not
-        running, never on the hot path."""
-        if self.estop.latch.known:
-            return False
-        if self._estop_required:
-            return True               # no grace: until a state has arrived
-        if not self.estop.others_hold_state() and self.estop.command_publishers() == 0:
-            return False
-        t = time.monotonic()
-        if self._estop_wait_since is None:
-            self._estop_wait_since = t
-        return t - self._estop_wait_since < ESTOP_GRACE
 
     def publish_zero(self) -> None:
         tw = self._twist
