@@ -30,8 +30,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from _lockstep import NS, ClockDriver, reference_msg, set_stamp, stamp_ns, wait_until  # noqa: I100
 from formation_ros.core.reference import Circle
 from formation_ros.core.robot import KHEPERA_III, SimRobot
-from formation_ros.bag.topics import ESTOP_STATE_TOPIC
-from formation_ros.nodes.common import LATCHED_QOS, REFERENCE_QOS, RELIABLE_QOS
+from formation_ros.contract import ESTOP_STATE_TOPIC, LATCHED_QOS, REFERENCE_QOS, RELIABLE_QOS
 from formation_ros.nodes.estop import EstopRelay
 
 ROBOTS = ("khepera0", "khepera1", "khepera2")
@@ -75,7 +74,7 @@ class LockstepWorld:
 
     def __init__(self, role: str = "follower", index: int = 1, *params: Parameter,
                  lag: float = 3.5, estop_publisher: bool = False, estop: bool | None = None):
-        from formation_ros.nodes.robot_node import RobotNode
+        from formation_ros.nodes.robot.node import RobotNode
 
         self.index = index
         self.name = ROBOTS[index]

@@ -32,7 +32,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory  # noqa: E402
 
 from formation_ros.core.reference import Circle  # noqa: E402
 from formation_ros.core.robot import KHEPERA_III, SimRobot  # noqa: E402
-from formation_ros.nodes.common import REFERENCE_QOS, RELIABLE_QOS  # noqa: E402
+from formation_ros.contract import REFERENCE_QOS, RELIABLE_QOS  # noqa: E402
 
 from _lockstep import reference_msg  # noqa: E402,I100
 
@@ -68,11 +68,11 @@ def wait_for(pred: Callable[[], bool], timeout: float, step: float = 0.005) -> b
 def node_cmd(role: str, *params: str, index: int | None = None) -> list[str]:
     """The command line of a node run as a module (what the console scripts run)."""
     if role == "trajectory":
-        cmd = [sys.executable, "-m", "formation_ros.nodes.trajectory_node"]
+        cmd = [sys.executable, "-m", "formation_ros.nodes.trajectory"]
     elif role == "khepera_sim":
         cmd = [sys.executable, "-m", "formation_ros.nodes.khepera_sim"]
     else:
-        cmd = [sys.executable, "-m", "formation_ros.nodes.robot_node", role]
+        cmd = [sys.executable, "-m", "formation_ros.nodes.robot.node", role]
     cmd += ["--ros-args"]
     if index is not None:
         cmd += ["-p", f"index:={index}"]

@@ -27,11 +27,11 @@ def test_pose_stamped_as_rclpy_serializes_it(frame):
     """Every frame length (each string length puts the doubles at another padding)."""
     m = _pose(12, 345_678_901, frame, 1.25, -3.5, 0.01, 2.0)
     raw = serialization.serialize_message(m)
-    stamp, got_frame, pose = cdr.pose_stamped(raw)
-    assert stamp == 12 * NS + 345_678_901 and got_frame == frame
+    sec, nanosec, got_frame, pose = cdr.pose_stamped(raw)
+    assert (sec, nanosec) == (12, 345_678_901) and got_frame == frame
     o = m.pose.orientation
     assert pose == (1.25, -3.5, 0.01, o.x, o.y, o.z, o.w)
-    assert cdr.header_stamp_ns(raw) == stamp
+    assert cdr.header_stamp_ns(raw) == 12 * NS + 345_678_901
 
 
 def test_big_endian_data_is_read_too():
@@ -42,7 +42,7 @@ def test_big_endian_data_is_read_too():
     body = struct.pack('>iII', 3, 7, len(frame)) + frame
     body += b'\x00' * (-len(body) % 8) + struct.pack('>7d', 1.0, 2.0, 0.0, 0.0, 0.0, 0.0, 1.0)
     raw = b'\x00\x00\x00\x00' + body
-    assert cdr.pose_stamped(raw) == (3 * NS + 7, 'world', (1.0, 2.0, 0.0, 0.0, 0.0, 0.0, 1.0))
+    assert cdr.pose_stamped(raw) == (3, 7, 'world', (1.0, 2.0, 0.0, 0.0, 0.0, 0.0, 1.0))
     assert cdr.header_stamp_ns(raw) == 3 * NS + 7
 
 

@@ -1,9 +1,9 @@
-"""The test-only clock offset of robot nodes (formation_ros/nodes/clock_offset.py)."""
+"""The test-only clock offset of robot nodes (formation_ros/nodes/robot/clock_offset.py)."""
 from __future__ import annotations
 
 from rclpy.clock import Clock, ClockType
 
-from formation_ros.nodes.clock_offset import ENV, OffsetClock, node_clock
+from formation_ros.nodes.robot.clock_offset import ENV, OffsetClock, node_clock
 
 
 class FakeNode:

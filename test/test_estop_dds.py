@@ -33,8 +33,7 @@ from std_srvs.srv import SetBool  # noqa: E402
 
 from formation_ros.core.reference import Circle  # noqa: E402
 from formation_ros.core.sim import default_layout  # noqa: E402
-from formation_ros.nodes.common import RELIABLE_QOS  # noqa: E402
-from formation_ros.contract import LATCHED_SUB_QOS  # noqa: E402
+from formation_ros.contract import LATCHED_SUB_QOS, RELIABLE_QOS  # noqa: E402
 from formation_ros.nodes.estop import parse_status  # noqa: E402
 
 pytestmark = [pytest.mark.dds, pytest.mark.slow]

@@ -29,7 +29,7 @@ from std_msgs.msg import Bool  # noqa: E402
 
 from formation_ros.core.reference import Circle  # noqa: E402
 from formation_ros.core.sim import default_layout  # noqa: E402
-from formation_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS  # noqa: E402
+from formation_ros.contract import LATCHED_QOS, RELIABLE_QOS  # noqa: E402
 
 pytestmark = [pytest.mark.dds, pytest.mark.slow]
 

@@ -20,16 +20,15 @@ def run_node(cmd, tmp_path, timeout=30):
 
 def run_in_process(cmd, capfd):
     """``cmd`` (from :func:`node_cmd`) run through its module's ``main`` here: (code, stderr)."""
-    from formation_ros.nodes import khepera_sim, robot_node, trajectory_node
+    from formation_ros.nodes import khepera_sim, trajectory
+    from formation_ros.nodes.robot import node
 
     module = cmd[2]
     argv = [module] + cmd[3:]
     capfd.readouterr()
-    if module.endswith("robot_node"):
-        code = robot_node.main(argv)
-    else:
-        code = {"formation_ros.nodes.trajectory_node": trajectory_node.main,
-                "formation_ros.nodes.khepera_sim": khepera_sim.main}[module](argv)
+    code = {"formation_ros.nodes.robot.node": node.main,
+            "formation_ros.nodes.trajectory": trajectory.main,
+            "formation_ros.nodes.khepera_sim": khepera_sim.main}[module](argv)
     return code, capfd.readouterr().err
 
 
@@ -153,6 +152,6 @@ def test_integer_gains_in_a_params_file_are_accepted(tmp_path):
     (["--ros-args", "--", "-p", "index:=6"], None),
 ])
 def test_index_from_the_command_line_without_a_probe_node(argv, want):
-    from formation_ros.nodes.common import index_from_args
+    from formation_ros.nodes.runtime import index_from_args
 
     assert index_from_args(argv) == want

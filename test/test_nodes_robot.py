@@ -283,7 +283,8 @@ def test_telemetry_rate_thins_the_visualisation_topics_not_the_command_or_delay(
     and the delay chain still go out at every step."""
     from geometry_msgs.msg import PoseStamped, Vector3Stamped
 
-    from formation_ros.nodes.common import RELIABLE_QOS, stamp_to_sec
+    from formation_ros.contract import RELIABLE_QOS
+    from formation_ros.convert import stamp_to_sec
 
     w = world("leader", 0, Parameter("telemetry_rate", value=10.0), run=False)
     got = {"desired_pose": [], "estimated_pose": [], "tracking_error": []}
@@ -313,7 +314,7 @@ def test_telemetry_goes_only_to_topics_someone_subscribes_to(world):
     subscriber has matched, estimated_pose goes out at every step."""
     from geometry_msgs.msg import PoseStamped
 
-    from formation_ros.nodes.common import RELIABLE_QOS
+    from formation_ros.contract import RELIABLE_QOS
 
     w = world("leader", 0, run=False)
     sent = {"est": 0, "err": 0}

@@ -21,7 +21,8 @@ from std_srvs.srv import Trigger  # noqa: E402
 from trajectory_msgs.msg import MultiDOFJointTrajectory  # noqa: E402
 
 from formation_ros.core.reference import Circle, Waypoints  # noqa: E402
-from formation_ros.nodes.common import LATCHED_QOS, REFERENCE_QOS, stamp_to_sec  # noqa: E402
+from formation_ros.contract import LATCHED_QOS, REFERENCE_QOS  # noqa: E402
+from formation_ros.convert import stamp_to_sec  # noqa: E402
 
 pytestmark = pytest.mark.dds
 
@@ -73,7 +74,7 @@ def traj():
     made = []
 
     def make(*params):
-        from formation_ros.nodes.trajectory_node import TrajectoryNode
+        from formation_ros.nodes.trajectory import TrajectoryNode
 
         overrides = [Parameter("use_sim_time", value=True)] + [
             Parameter(k, value=v) for k, v in params]

@@ -25,7 +25,7 @@ from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import Imu  # noqa: E402
 
 from formation_ros.bag.topics import IMU, ODOMETRY  # noqa: E402
-from formation_ros.nodes.robot_node import LEADER, RobotNode  # noqa: E402
+from formation_ros.nodes.robot.node import LEADER, RobotNode  # noqa: E402
 
 pytestmark = pytest.mark.dds
 NS = 1_000_000_000

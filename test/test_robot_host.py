@@ -149,7 +149,7 @@ class Observer:
         from geometry_msgs.msg import Twist
         from rclpy.executors import SingleThreadedExecutor
 
-        from formation_ros.nodes.common import LATCHED_QOS, RELIABLE_QOS
+        from formation_ros.contract import LATCHED_QOS, RELIABLE_QOS
 
         self.ctx = Context()
         rclpy.init(context=self.ctx, domain_id=domain)

@@ -20,7 +20,7 @@ import pytest
 
 from _nodes_support import NodeProcess, World, node_cmd, wait_for  # noqa: I100
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: I100
-from formation_ros.nodes.common import RELIABLE_QOS  # noqa: I100
+from formation_ros.contract import RELIABLE_QOS  # noqa: I100
 
 pytestmark = pytest.mark.dds
 

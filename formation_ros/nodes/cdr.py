@@ -30,9 +30,10 @@ def header_stamp_ns(raw: bytes) -> int | None:
     return sec * NS + nanosec
 
 
-def pose_stamped(raw: bytes) -> tuple[int, str, tuple[float, ...]]:
-    """A ``geometry_msgs/PoseStamped``: (stamp [ns], frame_id, (x, y, z, qx, qy, qz, qw)).
-    ``ValueError`` if ``raw`` is not one (too short, a bad string)."""
+def pose_stamped(raw: bytes) -> tuple[int, int, str, tuple[float, ...]]:
+    """A ``geometry_msgs/PoseStamped``: (stamp sec, stamp nanosec, frame_id,
+    (x, y, z, qx, qy, qz, qw)). ``ValueError`` if ``raw`` is not one (too short, a bad
+    string)."""
     e = _endian(raw)
     try:
         sec, nanosec = _STAMP[e].unpack_from(raw, _ORIGIN)
@@ -44,4 +45,4 @@ def pose_stamped(raw: bytes) -> tuple[int, str, tuple[float, ...]]:
         pose = _POSE[e].unpack_from(raw, at)
     except (struct.error, UnicodeDecodeError) as err:
         raise ValueError(f'not a serialized PoseStamped: {err}') from None
-    return sec * NS + nanosec, frame, pose
+    return sec, nanosec, frame, pose

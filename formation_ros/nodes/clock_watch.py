@@ -21,7 +21,7 @@ def watch_clock(node: Node, after: float = CLOCK_WAIT) -> None:
     """On simulated time: one log line ``after`` wall seconds from now saying whether
     anything publishes /clock. Nothing on wall time."""
     try:
-        if not node.get_parameter("use_sim_time").value:
+        if not node.get_parameter('use_sim_time').value:
             return
     except Exception:  # noqa: BLE001 - a node without the parameter is on wall time
         return
@@ -33,12 +33,12 @@ def watch_clock(node: Node, after: float = CLOCK_WAIT) -> None:
         publishers = node.count_publishers(CLOCK_TOPIC)
         if publishers == 0 and clock.now().nanoseconds == 0:
             node.get_logger().warning(
-                f"use_sim_time is true but nothing publishes {CLOCK_TOPIC} after {after:g} s "
+                f'use_sim_time is true but nothing publishes {CLOCK_TOPIC} after {after:g} s '
                 "(wall): this node's time stands still, so it does nothing. Start a clock: "
-                "sim_clock, `ros2 launch formation_ros convoy.launch.py use_sim_time:=true` "
-                "or `ros2 bag play --clock`; or run with use_sim_time:=false")
+                'sim_clock, `ros2 launch formation_ros convoy.launch.py use_sim_time:=true` '
+                'or `ros2 bag play --clock`; or run with use_sim_time:=false')
         else:
-            node.get_logger().info(f"simulated time: {CLOCK_TOPIC} has {publishers} "
-                                   "publisher(s)")
+            node.get_logger().info(f'simulated time: {CLOCK_TOPIC} has {publishers} '
+                                   'publisher(s)')
 
     timer.append(node.create_timer(after, check, clock=Clock(clock_type=ClockType.STEADY_TIME)))

@@ -31,16 +31,16 @@ from std_msgs.msg import Bool
 from .. import contract
 from ..core.estop import Acks, EstopCommand, EstopLatch
 
-ENGAGED = "engaged"
-RELEASED = "released"
+ENGAGED = 'engaged'
+RELEASED = 'released'
 
 
 def state_msg(cmd: EstopCommand, sender: str) -> DiagnosticStatus:
     return DiagnosticStatus(
         level=DiagnosticStatus.ERROR if cmd.engaged else DiagnosticStatus.OK,
-        name=sender, message=ENGAGED if cmd.engaged else RELEASED, hardware_id="formation",
-        values=[KeyValue(key="generation", value=str(cmd.generation)),
-                KeyValue(key="origin", value=cmd.origin)])
+        name=sender, message=ENGAGED if cmd.engaged else RELEASED, hardware_id='formation',
+        values=[KeyValue(key='generation', value=str(cmd.generation)),
+                KeyValue(key='origin', value=cmd.origin)])
 
 
 def parse_state(msg: DiagnosticStatus) -> EstopCommand | None:
@@ -49,28 +49,28 @@ def parse_state(msg: DiagnosticStatus) -> EstopCommand | None:
         return None
     values = {kv.key: kv.value for kv in msg.values}
     try:
-        gen = int(values.get("generation", ""))
+        gen = int(values.get('generation', ''))
     except ValueError:
         return None
-    return EstopCommand(msg.message == ENGAGED, gen, values.get("origin", ""))
+    return EstopCommand(msg.message == ENGAGED, gen, values.get('origin', ''))
 
 
 def status_values(latch: EstopLatch) -> list[KeyValue]:
     """A robot's acknowledgement, in its status."""
-    return [KeyValue(key="estop", value="true" if latch.engaged else "false"),
-            KeyValue(key="estop_generation", value=str(latch.generation))]
+    return [KeyValue(key='estop', value='true' if latch.engaged else 'false'),
+            KeyValue(key='estop_generation', value=str(latch.generation))]
 
 
 def parse_status(msg: DiagnosticStatus) -> tuple[bool, int] | None:
     """(engaged, generation) from a robot's status, or None if it does not say."""
     values = {kv.key: kv.value for kv in msg.values}
-    if "estop" not in values:
+    if 'estop' not in values:
         return None
     try:
-        gen = int(values.get("estop_generation", "0"))
+        gen = int(values.get('estop_generation', '0'))
     except ValueError:
         gen = 0
-    return values["estop"] == "true", gen
+    return values['estop'] == 'true', gen
 
 
 class EstopRelay:
@@ -165,11 +165,11 @@ class EstopCommander:
 
 
 def wait_text(engaged: bool, missing: list[str], timeout: float) -> str:
-    what = "engaged" if engaged else "released"
+    what = 'engaged' if engaged else 'released'
     if not missing:
-        return f"e-stop {what}: every robot acknowledged"
-    return (f"e-stop {what}, but not acknowledged within {timeout:g} s by: "
-            + ", ".join(missing))
+        return f'e-stop {what}: every robot acknowledged'
+    return (f'e-stop {what}, but not acknowledged within {timeout:g} s by: '
+            + ', '.join(missing))
 
 
 class EstopService:
@@ -195,7 +195,7 @@ class EstopService:
         self.timeout = timeout
         ctx = host.context
         # no global arguments: the host's params file (use_sim_time, ...) is not for it
-        self.node = rclpy.create_node(f"{host.get_name()}_estop", namespace=host.get_namespace(),
+        self.node = rclpy.create_node(f'{host.get_name()}_estop', namespace=host.get_namespace(),
                                       context=ctx, use_global_arguments=False,
                                       start_parameter_services=False)
         self.commander = EstopCommander(self.node, robots, state_topic)
@@ -208,7 +208,7 @@ class EstopService:
         self._ex = SingleThreadedExecutor(context=ctx)
         self._ex.add_node(self.node)
         self._stop = False
-        self._thread = threading.Thread(target=self._spin, name="estop_service", daemon=True)
+        self._thread = threading.Thread(target=self._spin, name='estop_service', daemon=True)
         self._thread.start()
 
     def _spin(self) -> None:

@@ -72,101 +72,101 @@ def sim_params() -> list[Param]:
     overrides, world_frame, the topic patterns, cmd_vel_stamped) mean the same here, so
     one ``--params-file`` configures the whole convoy."""
     return [
-        Param("robots", list(contract.DEFAULT_ROBOTS), "mocap rigid-body names in convoy order",
+        Param('robots', list(contract.DEFAULT_ROBOTS), 'mocap rigid-body names in convoy order',
               name_list, read_only=True),
-        Param("index", 0, "this robot's place in robots (0 = leader)", int_at_least(0),
+        Param('index', 0, "this robot's place in robots (0 = leader)", int_at_least(0),
               read_only=True),
     ] + robot_model_params() + [
-        Param("world_frame", "world", "frame_id of the published poses", read_only=True),
-        Param("mocap_rate", 100.0, "mocap sample rate [Hz]", positive_number, lo=0.1, hi=10000.0,
+        Param('world_frame', 'world', 'frame_id of the published poses', read_only=True),
+        Param('mocap_rate', 100.0, 'mocap sample rate [Hz]', positive_number, lo=0.1, hi=10000.0,
               read_only=True),
-        Param("mocap_noise", 0.0, "std of the position noise on each axis [m]", non_negative,
+        Param('mocap_noise', 0.0, 'std of the position noise on each axis [m]', non_negative,
               lo=0.0, hi=1.0),
-        Param("latency", 0.0, "delay from a sample to its publication [s]; the stamp stays "
-              "the capture time", non_negative, lo=0.0, hi=10.0, read_only=True),
-        Param("dropout", 0.0, "probability that a sample is lost", non_negative,
+        Param('latency', 0.0, 'delay from a sample to its publication [s]; the stamp stays '
+              'the capture time', non_negative, lo=0.0, hi=10.0, read_only=True),
+        Param('dropout', 0.0, 'probability that a sample is lost', non_negative,
               lo=0.0, hi=0.99),
-        Param("random_orientation", False,
-              "publish a random orientation instead of the true one"),
-        Param("x", 0.0, "initial x [m]", any_number, read_only=True),
-        Param("y", 0.0, "initial y [m]", any_number, read_only=True),
-        Param("theta", 0.0, "initial heading [rad]", any_number, read_only=True),
-        Param("seed", 0, "seed of the noise, dropouts and random orientations",
+        Param('random_orientation', False,
+              'publish a random orientation instead of the true one'),
+        Param('x', 0.0, 'initial x [m]', any_number, read_only=True),
+        Param('y', 0.0, 'initial y [m]', any_number, read_only=True),
+        Param('theta', 0.0, 'initial heading [rad]', any_number, read_only=True),
+        Param('seed', 0, 'seed of the noise, dropouts and random orientations',
               int_at_least(0), read_only=True),
-        Param("cmd_timeout", 0.5, "stop the robot when the last command is older [s]",
+        Param('cmd_timeout', 0.5, 'stop the robot when the last command is older [s]',
               positive_number, lo=0.001, hi=3600.0),
-        Param("cmd_vel_stamped", False, "listen to geometry_msgs/TwistStamped, not Twist",
+        Param('cmd_vel_stamped', False, 'listen to geometry_msgs/TwistStamped, not Twist',
               read_only=True),
-        Param("lock_step_period", 0.0, "lock step: wait at most this long [s] of simulated "
-              "time after a command for the next, which takes effect then; 0 = off",
+        Param('lock_step_period', 0.0, 'lock step: wait at most this long [s] of simulated '
+              'time after a command for the next, which takes effect then; 0 = off',
               non_negative, lo=0.0, hi=10.0, read_only=True),
-        Param("mocap_topic", contract.MOCAP_TOPIC, "pose topic; {name} = robots[index]",
+        Param('mocap_topic', contract.MOCAP_TOPIC, 'pose topic; {name} = robots[index]',
               read_only=True),
-        Param("cmd_vel_topic", contract.CMD_VEL_TOPIC, "command topic; {name} = robots[index]",
+        Param('cmd_vel_topic', contract.CMD_VEL_TOPIC, 'command topic; {name} = robots[index]',
               read_only=True),
-        Param("stream", "ideal", "mocap stream model (core.streams): ideal = exact samples "
+        Param('stream', 'ideal', 'mocap stream model (core.streams): ideal = exact samples '
               "as above; lab = a real OptiTrack lab's bursts, gaps, pivot lever arm, noise, "
               "glitches, motor lag, and odometry on the robot's own clock",
               one_of(*sorted(STREAMS)), read_only=True),
-        Param("odom_topic", contract.ODOM_TOPIC, "odometry topic under a stream model (ideal: none); "
-              "{name} = robots[index]", read_only=True),
+        Param('odom_topic', contract.ODOM_TOPIC, 'odometry topic under a stream model (ideal: none); '
+              '{name} = robots[index]', read_only=True),
     ]
 
 
 class KheperaSim(Node):
     """The simulated robot node. Raises :class:`ParameterError` on a bad parameter."""
 
-    def __init__(self, node_name: str = "khepera_sim", **kwargs) -> None:
+    def __init__(self, node_name: str = 'khepera_sim', **kwargs) -> None:
         super().__init__(node_name, **kwargs)
         self.params = p = ParameterSet(self, sim_params())
-        robots = p["robots"]
-        if not p["index"] < len(robots):
+        robots = p['robots']
+        if not p['index'] < len(robots):
             raise ParameterError(f"parameter 'index': must be < len(robots) = {len(robots)} "
                                  f"(robots={robots}), got {p['index']}")
-        for topic in ("mocap_topic", "cmd_vel_topic"):
-            if "{name}" not in p[topic] and len(robots) > 1:
+        for topic in ('mocap_topic', 'cmd_vel_topic'):
+            if '{name}' not in p[topic] and len(robots) > 1:
                 raise ParameterError(f"parameter '{topic}': must contain {{name}}, "
-                                     f"got {p[topic]!r}")
-        self.index: int = p["index"]
+                                     f'got {p[topic]!r}')
+        self.index: int = p['index']
         self.robot_name: str = robots[self.index]
         self.model, _ = robot_model(p.values)
-        self.frame = p["world_frame"]
-        model = stream_preset(p["stream"])
-        self.stream = None if model.name == "ideal" else SimStream(
-            model, self.model, p["seed"], self.index, p["x"], p["y"], p["theta"])
-        self.rate = model.capture_rate if self.stream else p["mocap_rate"]
+        self.frame = p['world_frame']
+        model = stream_preset(p['stream'])
+        self.stream = None if model.name == 'ideal' else SimStream(
+            model, self.model, p['seed'], self.index, p['x'], p['y'], p['theta'])
+        self.rate = model.capture_rate if self.stream else p['mocap_rate']
         self.period_ns = max(1, int(round(NS / self.rate)))
-        self.noise = p["mocap_noise"]
-        self.latency_ns = int(round(p["latency"] * NS))
-        self.dropout = p["dropout"]
-        self.random_orientation = p["random_orientation"]
-        self.cmd_timeout_ns = int(round(p["cmd_timeout"] * NS))
-        self.stamped = p["cmd_vel_stamped"]
-        self.hold_ns = int(round(p["lock_step_period"] * NS))
+        self.noise = p['mocap_noise']
+        self.latency_ns = int(round(p['latency'] * NS))
+        self.dropout = p['dropout']
+        self.random_orientation = p['random_orientation']
+        self.cmd_timeout_ns = int(round(p['cmd_timeout'] * NS))
+        self.stamped = p['cmd_vel_stamped']
+        self.hold_ns = int(round(p['lock_step_period'] * NS))
         self.t_cmd: int | None = None       # ns: when the newest command took effect
-        p.on_change(("mocap_noise", "dropout", "random_orientation", "cmd_timeout"),
+        p.on_change(('mocap_noise', 'dropout', 'random_orientation', 'cmd_timeout'),
                     self._apply_runtime)
         # one stream of random numbers per robot, reproducible from (seed, index)
-        self.rng = random.Random(p["seed"] * 1_000_003 + self.index)
-        self.robot = self.stream.robot if self.stream else SimRobot(self.model, p["x"], p["y"], p["theta"])
+        self.rng = random.Random(p['seed'] * 1_000_003 + self.index)
+        self.robot = self.stream.robot if self.stream else SimRobot(self.model, p['x'], p['y'], p['theta'])
 
         self.t_state: int | None = None     # ns: the time self.robot's pose is at
         self.next_sample: int | None = None  # ns: the next mocap instant k * period
         self.stale_at: int | None = None     # ns: when the current command goes stale
         self.outbox: deque[tuple[int, PoseStamped]] = deque()
-        self.counters = {"samples": 0, "dropped": 0, "published": 0, "commands": 0,
-                         "ignored_commands": 0, "stale_stops": 0, "clock_jumps_back": 0,
-                         "odometry": 0, "late_commands": 0,
-                         "hold_releases": 0}
+        self.counters = {'samples': 0, 'dropped': 0, 'published': 0, 'commands': 0,
+                         'ignored_commands': 0, 'stale_stops': 0, 'clock_jumps_back': 0,
+                         'odometry': 0, 'late_commands': 0,
+                         'hold_releases': 0}
         self.stopped_stale = False
 
         name = self.robot_name
-        self.pose_topic = contract.robot_topic(p["mocap_topic"], name)
-        self.cmd_topic = contract.robot_topic(p["cmd_vel_topic"], name)
+        self.pose_topic = contract.robot_topic(p['mocap_topic'], name)
+        self.cmd_topic = contract.robot_topic(p['cmd_vel_topic'], name)
         # reliable: matches best-effort (sensor-data) and reliable subscribers; keep-last,
         # so a slow reader never blocks the simulator
         self.pub = self.create_publisher(PoseStamped, self.pose_topic, contract.RELIABLE_QOS)
-        self.odom_topic = contract.robot_topic(p["odom_topic"], name) if self.stream else ""
+        self.odom_topic = contract.robot_topic(p['odom_topic'], name) if self.stream else ''
         self.odom_pub = (self.create_publisher(Odometry, self.odom_topic, contract.RELIABLE_QOS)
                          if self.stream else None)
         self.sub = self.create_subscription(TwistStamped if self.stamped else Twist,
@@ -188,15 +188,15 @@ class KheperaSim(Node):
             self, lambda: () if self.last_msg is None else ((self.pub, self.last_msg),))
         self.get_logger().info(
             f"{name}: {self.model.name} at ({p['x']:.3f}, {p['y']:.3f}, {p['theta']:.3f}), "
-            f"{self.cmd_topic} -> {self.pose_topic} at {self.rate:g} Hz"
-            + (", random orientation" if self.random_orientation else "")
-            + (f"; stream {model.name}, odometry on {self.odom_topic}" if self.stream else ""))
+            f'{self.cmd_topic} -> {self.pose_topic} at {self.rate:g} Hz'
+            + (', random orientation' if self.random_orientation else '')
+            + (f'; stream {model.name}, odometry on {self.odom_topic}' if self.stream else ''))
 
     def _apply_runtime(self, v: dict) -> None:
-        self.noise = v["mocap_noise"]
-        self.dropout = v["dropout"]
-        self.random_orientation = v["random_orientation"]
-        self.cmd_timeout_ns = int(round(v["cmd_timeout"] * NS))
+        self.noise = v['mocap_noise']
+        self.dropout = v['dropout']
+        self.random_orientation = v['random_orientation']
+        self.cmd_timeout_ns = int(round(v['cmd_timeout'] * NS))
 
     # ------------------------------------------------------------------ time
     def _now_ns(self) -> int:
@@ -212,7 +212,7 @@ class KheperaSim(Node):
             rb.command(0.0, 0.0)
             self.stale_at = None
             self.stopped_stale = True
-            self.counters["stale_stops"] += 1
+            self.counters['stale_stops'] += 1
         if t > self.t_state:
             rb.advance((t - self.t_state) / NS)
             self.t_state = t
@@ -227,8 +227,8 @@ class KheperaSim(Node):
             self.next_sample = -(-now // self.period_ns) * self.period_ns
         elif now < self.t_state:
             # the clock went backwards (a replay or simulator restarted): restart from here
-            self.counters["clock_jumps_back"] += 1
-            self.get_logger().warning("clock jumped back by %.3f s: restarting the sample clock"
+            self.counters['clock_jumps_back'] += 1
+            self.get_logger().warning('clock jumped back by %.3f s: restarting the sample clock'
                                       % ((self.t_state - now) / NS))
             self.t_state = now
             self.next_sample = -(-now // self.period_ns) * self.period_ns
@@ -246,7 +246,7 @@ class KheperaSim(Node):
         while ob and ob[0][0] <= now:
             self.last_msg = ob.popleft()[1]
             self.pub.publish(self.last_msg)
-            self.counters["published"] += 1
+            self.counters['published'] += 1
 
     def _hold_until(self, now: int) -> int:
         """How far the robot may be integrated at ``now``: with ``lock_step_period``, up to
@@ -259,7 +259,7 @@ class KheperaSim(Node):
             return now
         if now - limit <= 2 * self.hold_ns:
             return limit
-        self.counters["hold_releases"] += 1
+        self.counters['hold_releases'] += 1
         self.t_cmd = None
         return now
 
@@ -267,10 +267,10 @@ class KheperaSim(Node):
         if self.stream is not None:
             self._sample_stream(t)
             return
-        self.counters["samples"] += 1
+        self.counters['samples'] += 1
         rng = self.rng
         if self.dropout and rng.random() < self.dropout:
-            self.counters["dropped"] += 1
+            self.counters['dropped'] += 1
             return
         rb = self.robot
         if self.noise:
@@ -293,26 +293,26 @@ class KheperaSim(Node):
         else:
             self.pub.publish(msg)
             self.last_msg = msg
-            self.counters["published"] += 1
+            self.counters['published'] += 1
 
     def _sample_stream(self, t: int) -> None:
         """Capture instant ``t`` under the stream model: publish the frames and odometry it
         delivers (the robot is at ``t``)."""
-        self.counters["samples"] += 1
+        self.counters['samples'] += 1
         frames, w = self.stream.capture(t / NS)
         for f in frames:
             self._emit(t, int(round(f.stamp * NS)), f.x, f.y, f.yaw)
-        self.counters["dropped"] = self.stream.lost
+        self.counters['dropped'] = self.stream.lost
         if w is not None:
             od = Odometry()
             od.header.stamp = Time(nanoseconds=int(round(w.stamp * NS))).to_msg()
-            od.header.frame_id = "odom"
-            od.child_frame_id = "base_link"
+            od.header.frame_id = 'odom'
+            od.child_frame_id = 'base_link'
             od.pose.pose.orientation.w = 1.0
             od.twist.twist.linear.x = self.robot.true_nu
             od.twist.twist.angular.z = w.omega
             self.odom_pub.publish(od)
-            self.counters["odometry"] += 1
+            self.counters['odometry'] += 1
 
     # ------------------------------------------------------------------ callbacks
     def _on_timer(self) -> None:
@@ -322,46 +322,46 @@ class KheperaSim(Node):
         now = self._now_ns()
         self.advance_to(now)
         if self.t_state is None:      # no time yet: nothing moves before the clock starts
-            self.counters["ignored_commands"] += 1
+            self.counters['ignored_commands'] += 1
             return
         tw = msg.twist if self.stamped else msg
         nu, omega = tw.linear.x, tw.angular.z
         if not (math.isfinite(nu) and math.isfinite(omega)):
-            self.counters["ignored_commands"] += 1
-            self.get_logger().warning(f"ignoring a non-finite command ({nu}, {omega})",
+            self.counters['ignored_commands'] += 1
+            self.get_logger().warning(f'ignoring a non-finite command ({nu}, {omega})',
                                       throttle_duration_sec=1.0)
             return
         # at the instant the robot is at: now, or where lock step waits for this command
         at = self.t_state
         self.robot.command(nu, omega)
-        self.counters["commands"] += 1
+        self.counters['commands'] += 1
         self.stale_at = at + self.cmd_timeout_ns
         if self.hold_ns:
             self.t_cmd = at
             if at < now:            # it came after the clock had moved on
-                self.counters["late_commands"] += 1
+                self.counters['late_commands'] += 1
                 self.advance_to(now)
         if self.stopped_stale:
             self.stopped_stale = False
-            self.get_logger().info("commands resumed")
+            self.get_logger().info('commands resumed')
 
     def _publish_diagnostics(self) -> None:
         st = DiagnosticStatus()
-        st.name = f"{self.get_name()}: {self.robot_name}"   # test_faults_dds.py reads this name
+        st.name = f'{self.get_name()}: {self.robot_name}'   # test_faults_dds.py reads this name
         st.hardware_id = self.robot_name
         if self.stopped_stale:
-            st.level, st.message = DiagnosticStatus.WARN, "stopped: commands stale"
-        elif self.counters["commands"] == 0:
-            st.level, st.message = DiagnosticStatus.OK, "waiting: no command yet"
+            st.level, st.message = DiagnosticStatus.WARN, 'stopped: commands stale'
+        elif self.counters['commands'] == 0:
+            st.level, st.message = DiagnosticStatus.OK, 'waiting: no command yet'
         else:
-            st.level, st.message = DiagnosticStatus.OK, "running"
+            st.level, st.message = DiagnosticStatus.OK, 'running'
         rb = self.robot
         st.values = [KeyValue(key=k, value=str(v)) for k, v in self.counters.items()]
-        st.values.append(KeyValue(key="repeated", value=str(self.repeats.count)))
-        st.values += [KeyValue(key="x", value=f"{rb.x:.4f}"), KeyValue(key="y", value=f"{rb.y:.4f}"),
-                      KeyValue(key="theta", value=f"{rb.theta:.4f}"),
-                      KeyValue(key="nu", value=f"{rb.nu:.4f}"),
-                      KeyValue(key="omega", value=f"{rb.omega:.4f}")]
+        st.values.append(KeyValue(key='repeated', value=str(self.repeats.count)))
+        st.values += [KeyValue(key='x', value=f'{rb.x:.4f}'), KeyValue(key='y', value=f'{rb.y:.4f}'),
+                      KeyValue(key='theta', value=f'{rb.theta:.4f}'),
+                      KeyValue(key='nu', value=f'{rb.nu:.4f}'),
+                      KeyValue(key='omega', value=f'{rb.omega:.4f}')]
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
         arr.status = [st]
@@ -370,14 +370,14 @@ class KheperaSim(Node):
 
 def _node_name(args=None) -> str:
     """``khepera_sim_<index>``: several simulators get distinct node names."""
-    return indexed_node_name(lambda i: f"khepera_sim_{i}", "khepera_sim", 0, args)
+    return indexed_node_name(lambda i: f'khepera_sim_{i}', 'khepera_sim', 0, args)
 
 
 def main(args: list[str] | None = None) -> int:
     """``khepera_sim --ros-args -p index:=j [...]``: SIGINT/SIGTERM end it cleanly (exit 0),
     a bad parameter is refused with its name (exit 2)."""
-    return run(lambda: KheperaSim(_node_name(args=args)), args, prog="khepera_sim")
+    return run(lambda: KheperaSim(_node_name(args=args)), args, prog='khepera_sim')
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     sys.exit(main())

@@ -40,13 +40,13 @@ from .runtime import run_nodes
 
 #: test-only: ``<node name>:<steps>`` makes that hosted robot's control step raise once it
 #: has made ``<steps>`` steps (a fault the tests inject; never set it on a real convoy)
-TEST_FAULT_ENV = "FORMATION_ROBOT_HOST_TEST_FAULT"
+TEST_FAULT_ENV = 'FORMATION_ROBOT_HOST_TEST_FAULT'
 
 
 def host_params() -> list[Param]:
-    robots = next(p for p in robot_params(LEADER) if p.name == "robots")
-    return [robots, Param("indices", [], "the robots (indices into robots) this process "
-                          "hosts; empty = every robot", read_only=True)]
+    robots = next(p for p in robot_params(LEADER) if p.name == 'robots')
+    return [robots, Param('indices', [], 'the robots (indices into robots) this process '
+                          'hosts; empty = every robot', read_only=True)]
 
 
 class HostedRobot(RobotNode):
@@ -73,7 +73,7 @@ class HostedRobot(RobotNode):
         return super().create_timer(timer_period_sec, guarded, *args, **kwargs)
 
     def _guarded(self, callback):
-        if isinstance(getattr(callback, "__self__", None), TimeSource):
+        if isinstance(getattr(callback, '__self__', None), TimeSource):
             return callback
         tick = callback == self._tick      # the control-rate timer keeps commanding zero
 
@@ -90,17 +90,17 @@ class HostedRobot(RobotNode):
         return guarded
 
     def _stop_on(self, e: Exception) -> None:
-        self.host_fault = f"{type(e).__name__}: {e}"
+        self.host_fault = f'{type(e).__name__}: {e}'
         self._zero_quietly()
         try:
             self.status_pub.publish(DiagnosticStatus(
                 level=DiagnosticStatus.ERROR, name=self.get_fully_qualified_name(),
-                message=f"fault: exception {self.host_fault}; robot stopped",
+                message=f'fault: exception {self.host_fault}; robot stopped',
                 hardware_id=self.name_, values=status_values(self.estop.latch)))
         except Exception:  # noqa: BLE001 - the zero command went out, or could not
             pass
         self.get_logger().error(
-            f"exception in a callback, robot stopped at zero (the other hosted robots go "
+            f'exception in a callback, robot stopped at zero (the other hosted robots go '
             f"on):\n{''.join(traceback.format_exception(e)).rstrip()}")
 
     def _zero_quietly(self) -> None:
@@ -120,8 +120,8 @@ class SharedTicks:
         self.groups: dict[float, list] = {}
 
     def add(self, robot: RobotNode, period: float, tick) -> bool:
-        if (robot.get_parameter("use_sim_time").value
-                != self.host.get_parameter("use_sim_time").value):
+        if (robot.get_parameter('use_sim_time').value
+                != self.host.get_parameter('use_sim_time').value):
             return False
         group = self.groups.get(period)
         if group is None:
@@ -139,15 +139,15 @@ class SharedTicks:
 
 def inject_test_fault(node: RobotNode, spec: str) -> None:
     """Test-only (:data:`TEST_FAULT_ENV`): make ``node``'s control step raise."""
-    name, _, after = spec.partition(":")
+    name, _, after = spec.partition(':')
     if name != node.get_name():
         return
     steps = int(after or 0)
     inner = node._step
 
     def step(*args, **kwargs):
-        if node.counts["steps"] >= steps:
-            raise RuntimeError(f"injected test fault ({TEST_FAULT_ENV}={spec})")
+        if node.counts['steps'] >= steps:
+            raise RuntimeError(f'injected test fault ({TEST_FAULT_ENV}={spec})')
         return inner(*args, **kwargs)
 
     node._step = step
@@ -159,17 +159,17 @@ class RobotHostNode(Node):
     every hosted robot has asked to (its ``shutdown`` parameter)."""
 
     def __init__(self, **kwargs):
-        super().__init__("robot_host", **kwargs)
+        super().__init__('robot_host', **kwargs)
         self.ticks = SharedTicks(self)
         ps = ParameterSet(self, host_params())
-        self.robots_list = ps["robots"]
+        self.robots_list = ps['robots']
         n = len(self.robots_list)
-        indices = list(ps["indices"]) or list(range(n))
+        indices = list(ps['indices']) or list(range(n))
         bad = [j for j in indices if isinstance(j, bool) or not isinstance(j, int)
                or not 0 <= j < n]
         if bad or len(set(indices)) != len(indices):
             raise ParameterError(f"parameter 'indices': distinct integers in 0..{n - 1} "
-                                 f"(robots={self.robots_list}), got {indices}")
+                                 f'(robots={self.robots_list}), got {indices}')
         self.indices = indices
         self.hosted: list[RobotNode] = []
 
@@ -182,11 +182,11 @@ def make_nodes(**kwargs) -> list[Node]:
     """The ``robot_host`` node and one :class:`HostedRobot` per index (``kwargs``, such
     as ``context``, go to every node)."""
     host = RobotHostNode(**kwargs)
-    fault = os.environ.get(TEST_FAULT_ENV, "")
+    fault = os.environ.get(TEST_FAULT_ENV, '')
     try:
         for j in host.indices:
             node = HostedRobot(LEADER if j == 0 else FOLLOWER, robot_node_name(j),
-                               parameter_overrides=[Parameter("index", value=j)],
+                               parameter_overrides=[Parameter('index', value=j)],
                                ticks=host.ticks, **kwargs)
             host.hosted.append(node)
             if fault:
@@ -195,14 +195,14 @@ def make_nodes(**kwargs) -> list[Node]:
         for node in [*host.hosted, host]:
             node.destroy_node()
         raise
-    host.get_logger().info(f"hosting {len(host.hosted)} robot(s): " + ", ".join(
-        f"{n.get_name()} ({n.name_})" for n in host.hosted) + f" in pid {os.getpid()}")
+    host.get_logger().info(f'hosting {len(host.hosted)} robot(s): ' + ', '.join(
+        f'{n.get_name()} ({n.name_})' for n in host.hosted) + f' in pid {os.getpid()}')
     return [host, *host.hosted]
 
 
 def main(args=None) -> int:
-    return run_nodes(make_nodes, args, prog="robot_host")
+    return run_nodes(make_nodes, args, prog='robot_host')
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     sys.exit(main())

@@ -150,42 +150,42 @@ class ClockSchedule:
 
 def clock_params() -> list[Param]:
     return [
-        Param("speed", 1.0, "simulated seconds per wall second", positive_number, lo=1e-3, hi=1000.0),
-        Param("step", 0.001, "simulated seconds per /clock message, at most", positive_number,
+        Param('speed', 1.0, 'simulated seconds per wall second', positive_number, lo=1e-3, hi=1000.0),
+        Param('step', 0.001, 'simulated seconds per /clock message, at most', positive_number,
               lo=1e-6, hi=1.0),
-        Param("max_rate", 1000.0, "most /clock messages per wall second", positive_number,
+        Param('max_rate', 1000.0, 'most /clock messages per wall second', positive_number,
               lo=1.0, hi=100000.0),
-        Param("start", 0.0, "simulated time at the start [s]", non_negative, lo=0.0, hi=1e9,
+        Param('start', 0.0, 'simulated time at the start [s]', non_negative, lo=0.0, hi=1e9,
               read_only=True),
-        Param("paused", False, "hold the clock (settable at run time)"),
-        Param("lock_to_wall", False, "keep exactly speed x wall time, jumping when late "
-              "(default: slip one step at a time, never jump)", read_only=True),
-        Param("hold_rate", 20.0, "messages per wall second while paused", positive_number,
+        Param('paused', False, 'hold the clock (settable at run time)'),
+        Param('lock_to_wall', False, 'keep exactly speed x wall time, jumping when late '
+              '(default: slip one step at a time, never jump)', read_only=True),
+        Param('hold_rate', 20.0, 'messages per wall second while paused', positive_number,
               lo=0.1, hi=1000.0),
-        Param("min_subscribers", 0, "hold at the start until this many /clock "
-              "subscriptions match", int_at_least(0), lo=0, hi=100000, read_only=True),
-        Param("pace_topics", [""], "'pkg/msg/Type:/topic' streams with a std_msgs/Header "
-              "first; the clock does not run more than max_lag ahead of any of them "
+        Param('min_subscribers', 0, 'hold at the start until this many /clock '
+              'subscriptions match', int_at_least(0), lo=0, hi=100000, read_only=True),
+        Param('pace_topics', [''], "'pkg/msg/Type:/topic' streams with a std_msgs/Header "
+              'first; the clock does not run more than max_lag ahead of any of them '
               "('pkg/msg/Type:/topic:LAG': LAG simulated seconds for this one)",
               pace_list, read_only=True),
-        Param("max_lag", 0.06, "simulated seconds the clock may run ahead of a pace stream",
+        Param('max_lag', 0.06, 'simulated seconds the clock may run ahead of a pace stream',
               positive_number, lo=1e-3, hi=60.0),
-        Param("wait_for_first", False, "hold at the first step until every pace stream "
-              "has published once (a convoy that starts at one instant)", read_only=True),
-        Param("first_timeout", 15.0, "wall seconds wait_for_first waits at most (DDS "
-              "discovery between two processes can take a few seconds)", positive_number,
+        Param('wait_for_first', False, 'hold at the first step until every pace stream '
+              'has published once (a convoy that starts at one instant)', read_only=True),
+        Param('first_timeout', 15.0, 'wall seconds wait_for_first waits at most (DDS '
+              'discovery between two processes can take a few seconds)', positive_number,
               lo=1e-3, hi=600.0, read_only=True),
-        Param("silent_after", 3.0, "wall seconds after which a quiet pace stream is not "
-              "waited for (until it publishes again)", positive_number, lo=1e-3, hi=60.0),
+        Param('silent_after', 3.0, 'wall seconds after which a quiet pace stream is not '
+              'waited for (until it publishes again)', positive_number, lo=1e-3, hi=60.0),
     ]
 
 
 def pace_item(item: str) -> tuple[str, str, float | None]:
     """``'pkg/msg/Type:/topic'`` or ``'pkg/msg/Type:/topic:LAG'`` -> (type, topic, lag in
     simulated seconds or None for ``max_lag``). ValueError if malformed."""
-    typ, sep, rest = item.partition(":")
-    topic, sep2, lag_s = rest.partition(":")
-    if not sep or typ.count("/") != 2 or not topic.startswith("/"):
+    typ, sep, rest = item.partition(':')
+    topic, sep2, lag_s = rest.partition(':')
+    if not sep or typ.count('/') != 2 or not topic.startswith('/'):
         raise ValueError(f"want 'pkg/msg/Type:/topic[:LAG]' items, got {item!r}")
     if not sep2:
         return typ, topic, None
@@ -194,7 +194,7 @@ def pace_item(item: str) -> tuple[str, str, float | None]:
     except ValueError:
         lag = math.nan
     if not (math.isfinite(lag) and lag > 0):
-        raise ValueError(f"the LAG of {item!r} must be a number of seconds > 0")
+        raise ValueError(f'the LAG of {item!r} must be a number of seconds > 0')
     return typ, topic, lag
 
 
@@ -213,16 +213,16 @@ def starts_with_header(typ: str, cls) -> bool:
     """A pace type: ``std_msgs/msg/Header`` itself (the convoy runner's progress) or a
     message whose first field is a ``std_msgs/Header``; either way its CDR begins with
     the stamp that :func:`.cdr.header_stamp_ns` reads."""
-    if typ == "std_msgs/msg/Header":
+    if typ == 'std_msgs/msg/Header':
         return True
     fields = cls.get_fields_and_field_types()
-    return next(iter(fields), None) == "header" and fields["header"] == "std_msgs/Header"
+    return next(iter(fields), None) == 'header' and fields['header'] == 'std_msgs/Header'
 
 
 class PaceStream:
     """The newest stamp of one paced topic, and when (wall) it last published."""
 
-    __slots__ = ("topic", "stamp_ns", "wall_ns", "wake", "sub", "lag_ns")
+    __slots__ = ('topic', 'stamp_ns', 'wall_ns', 'wake', 'sub', 'lag_ns')
 
     def __init__(self, topic: str, wake: threading.Event | None = None,
                  lag_ns: int | None = None):
@@ -285,43 +285,43 @@ class SimClock(Node):
     """The clock node; the publishing loop runs in its own thread from construction until
     :meth:`on_shutdown` (called by :func:`~formation_ros.nodes.runtime.run`)."""
 
-    def __init__(self, node_name: str = "sim_clock", start_thread: bool = True, **kwargs) -> None:
+    def __init__(self, node_name: str = 'sim_clock', start_thread: bool = True, **kwargs) -> None:
         super().__init__(node_name, **kwargs)
-        if self.get_parameter("use_sim_time").value:
+        if self.get_parameter('use_sim_time').value:
             raise ParameterError("parameter 'use_sim_time': must be false for the clock source")
         self.params = v = ParameterSet(self, clock_params())
-        self.sched = ClockSchedule(v["speed"], v["step"], v["max_rate"], v["start"],
-                                   v["lock_to_wall"])
-        self.want_paused = bool(v["paused"])
-        self.hold_rate = v["hold_rate"]
-        self.min_subscribers = v["min_subscribers"]
+        self.sched = ClockSchedule(v['speed'], v['step'], v['max_rate'], v['start'],
+                                   v['lock_to_wall'])
+        self.want_paused = bool(v['paused'])
+        self.hold_rate = v['hold_rate']
+        self.min_subscribers = v['min_subscribers']
         self.started = False
         self.lock = threading.Lock()
         self.wake = threading.Event()
         self.stop = threading.Event()
         self.pub = self.create_publisher(Clock, contract.CLOCK_TOPIC, contract.CLOCK_QOS)
-        v.on_change(("paused", "speed", "step", "max_rate", "hold_rate", "max_lag",
-                     "silent_after"), self._apply)
-        self.max_lag_ns = int(v["max_lag"] * NS)
-        self.silent_ns = int(v["silent_after"] * NS)
+        v.on_change(('paused', 'speed', 'step', 'max_rate', 'hold_rate', 'max_lag',
+                     'silent_after'), self._apply)
+        self.max_lag_ns = int(v['max_lag'] * NS)
+        self.silent_ns = int(v['silent_after'] * NS)
         self.streams: list[PaceStream] = []
-        for item in v["pace_topics"]:
+        for item in v['pace_topics']:
             typ, topic, lag = pace_item(item)
-            pkg, _, name = typ.split("/")
+            pkg, _, name = typ.split('/')
             try:
-                cls = getattr(importlib.import_module(f"{pkg}.msg"), name)
+                cls = getattr(importlib.import_module(f'{pkg}.msg'), name)
             except (ImportError, AttributeError):
                 raise ParameterError(f"parameter 'pace_topics': no message type {typ!r}") from None
             if not starts_with_header(typ, cls):
                 raise ParameterError(f"parameter 'pace_topics': {typ} does not start with a "
-                                     "std_msgs/Header")
+                                     'std_msgs/Header')
             st = PaceStream(topic, self.wake, None if lag is None else int(round(lag * NS)))
             self.streams.append(st)
             # reliable (the publishers are), raw: only the stamp is read
             st.sub = self.create_subscription(cls, topic, st.on_raw, contract.RELIABLE_QOS,
                                               raw=True)
-        self.wait_for_first = bool(v["wait_for_first"])
-        self.first_wait_ns = int(v["first_timeout"] * NS)
+        self.wait_for_first = bool(v['wait_for_first'])
+        self.first_wait_ns = int(v['first_timeout'] * NS)
         self.started_wall: int | None = None   # wall time the clock first ran
         self.held_wall_ns = 0  # wall time the pace streams held the clock
         self.holds = 0
@@ -334,19 +334,19 @@ class SimClock(Node):
         self.thread = None
         if start_thread:
             self.thread = threading.Thread(target=self.publish_loop, args=(lambda: not self.stop.is_set(),),
-                                           name="clock", daemon=True)
+                                           name='clock', daemon=True)
             self.thread.start()
 
     def _apply(self, v: dict) -> None:
         with self.lock:
             now = time.monotonic_ns()
-            self.want_paused = bool(v["paused"])
-            self.hold_rate = v["hold_rate"]
-            self.max_lag_ns = int(v["max_lag"] * NS)
-            self.silent_ns = int(v["silent_after"] * NS)
-            self.sched.base_step = v["step"]
-            self.sched.max_rate = v["max_rate"]
-            self.sched.set_speed(v["speed"], now)
+            self.want_paused = bool(v['paused'])
+            self.hold_rate = v['hold_rate']
+            self.max_lag_ns = int(v['max_lag'] * NS)
+            self.silent_ns = int(v['silent_after'] * NS)
+            self.sched.base_step = v['step']
+            self.sched.max_rate = v['max_rate']
+            self.sched.set_speed(v['speed'], now)
         self.wake.set()
 
     def on_shutdown(self) -> None:
@@ -355,20 +355,20 @@ class SimClock(Node):
         if self.thread is not None:
             self.thread.join(timeout=2.0)
         sc = self.sched
-        sim = (sc.last or 0) - int(round(self.params["start"] * NS))
+        sim = (sc.last or 0) - int(round(self.params['start'] * NS))
         wall = self.run_wall_ns + self.held_wall_ns
         real = sim / wall if wall else math.nan
         self.get_logger().info(
-            f"stopped at {(sc.last or 0) / NS:.3f} s simulated: {self.published} messages, "
-            f"{real:.3f}x real time achieved ({sc.speed:g}x asked), {sc.slips} slip(s) "
-            f"losing {sc.slipped_ns / NS:.3f} s simulated, latest wake-up "
-            f"{self.late_max_ns / 1e6:.2f} ms late"
-            + (f"; held {self.holds} time(s), {self.held_wall_ns / NS:.3f} s wall in all, "
-               f"waiting for {len(self.streams)} pace stream(s)" if self.streams else "")
-            + (f"; lock step let go {self.let_go_count} time(s)" if self.let_go_count else "")
-            + (" (behind at a hold: " + ", ".join(
-                f"{t} {n}" for t, n in sorted(self.held_by.items(), key=lambda kv: -kv[1]))
-               + ")" if self.held_by else ""))
+            f'stopped at {(sc.last or 0) / NS:.3f} s simulated: {self.published} messages, '
+            f'{real:.3f}x real time achieved ({sc.speed:g}x asked), {sc.slips} slip(s) '
+            f'losing {sc.slipped_ns / NS:.3f} s simulated, latest wake-up '
+            f'{self.late_max_ns / 1e6:.2f} ms late'
+            + (f'; held {self.holds} time(s), {self.held_wall_ns / NS:.3f} s wall in all, '
+               f'waiting for {len(self.streams)} pace stream(s)' if self.streams else '')
+            + (f'; lock step let go {self.let_go_count} time(s)' if self.let_go_count else '')
+            + (' (behind at a hold: ' + ', '.join(
+                f'{t} {n}' for t, n in sorted(self.held_by.items(), key=lambda kv: -kv[1]))
+               + ')' if self.held_by else ''))
 
     def _note_let_go(self, streams, sim_ns: int) -> None:
         """One warning each time lock step lets go of a stream (the convoy runner reports
@@ -377,11 +377,11 @@ class SimClock(Node):
         for s in streams:
             if s.topic not in self.let_go_topics:
                 self.let_go_count += 1
-                why = ("never heard" if s.stamp_ns is None else
-                       f"quiet for {self.silent_ns / NS:g} s wall, "
-                       f"{(sim_ns - s.stamp_ns) / NS:.3f} s simulated behind")
+                why = ('never heard' if s.stamp_ns is None else
+                       f'quiet for {self.silent_ns / NS:g} s wall, '
+                       f'{(sim_ns - s.stamp_ns) / NS:.3f} s simulated behind')
                 self.get_logger().warning(
-                    f"lock step let go of {s.topic} at {sim_ns / NS:.3f} s simulated: {why}")
+                    f'lock step let go of {s.topic} at {sim_ns / NS:.3f} s simulated: {why}')
         self.let_go_topics = topics
 
     def _pace_matched(self) -> bool:
@@ -417,9 +417,9 @@ class SimClock(Node):
                     self.started = True
                     self.started_wall = now
                     self.get_logger().info(
-                        f"running at {sched.speed:g}x real time, steps of "
-                        f"{sched.step_ns / 1e6:g} ms, {self.pub.get_subscription_count()} "
-                        f"subscriber(s)")
+                        f'running at {sched.speed:g}x real time, steps of '
+                        f'{sched.step_ns / 1e6:g} ms, {self.pub.get_subscription_count()} '
+                        f'subscriber(s)')
                 held = False
                 first = self.started_wall if self.wait_for_first else None
                 if running and self.streams and sched.last is not None \
@@ -476,8 +476,8 @@ class SimClock(Node):
 
 def main(args: list[str] | None = None) -> int:
     """``sim_clock --ros-args -p speed:=4.0``."""
-    return run(SimClock, args, prog="sim_clock")
+    return run(SimClock, args, prog='sim_clock')
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     sys.exit(main())

@@ -17,9 +17,9 @@ from typing import Any
 
 
 def _load_libc() -> ctypes.CDLL | None:
-    if not sys.platform.startswith("linux"):
+    if not sys.platform.startswith('linux'):
         return None
-    for name in ("libc.so.6", None):     # None: the symbols already in the process
+    for name in ('libc.so.6', None):     # None: the symbols already in the process
         try:
             return ctypes.CDLL(name, use_errno=True)
         except OSError:
@@ -118,39 +118,39 @@ def _exit_timer(seconds: float, code: int):
     """A POSIX timer (CLOCK_MONOTONIC, SIGEV_THREAD) that runs libc's ``_exit(code)``
     after ``seconds``; returns (libc, timer id) for ``timer_delete``."""
     class SigVal(ctypes.Union):
-        _fields_ = [("sival_int", ctypes.c_int), ("sival_ptr", ctypes.c_void_p)]
+        _fields_ = [('sival_int', ctypes.c_int), ('sival_ptr', ctypes.c_void_p)]
 
     class ThreadNotify(ctypes.Structure):
-        _fields_ = [("function", ctypes.c_void_p), ("attribute", ctypes.c_void_p)]
+        _fields_ = [('function', ctypes.c_void_p), ('attribute', ctypes.c_void_p)]
 
     class Un(ctypes.Union):
-        _fields_ = [("pad", ctypes.c_int * 12), ("tid", ctypes.c_int), ("thread", ThreadNotify)]
+        _fields_ = [('pad', ctypes.c_int * 12), ('tid', ctypes.c_int), ('thread', ThreadNotify)]
 
     class SigEvent(ctypes.Structure):
-        _fields_ = [("value", SigVal), ("signo", ctypes.c_int), ("notify", ctypes.c_int),
-                    ("un", Un)]
+        _fields_ = [('value', SigVal), ('signo', ctypes.c_int), ('notify', ctypes.c_int),
+                    ('un', Un)]
 
     class TimeSpec(ctypes.Structure):
-        _fields_ = [("sec", ctypes.c_long), ("nsec", ctypes.c_long)]
+        _fields_ = [('sec', ctypes.c_long), ('nsec', ctypes.c_long)]
 
     class ITimerSpec(ctypes.Structure):
-        _fields_ = [("interval", TimeSpec), ("value", TimeSpec)]
+        _fields_ = [('interval', TimeSpec), ('value', TimeSpec)]
 
     libc = LIBC
     if libc is None:
-        raise OSError("POSIX timers with SIGEV_THREAD: Linux only here")
+        raise OSError('POSIX timers with SIGEV_THREAD: Linux only here')
     ev = SigEvent()
     ev.notify = 2                               # SIGEV_THREAD
     ev.value.sival_int = int(code)
     ev.un.thread.function = ctypes.cast(libc._exit, ctypes.c_void_p).value
     tid = ctypes.c_void_p()
     if libc.timer_create(1, ctypes.byref(ev), ctypes.byref(tid)) != 0:    # CLOCK_MONOTONIC
-        raise OSError(ctypes.get_errno(), "timer_create")
+        raise OSError(ctypes.get_errno(), 'timer_create')
     spec = ITimerSpec()
     spec.value.sec = int(seconds)
     spec.value.nsec = int((seconds - int(seconds)) * 1e9)
     if libc.timer_settime(tid, 0, ctypes.byref(spec), None) != 0:
         err = ctypes.get_errno()
         libc.timer_delete(tid)
-        raise OSError(err, "timer_settime")
+        raise OSError(err, 'timer_settime')
     return libc, tid

@@ -39,38 +39,38 @@ from .params import (Param, ParameterSet, int_at_least, name_list, non_negative,
                      positive_number)
 from .runtime import on_clock_advance, repeat_last_while_held, run
 
-TRAJECTORIES = ("circle", "lemniscate", "waypoints")
+TRAJECTORIES = ('circle', 'lemniscate', 'waypoints')
 
 
 def trajectory_params() -> list[Param]:
     return [
-        Param("trajectory", "circle", "circle | lemniscate (the paper's (27)) | waypoints",
+        Param('trajectory', 'circle', "circle | lemniscate (the paper's (27)) | waypoints",
               one_of(*TRAJECTORIES), read_only=True),
-        Param("waypoints_file", "", "YAML or CSV waypoint file, for trajectory:=waypoints",
+        Param('waypoints_file', '', 'YAML or CSV waypoint file, for trajectory:=waypoints',
               read_only=True),
-        Param("speed", 0.0, "waypoint path speed [m/s]; 0 = the file's speed", non_negative,
+        Param('speed', 0.0, "waypoint path speed [m/s]; 0 = the file's speed", non_negative,
               lo=0.0, hi=100.0, read_only=True),
-        Param("loop", False, "waypoint path: true = closed path that repeats; false = as "
-              "the file says (open unless it says loop: true)", read_only=True),
-        Param("start_delay", 0.0, "seconds from the start (autostart or ~/start) to motion",
+        Param('loop', False, 'waypoint path: true = closed path that repeats; false = as '
+              'the file says (open unless it says loop: true)', read_only=True),
+        Param('start_delay', 0.0, 'seconds from the start (autostart or ~/start) to motion',
               non_negative, lo=0.0, hi=86400.0, read_only=True),
-        Param("autostart", True, "start at once; false = hold the first point until ~/start",
+        Param('autostart', True, 'start at once; false = hold the first point until ~/start',
               read_only=True),
-        Param("publish_rate", 50.0, "reference messages per second [Hz]", positive_number, lo=1.0,
+        Param('publish_rate', 50.0, 'reference messages per second [Hz]', positive_number, lo=1.0,
               hi=1000.0, read_only=True),
-        Param("world_frame", "world", "frame_id of the reference and the path", read_only=True),
-        Param("path_points", 400, "poses in /formation/desired_path", int_at_least(2), lo=2,
+        Param('world_frame', 'world', 'frame_id of the reference and the path', read_only=True),
+        Param('path_points', 400, 'poses in /formation/desired_path', int_at_least(2), lo=2,
               hi=100000, read_only=True),
-        Param("reference_topic", contract.REFERENCE_TOPIC, "reference stream topic",
+        Param('reference_topic', contract.REFERENCE_TOPIC, 'reference stream topic',
               read_only=True),
-        Param("path_topic", contract.PATH_TOPIC, "desired path topic", read_only=True),
-        Param("robots", list(contract.DEFAULT_ROBOTS), "the convoy's robots: the e-stop service "
+        Param('path_topic', contract.PATH_TOPIC, 'desired path topic', read_only=True),
+        Param('robots', list(contract.DEFAULT_ROBOTS), "the convoy's robots: the e-stop service "
               "waits for each one's acknowledgement", name_list, read_only=True),
-        Param("estop_topic", contract.ESTOP_TOPIC, "convoy e-stop command (std_msgs/Bool)",
+        Param('estop_topic', contract.ESTOP_TOPIC, 'convoy e-stop command (std_msgs/Bool)',
               read_only=True),
-        Param("estop_state_topic", contract.ESTOP_STATE_TOPIC, "e-stop state every node passes on "
-              "(latched)", read_only=True),
-        Param("estop_timeout", 3.0, "wall seconds the /formation/estop service waits for "
+        Param('estop_state_topic', contract.ESTOP_STATE_TOPIC, 'e-stop state every node passes on '
+              '(latched)', read_only=True),
+        Param('estop_timeout', 3.0, 'wall seconds the /formation/estop service waits for '
               "every robot's acknowledgement", positive_number, lo=0.01, hi=600.0, read_only=True),
     ]
 
@@ -81,25 +81,25 @@ def _heading(vx: float, vy: float) -> float:
 
 
 class TrajectoryNode(Node):
-    def __init__(self, node_name: str = "trajectory", **kwargs):
+    def __init__(self, node_name: str = 'trajectory', **kwargs):
         super().__init__(node_name, **kwargs)
         self.params = p = ParameterSet(self, trajectory_params())
-        name = p["trajectory"]
+        name = p['trajectory']
         try:
-            self.traj = make_trajectory(name, p["waypoints_file"], p["speed"] or None,
-                                        True if p["loop"] else None)
+            self.traj = make_trajectory(name, p['waypoints_file'], p['speed'] or None,
+                                        True if p['loop'] else None)
         except FormationError as e:
-            which = "speed" if "speed" in str(e) else "waypoints_file"
+            which = 'speed' if 'speed' in str(e) else 'waypoints_file'
             raise ParameterError(f"parameter '{which}': {e}") from None
         self.name_ = name
-        self.frame = p["world_frame"]
-        self.start_delay = p["start_delay"]
-        self.autostart = p["autostart"]
+        self.frame = p['world_frame']
+        self.start_delay = p['start_delay']
+        self.autostart = p['autostart']
         self.t_start: float | None = None
         self.published = 0
         x0, y0, _, _ = self.traj.sample(0.0)
         self._rest = (x0, y0, 0.0, 0.0)
-        self._accel = getattr(self.traj, "acceleration", None)
+        self._accel = getattr(self.traj, 'acceleration', None)
 
         msg = MultiDOFJointTrajectory()
         msg.header.frame_id = self.frame
@@ -110,23 +110,23 @@ class TrajectoryNode(Node):
         msg.points = [pt]
         self._msg = msg
         self._pt = pt
-        self.ref_pub = self.create_publisher(MultiDOFJointTrajectory, p["reference_topic"],
+        self.ref_pub = self.create_publisher(MultiDOFJointTrajectory, p['reference_topic'],
                                              contract.REFERENCE_QOS)
-        self.path_pub = self.create_publisher(Path, p["path_topic"], contract.LATCHED_QOS)
+        self.path_pub = self.create_publisher(Path, p['path_topic'], contract.LATCHED_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS_TOPIC,
                                               contract.RELIABLE_QOS)
-        self.create_service(Trigger, "~/start", self._on_start)
-        self.estop = EstopRelay(self, p["estop_topic"], p["estop_state_topic"])
-        self.estop_service = EstopService(self, p["robots"], p["estop_state_topic"],
-                                          p["estop_timeout"])
+        self.create_service(Trigger, '~/start', self._on_start)
+        self.estop = EstopRelay(self, p['estop_topic'], p['estop_state_topic'])
+        self.estop_service = EstopService(self, p['robots'], p['estop_state_topic'],
+                                          p['estop_timeout'])
         self._clock = self.get_clock()
         # simulated time: a reference at every instant k/publish_rate the clock reaches,
         # stamped exactly (as the offline simulation publishes it), from the /clock message
         # itself; wall time: a timer
-        self._period_ns = int(round(1e9 / p["publish_rate"]))
+        self._period_ns = int(round(1e9 / p['publish_rate']))
         self._next_ns: int | None = None
         if not on_clock_advance(self, self._on_clock):
-            self.create_timer(1.0 / p["publish_rate"], self._tick)
+            self.create_timer(1.0 / p['publish_rate'], self._tick)
         self.create_timer(1.0, self._publish_diagnostics)
         # simulated time held (a convoy in lock step waits at its first step for every
         # robot): the newest sample again, or a robot whose subscription matched after it
@@ -135,9 +135,9 @@ class TrajectoryNode(Node):
             self, lambda: ((self.ref_pub, self._msg),) if self.published else ())
         self._publish_path()
         self.get_logger().info(
-            f"trajectory '{name}'" + (f" from {p['waypoints_file']}" if name == "waypoints" else "")
-            + (" starts at once" if self.autostart else " waits for ~/start")
-            + (f" (+{self.start_delay} s)" if self.start_delay else ""))
+            f"trajectory '{name}'" + (f" from {p['waypoints_file']}" if name == 'waypoints' else '')
+            + (' starts at once' if self.autostart else ' waits for ~/start')
+            + (f' (+{self.start_delay} s)' if self.start_delay else ''))
 
     # ---------------------------------------------------------------- stream
 
@@ -152,11 +152,11 @@ class TrajectoryNode(Node):
         now = self._now()
         if self.t_start is not None:
             response.success = False
-            response.message = f"already started (motion from t={self.t_start:.3f} s)"
+            response.message = f'already started (motion from t={self.t_start:.3f} s)'
         else:
             t0 = self.start(now)
             response.success = True
-            response.message = f"started: motion from t={t0:.3f} s"
+            response.message = f'started: motion from t={t0:.3f} s'
             self.get_logger().info(response.message)
         return response
 
@@ -211,8 +211,8 @@ class TrajectoryNode(Node):
 
     def _publish_path(self) -> None:
         traj = self.traj
-        span = getattr(traj, "period", None) or getattr(traj, "duration", None) or 60.0
-        n = self.params["path_points"]
+        span = getattr(traj, 'period', None) or getattr(traj, 'duration', None) or 60.0
+        n = self.params['path_points']
         path = Path()
         path.header.frame_id = self.frame
         path.header.stamp = self._clock.now().to_msg()
@@ -233,18 +233,18 @@ class TrajectoryNode(Node):
         now = self._now()
         if self.t_start is None:
             level = DiagnosticStatus.WARN
-            text = "waiting: start (call ~/start)" if not self.autostart else "waiting: clock"
+            text = 'waiting: start (call ~/start)' if not self.autostart else 'waiting: clock'
         elif now < self.t_start:
             level = DiagnosticStatus.OK
-            text = f"running: holding the first point, motion in {self.t_start - now:.1f} s"
+            text = f'running: holding the first point, motion in {self.t_start - now:.1f} s'
         else:
             level = DiagnosticStatus.OK
-            text = f"running: {self.name_}, t={now - self.t_start:.1f} s"
+            text = f'running: {self.name_}, t={now - self.t_start:.1f} s'
         st = DiagnosticStatus(level=level, name=self.get_fully_qualified_name(), message=text,
-                              hardware_id="formation")
-        st.values = [KeyValue(key="trajectory", value=self.name_),
-                     KeyValue(key="published", value=str(self.published)),
-                     KeyValue(key="estop", value=str(self.estop.latch.engaged).lower())]
+                              hardware_id='formation')
+        st.values = [KeyValue(key='trajectory', value=self.name_),
+                     KeyValue(key='published', value=str(self.published)),
+                     KeyValue(key='estop', value=str(self.estop.latch.engaged).lower())]
         return st
 
     def destroy_node(self) -> None:
@@ -258,8 +258,8 @@ class TrajectoryNode(Node):
 
 
 def main(args=None) -> int:
-    return run(TrajectoryNode, args, prog="trajectory")
+    return run(TrajectoryNode, args, prog='trajectory')
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     sys.exit(main())

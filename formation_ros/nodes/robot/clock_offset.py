@@ -12,7 +12,7 @@ import os
 
 from rclpy.time import Time
 
-ENV = "FORMATION_TEST_CLOCK_OFFSET"
+ENV = 'FORMATION_TEST_CLOCK_OFFSET'
 
 
 class OffsetClock:
@@ -32,7 +32,7 @@ class OffsetClock:
 
 def node_clock(node):
     """The clock a robot node reads its time from: its own, offset if :data:`ENV` says so."""
-    value = os.environ.get(ENV, "").strip()
+    value = os.environ.get(ENV, '').strip()
     clock = node.get_clock()
     if not value:
         return clock

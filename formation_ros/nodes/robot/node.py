@@ -31,20 +31,21 @@ import math
 import sys
 
 from diagnostic_msgs.msg import DiagnosticStatus
-from geometry_msgs.msg import PoseStamped
+from builtin_interfaces.msg import Time
 from rclpy.duration import Duration
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from ... import contract
-from ...convert import stamp_to_sec
+from ...convert import NS, stamp_to_sec
 from ...core.delay import DelayInfo
 from ...core.errors import FormationError, NonFiniteError, ParameterError
 from ...core.reference import ReferenceHistory
 from ...core.safety import DUPLICATE, RUNNING, PoseInput
 from ..params import ParameterSet, robot_model
 from ..runtime import indexed_node_name, repeat_last_while_held, run
+from .. import cdr
 from . import status
 from .clock_offset import node_clock
 from .config import (AGENT_NAMES, FOLLOWER, LEADER, TIMEOUT_NAMES,  # noqa: F401 - re-exported
@@ -122,11 +123,21 @@ class RobotNode(Wiring, Health, Node):
     def _now(self) -> float:
         return self._clock.now().nanoseconds * 1e-9
 
-    def _gate(self, inp: PoseInput, now: float, msg: PoseStamped) -> bool:
-        """Offer a pose sample to ``inp``; a rejection is logged once per input and reason."""
-        st = msg.header.stamp
-        p = msg.pose.position
-        if inp.offer(now, st.sec + st.nanosec * 1e-9, p.x, p.y, msg.header.frame_id):
+    def _pose(self, inp: PoseInput, raw: bytes):
+        """A serialized mocap pose: (sec, nanosec, frame, pose), or None if malformed."""
+        try:
+            return cdr.pose_stamped(raw)
+        except ValueError as e:
+            if (inp.name, 'malformed') not in self._logged_rejections:
+                self._logged_rejections.add((inp.name, 'malformed'))
+                self.get_logger().warning(f'{inp.name}: {e}; further ones are dropped quietly')
+            return None
+
+    def _gate(self, inp: PoseInput, now: float, sample) -> bool:
+        """Offer a pose sample (:meth:`_pose`) to ``inp``; a rejection is logged once per
+        input and reason."""
+        sec, nanosec, frame, p = sample
+        if inp.offer(now, sec + nanosec * 1e-9, p[0], p[1], frame):
             return True
         reason = inp.gate.last_reason
         if reason == DUPLICATE:
@@ -140,11 +151,14 @@ class RobotNode(Wiring, Health, Node):
                 f"'{reason}' rejections are only counted in /diagnostics")
         return False
 
-    def _on_own_pose(self, msg: PoseStamped) -> None:
+    def _on_own_pose(self, raw: bytes) -> None:
         now = self._now()
         own = self.own
+        sample = self._pose(own, raw)
+        if sample is None:
+            return
         self._late(own.watchdog, now)
-        if not self._gate(own, now, msg):
+        if not self._gate(own, now, sample):
             return
         # the predecessor did not report the held instant in time: step with what we have
         self.lock.flush()
@@ -152,20 +166,27 @@ class RobotNode(Wiring, Health, Node):
         agent.on_position(own.t, own.x, own.y)
         if self.turn_rate is not None:
             self.turn_rate.on_pose(own.t, now)
-        self._own_stamp = msg.header.stamp
-        t, stamp = self._step_time(now)
+        self._own_stamp = sample
+        t = self._step_time(now)
         if agent.due(t):
             self._last_own_age = now - own.t
-            self.lock.offer(t, stamp, now)
+            self.lock.offer(t, self._step_stamp(), now)
 
-    def _step_time(self, now: float):
+    def _step_time(self, now: float) -> float:
         """The time of a step: the node clock's ``now``; on simulated time the stamp of
         the newest own sample (which may be a clock tick behind or ahead of this node's
         clock), so that a step computes the same whatever the CPU load. On wall time a
         mocap clock that is off from ours must not move the reference lookup."""
         if self._sim_time and self.agent.has_position:
-            return self.own.t, self._own_stamp
-        return now, None
+            return self.own.t
+        return now
+
+    def _step_stamp(self) -> Time | None:
+        """The message form of :meth:`_step_time`: the own sample's stamp on simulated
+        time, None on wall time (the step then stamps the node clock)."""
+        if self._sim_time and self.agent.has_position:
+            return Time(sec=self._own_stamp[0], nanosec=self._own_stamp[1])
+        return None
 
     def _maybe_start(self, now: float) -> None:
         """The last missing input has arrived: step at once (at the newest own sample)
@@ -176,9 +197,9 @@ class RobotNode(Wiring, Health, Node):
         self._judge(now)
         if self.state != RUNNING:
             return
-        t, stamp = self._step_time(now)
+        t = self._step_time(now)
         if self.agent.due(t) and not self.lock.waits(t):
-            self._step(t, stamp, now)
+            self._step(t, self._step_stamp(), now)
 
     def _step(self, t: float, stamp, clock_t: float) -> None:
         """The one control step: at step time ``t`` (:meth:`_step_time`; ``stamp`` its
@@ -228,11 +249,14 @@ class RobotNode(Wiring, Health, Node):
 
     # ------------------------------------------------------------------ other inputs
 
-    def _on_pred_pose(self, msg: PoseStamped) -> None:
+    def _on_pred_pose(self, raw: bytes) -> None:
         now = self._now()
         pred = self.pred
+        sample = self._pose(pred, raw)
+        if sample is None:
+            return
         self._late(pred.watchdog, now)
-        if self._gate(pred, now, msg):
+        if self._gate(pred, now, sample):
             self._pred_xy[0] = pred.x
             self._pred_xy[1] = pred.y
             self._after_pred_input(now)
@@ -243,10 +267,13 @@ class RobotNode(Wiring, Health, Node):
         elif self.state != RUNNING:
             self._maybe_start(now)
 
-    def _on_other_pose(self, k: int, msg: PoseStamped) -> None:
+    def _on_other_pose(self, k: int, raw: bytes) -> None:
         inp = self.others[k]
-        if inp.offer(self._now(), stamp_to_sec(msg.header.stamp), msg.pose.position.x,
-                     msg.pose.position.y, msg.header.frame_id):
+        sample = self._pose(inp, raw)
+        if sample is None:
+            return
+        sec, nanosec, frame, p = sample
+        if inp.offer(self._now(), (sec * NS + nanosec) * 1e-9, p[0], p[1], frame):
             slot = self._other_slot[k]
             if slot is None:
                 slot = self._other_slot[k] = [inp.x, inp.y]

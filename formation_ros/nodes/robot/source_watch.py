@@ -23,7 +23,7 @@ SOURCE_GRACE = 5.0
 #: wall seconds between two looks at the graph
 SOURCE_PERIOD = 0.5
 
-GONE, ABSENT = "gone", "absent"
+GONE, ABSENT = 'gone', 'absent'
 
 
 class SourcePresence:
@@ -47,11 +47,11 @@ class SourcePresence:
 
 def describe(kind: str | None, topic: str, grace: float = SOURCE_GRACE) -> str | None:
     if kind == GONE:
-        return f"trajectory gone: nothing publishes {topic} any more (the trajectory node exited)"
+        return f'trajectory gone: nothing publishes {topic} any more (the trajectory node exited)'
     if kind == ABSENT:
-        return (f"no trajectory: nothing publishes {topic} after {grace:g} s (is the trajectory "
-                "node running? it exits at once on a bad parameter, e.g. trajectory:=waypoints "
-                "without a valid waypoints_file)")
+        return (f'no trajectory: nothing publishes {topic} after {grace:g} s (is the trajectory '
+                'node running? it exits at once on a bad parameter, e.g. trajectory:=waypoints '
+                'without a valid waypoints_file)')
     return None
 
 

@@ -90,8 +90,9 @@ class Wiring:
                             name: str) -> None:
         mocap = cp['mocap_topic']
         sensor = contract.SENSOR_QOS
+        # mocap poses serialized: nodes.cdr reads the fields a step needs, no message built
         self.create_subscription(PoseStamped, contract.robot_topic(mocap, name),
-                                 self._on_own_pose, sensor)
+                                 self._on_own_pose, sensor, raw=True)
         self._ref_sub = self.create_subscription(MultiDOFJointTrajectory, cp['reference_topic'],
                                                  self._on_reference, contract.REFERENCE_QOS)
         self.estop = EstopRelay(self, cp['estop_topic'], cp['estop_state_topic'],
@@ -99,7 +100,7 @@ class Wiring:
         if self.pred is not None:
             pred = self.pred_name
             self.create_subscription(PoseStamped, contract.robot_topic(mocap, pred),
-                                     self._on_pred_pose, sensor)
+                                     self._on_pred_pose, sensor, raw=True)
             self.create_subscription(JointState, contract.robot_topic(contract.DELAY_TOPIC, pred),
                                      self._on_delay, contract.RELIABLE_QOS)
             self.create_subscription(DiagnosticStatus,
@@ -108,7 +109,7 @@ class Wiring:
             for k, inp in enumerate(self.others):
                 self.create_subscription(
                     PoseStamped, contract.robot_topic(mocap, robots[index - 2 - k]),
-                    lambda msg, k=k: self._on_other_pose(k, msg), sensor)
+                    lambda raw, k=k: self._on_other_pose(k, raw), sensor, raw=True)
         self._omega_topic = contract.robot_topic(cp['omega_topic'], name)
         self.turn_rate = (TurnRateInput(self, self._omega_topic, cp['omega_type'],
                                         lambda t, w: self.agent.on_omega(t, w), self._now)
