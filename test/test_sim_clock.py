@@ -13,8 +13,8 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 import pytest  # noqa: E402
 
 from formation_ros.nodes.cdr import header_stamp_ns  # noqa: E402
-from formation_ros.nodes.sim_clock import (ClockSchedule, PaceStream, behind,  # noqa: E402
-                                           let_go, pace_list)
+from formation_ros.nodes.pace import PaceStream, behind, let_go, pace_list  # noqa: E402
+from formation_ros.nodes.sim_clock import ClockSchedule  # noqa: E402
 
 NS = 1_000_000_000
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -343,7 +343,7 @@ def test_clock_holds_for_a_lagging_pace_stream(ros):
 
 
 def test_a_pace_stream_can_have_its_own_lag():
-    from formation_ros.nodes.sim_clock import pace_item
+    from formation_ros.nodes.pace import pace_item
     assert pace_item("std_msgs/msg/Header:/convoy_monitor/progress:0.5") == (
         "std_msgs/msg/Header", "/convoy_monitor/progress", 0.5)
     assert pace_item("geometry_msgs/msg/PoseStamped:/a/desired_pose") == (
@@ -366,7 +366,7 @@ def test_pace_types_start_with_a_header_or_are_one():
     from rclpy.serialization import serialize_message
     from std_msgs.msg import Header
 
-    from formation_ros.nodes.sim_clock import starts_with_header
+    from formation_ros.nodes.pace import starts_with_header
     assert starts_with_header("geometry_msgs/msg/PoseStamped", PoseStamped)
     assert starts_with_header("std_msgs/msg/Header", Header)
     assert not starts_with_header("diagnostic_msgs/msg/DiagnosticStatus", DiagnosticStatus)

@@ -35,7 +35,8 @@ from rosgraph_msgs.msg import Clock
 from formation_ros import contract
 from formation_ros.convert import NS
 from formation_ros.core.errors import ParameterError
-from formation_ros.nodes.cdr import header_stamp_ns
+from formation_ros.nodes.pace import (PaceStream, behind, let_go, pace_item,  # noqa: F401
+                                      pace_list, starts_with_header)
 from formation_ros.nodes.params import (Param, ParameterSet, int_at_least, non_negative,
                                         positive_number)
 from formation_ros.nodes.runtime import run
@@ -178,107 +179,6 @@ def clock_params() -> list[Param]:
         Param('silent_after', 3.0, 'wall seconds after which a quiet pace stream is not '
               'waited for (until it publishes again)', positive_number, lo=1e-3, hi=60.0),
     ]
-
-
-def pace_item(item: str) -> tuple[str, str, float | None]:
-    """``'pkg/msg/Type:/topic'`` or ``'pkg/msg/Type:/topic:LAG'`` -> (type, topic, lag in
-    simulated seconds or None for ``max_lag``). ValueError if malformed."""
-    typ, sep, rest = item.partition(':')
-    topic, sep2, lag_s = rest.partition(':')
-    if not sep or typ.count('/') != 2 or not topic.startswith('/'):
-        raise ValueError(f"want 'pkg/msg/Type:/topic[:LAG]' items, got {item!r}")
-    if not sep2:
-        return typ, topic, None
-    try:
-        lag = float(lag_s)
-    except ValueError:
-        lag = math.nan
-    if not (math.isfinite(lag) and lag > 0):
-        raise ValueError(f'the LAG of {item!r} must be a number of seconds > 0')
-    return typ, topic, lag
-
-
-def pace_list(v) -> list[str]:
-    """``pace_topics``: ``pkg/msg/Type:/topic[:LAG]`` items (an empty string means none)."""
-    out = []
-    for item in v:
-        if not item:
-            continue
-        pace_item(item)
-        out.append(item)
-    return out
-
-
-def starts_with_header(typ: str, cls) -> bool:
-    """A pace type: ``std_msgs/msg/Header`` itself (the convoy runner's progress) or a
-    message whose first field is a ``std_msgs/Header``; either way its CDR begins with
-    the stamp that :func:`.cdr.header_stamp_ns` reads."""
-    if typ == 'std_msgs/msg/Header':
-        return True
-    fields = cls.get_fields_and_field_types()
-    return next(iter(fields), None) == 'header' and fields['header'] == 'std_msgs/Header'
-
-
-class PaceStream:
-    """The newest stamp of one paced topic, and when (wall) it last published."""
-
-    __slots__ = ('topic', 'stamp_ns', 'wall_ns', 'wake', 'sub', 'lag_ns')
-
-    def __init__(self, topic: str, wake: threading.Event | None = None,
-                 lag_ns: int | None = None):
-        self.topic = topic
-        self.lag_ns = lag_ns        # its own max_lag, or None for the clock's
-        self.sub = None
-        self.stamp_ns: int | None = None
-        self.wall_ns = 0
-        self.wake = wake
-
-    def on_raw(self, raw: bytes) -> None:
-        """Only a newer stamp counts as the stream publishing: the nodes repeat their
-        newest message while the clock is held (for a subscriber that matched late), and
-        a stream that repeats without moving on must still go quiet after silent_after,
-        or a robot that has stopped stepping would hold the clock for ever."""
-        st = header_stamp_ns(raw)
-        if st is None or (self.stamp_ns is not None and st <= self.stamp_ns):
-            return
-        self.stamp_ns = st
-        self.wall_ns = time.monotonic_ns()
-        if self.wake is not None:
-            self.wake.set()
-
-
-def behind(streams, sim_ns: int, max_lag_ns: int, silent_ns: int, wall_ns: int,
-           first_since_ns: int | None = None, first_wait_ns: int = 0):
-    """The streams more than ``max_lag`` (or their own ``lag_ns``) behind ``sim_ns``; a
-    stream quiet for ``silent`` wall time is not waited for. A stream that never published is not waited for either,
-    unless ``first_since_ns`` (the wall time the clock started running) is given: then it
-    is, for ``first_wait_ns`` of wall time from there (``wait_for_first``)."""
-    out = []
-    for s in streams:
-        if s.stamp_ns is None:
-            if first_since_ns is not None and wall_ns - first_since_ns < first_wait_ns:
-                out.append(s)
-        elif wall_ns - s.wall_ns < silent_ns and sim_ns - s.stamp_ns > (
-                max_lag_ns if s.lag_ns is None else s.lag_ns):
-            out.append(s)
-    return out
-
-
-def let_go(streams, sim_ns: int, max_lag_ns: int, silent_ns: int, wall_ns: int,
-           first_since_ns: int | None = None, first_wait_ns: int = 0):
-    """The streams that lock step has let go of: more than their lag behind ``sim_ns``
-    but quiet for ``silent`` wall time, or (``first_since_ns`` given) never heard once
-    ``first_wait_ns`` has passed. :func:`behind` no longer waits for them, so simulated
-    time runs on without them and the run is no longer the offline one."""
-    out = []
-    for s in streams:
-        if s.stamp_ns is None:
-            if first_since_ns is not None and wall_ns - first_since_ns >= first_wait_ns:
-                out.append(s)
-        elif wall_ns - s.wall_ns >= silent_ns and sim_ns - s.stamp_ns > (
-                max_lag_ns if s.lag_ns is None else s.lag_ns):
-            out.append(s)
-    return out
 
 
 class SimClock(Node):
