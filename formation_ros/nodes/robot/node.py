@@ -133,32 +133,34 @@ class RobotNode(Wiring, Health, Node):
                 self.get_logger().warning(f'{inp.name}: {e}; further ones are dropped quietly')
             return None
 
-    def _gate(self, inp: PoseInput, now: float, sample) -> bool:
-        """Offer a pose sample (:meth:`_pose`) to ``inp``; a rejection is logged once per
+    def _gate(self, inp: PoseInput, now: float, raw: bytes):
+        """Offer a serialized pose sample to ``inp`` (a late one is judged first): the
+        sample (:meth:`_pose`) if accepted, else None; a rejection is logged once per
         input and reason."""
+        sample = self._pose(inp, raw)
+        if sample is None:
+            return None
+        self._late(inp.watchdog, now)
         sec, nanosec, frame, p = sample
         if inp.offer(now, sec + nanosec * 1e-9, p[0], p[1], frame):
-            return True
+            return sample
         reason = inp.gate.last_reason
         if reason == DUPLICATE:
             # a sample again with the same stamp (a held simulator, some mocap drivers):
             # harmless, counted in /diagnostics only
-            return False
+            return None
         if (inp.name, reason) not in self._logged_rejections:
             self._logged_rejections.add((inp.name, reason))
             self.get_logger().warning(
                 f'{inp.name}: rejected a sample ({inp.gate.last_detail}); further '
                 f"'{reason}' rejections are only counted in /diagnostics")
-        return False
+        return None
 
     def _on_own_pose(self, raw: bytes) -> None:
         now = self._now()
         own = self.own
-        sample = self._pose(own, raw)
+        sample = self._gate(own, now, raw)
         if sample is None:
-            return
-        self._late(own.watchdog, now)
-        if not self._gate(own, now, sample):
             return
         # the predecessor did not report the held instant in time: step with what we have
         self.lock.flush()
@@ -252,11 +254,7 @@ class RobotNode(Wiring, Health, Node):
     def _on_pred_pose(self, raw: bytes) -> None:
         now = self._now()
         pred = self.pred
-        sample = self._pose(pred, raw)
-        if sample is None:
-            return
-        self._late(pred.watchdog, now)
-        if self._gate(pred, now, sample):
+        if self._gate(pred, now, raw) is not None:
             self._pred_xy[0] = pred.x
             self._pred_xy[1] = pred.y
             self._after_pred_input(now)
