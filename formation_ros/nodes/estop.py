@@ -26,32 +26,21 @@ from typing import Callable, Iterable
 
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Bool
 
+from .. import contract
 from ..core.estop import Acks, EstopCommand, EstopLatch
-from .common import LATCHED_QOS, RELIABLE_QOS
 
-#: the e-stop command: reliable + volatile matches volatile and transient-local publishers
-COMMAND_QOS = RELIABLE_QOS
-#: the state's and the statuses' publishers (latched, one sample)
-STATE_QOS = LATCHED_QOS
-#: their subscriptions: transient local, deep enough that a node starting beside several
-#: latched publishers takes every one of their samples
-LATCHED_SUB_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
-                             reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
-
-ENGAGED = "engaged"
-RELEASED = "released"
+ENGAGED = 'engaged'
+RELEASED = 'released'
 
 
 def state_msg(cmd: EstopCommand, sender: str) -> DiagnosticStatus:
     return DiagnosticStatus(
         level=DiagnosticStatus.ERROR if cmd.engaged else DiagnosticStatus.OK,
-        name=sender, message=ENGAGED if cmd.engaged else RELEASED, hardware_id="formation",
-        values=[KeyValue(key="generation", value=str(cmd.generation)),
-                KeyValue(key="origin", value=cmd.origin)])
+        name=sender, message=ENGAGED if cmd.engaged else RELEASED, hardware_id='formation',
+        values=[KeyValue(key='generation', value=str(cmd.generation)),
+                KeyValue(key='origin', value=cmd.origin)])
 
 
 def parse_state(msg: DiagnosticStatus) -> EstopCommand | None:
@@ -60,28 +49,28 @@ def parse_state(msg: DiagnosticStatus) -> EstopCommand | None:
         return None
     values = {kv.key: kv.value for kv in msg.values}
     try:
-        gen = int(values.get("generation", ""))
+        gen = int(values.get('generation', ''))
     except ValueError:
         return None
-    return EstopCommand(msg.message == ENGAGED, gen, values.get("origin", ""))
+    return EstopCommand(msg.message == ENGAGED, gen, values.get('origin', ''))
 
 
 def status_values(latch: EstopLatch) -> list[KeyValue]:
     """A robot's acknowledgement, in its status."""
-    return [KeyValue(key="estop", value="true" if latch.engaged else "false"),
-            KeyValue(key="estop_generation", value=str(latch.generation))]
+    return [KeyValue(key='estop', value='true' if latch.engaged else 'false'),
+            KeyValue(key='estop_generation', value=str(latch.generation))]
 
 
 def parse_status(msg: DiagnosticStatus) -> tuple[bool, int] | None:
     """(engaged, generation) from a robot's status, or None if it does not say."""
     values = {kv.key: kv.value for kv in msg.values}
-    if "estop" not in values:
+    if 'estop' not in values:
         return None
     try:
-        gen = int(values.get("estop_generation", "0"))
+        gen = int(values.get('estop_generation', '0'))
     except ValueError:
         gen = 0
-    return values["estop"] == "true", gen
+    return values['estop'] == 'true', gen
 
 
 class EstopRelay:
@@ -103,9 +92,11 @@ class EstopRelay:
         self.heard = 0            # commands heard directly
         self._pub = None
         self._name = node.get_fully_qualified_name()
-        node.create_subscription(DiagnosticStatus, state_topic, self._on_state, LATCHED_SUB_QOS)
+        node.create_subscription(DiagnosticStatus, state_topic, self._on_state,
+                                 contract.LATCHED_SUB_QOS)
         if command_topic:
-            node.create_subscription(Bool, command_topic, self._on_command, COMMAND_QOS)
+            node.create_subscription(Bool, command_topic, self._on_command,
+                                     contract.RELIABLE_QOS)
 
     def command(self, engaged: bool, force: bool = False) -> EstopCommand | None:
         """A command heard directly: adopted and passed on (None if it changed nothing)."""
@@ -132,7 +123,8 @@ class EstopRelay:
         if self.on_change is not None:
             self.on_change(cmd.engaged)
         if self._pub is None:
-            self._pub = self.node.create_publisher(DiagnosticStatus, self.state_topic, STATE_QOS)
+            self._pub = self.node.create_publisher(DiagnosticStatus, self.state_topic,
+                                                   contract.LATCHED_QOS)
         self._pub.publish(state_msg(cmd, self._name))
 
     def others_hold_state(self) -> bool:
@@ -150,13 +142,14 @@ class EstopCommander:
     the part the ``/formation/estop`` service and the ``estop`` tool share."""
 
     def __init__(self, node: Node, robots: Iterable[str], state_topic: str,
-                 status_topic: str = "/{name}/status"):
+                 status_topic: str = contract.STATUS_TOPIC):
         self.relay = EstopRelay(node, None, state_topic)
         self.acks = Acks(robots)
         self.robots = self.acks.robots
         for r in self.robots:
-            node.create_subscription(DiagnosticStatus, status_topic.format(name=r),
-                                     lambda m, r=r: self._on_status(r, m), LATCHED_SUB_QOS)
+            node.create_subscription(DiagnosticStatus, contract.robot_topic(status_topic, r),
+                                     lambda m, r=r: self._on_status(r, m),
+                                     contract.LATCHED_SUB_QOS)
 
     def _on_status(self, robot: str, msg: DiagnosticStatus) -> None:
         got = parse_status(msg)
@@ -172,11 +165,11 @@ class EstopCommander:
 
 
 def wait_text(engaged: bool, missing: list[str], timeout: float) -> str:
-    what = "engaged" if engaged else "released"
+    what = 'engaged' if engaged else 'released'
     if not missing:
-        return f"e-stop {what}: every robot acknowledged"
-    return (f"e-stop {what}, but not acknowledged within {timeout:g} s by: "
-            + ", ".join(missing))
+        return f'e-stop {what}: every robot acknowledged'
+    return (f'e-stop {what}, but not acknowledged within {timeout:g} s by: '
+            + ', '.join(missing))
 
 
 class EstopService:
@@ -193,7 +186,7 @@ class EstopService:
     POLL = 0.02     # wall seconds between looks at the acknowledgements
 
     def __init__(self, host: Node, robots: Iterable[str], state_topic: str,
-                 timeout: float, service: str = "/formation/estop"):
+                 timeout: float, service: str = contract.ESTOP_SERVICE):
         import rclpy
         from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
         from rclpy.executors import SingleThreadedExecutor
@@ -202,7 +195,7 @@ class EstopService:
         self.timeout = timeout
         ctx = host.context
         # no global arguments: the host's params file (use_sim_time, ...) is not for it
-        self.node = rclpy.create_node(f"{host.get_name()}_estop", namespace=host.get_namespace(),
+        self.node = rclpy.create_node(f'{host.get_name()}_estop', namespace=host.get_namespace(),
                                       context=ctx, use_global_arguments=False,
                                       start_parameter_services=False)
         self.commander = EstopCommander(self.node, robots, state_topic)
@@ -215,7 +208,7 @@ class EstopService:
         self._ex = SingleThreadedExecutor(context=ctx)
         self._ex.add_node(self.node)
         self._stop = False
-        self._thread = threading.Thread(target=self._spin, name="estop_service", daemon=True)
+        self._thread = threading.Thread(target=self._spin, name='estop_service', daemon=True)
         self._thread.start()
 
     def _spin(self) -> None:

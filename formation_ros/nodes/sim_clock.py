@@ -18,33 +18,32 @@ until that many ``/clock`` subscriptions have matched this publisher, so no node
 the beginning of the run.
 
 The publishing loop runs in its own thread with ``time.sleep``; the executor of
-:func:`~formation_ros.nodes.common.run` only serves the parameter services, so the clock's
+:func:`~formation_ros.nodes.runtime.run` only serves the parameter services, so the clock's
 pace does not depend on callbacks. SIGINT/SIGTERM end it cleanly (exit 0).
 """
 from __future__ import annotations
 
 import importlib
 import math
-import struct
 import sys
 import threading
 import time
 
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
+from formation_ros import contract
+from formation_ros.convert import NS
 from formation_ros.core.errors import ParameterError
-from formation_ros.nodes.common import (Param, ParameterSet, int_at_least, non_negative,
-                                        positive, run)
+from formation_ros.nodes.pace import (PaceStream, behind, let_go, pace_item,  # noqa: F401
+                                      pace_list, starts_with_header)
+from formation_ros.nodes.params import (Param, ParameterSet, int_at_least, non_negative,
+                                        positive_number)
+from formation_ros.nodes.runtime import run
 
-NS = 1_000_000_000
 #: while the pace streams hold the clock, the held time again every 10 ms of wall time (a
-#: lock-step round trip takes 1-5 ms; a node that lost the last tick costs this much)
+#: node that lost the last tick costs this much)
 HELD_REPEAT_NS = 10_000_000
-#: rclpy's and rclcpp's TimeSource subscribe best effort, depth 1; a reliable publisher
-#: matches them and any reliable subscriber (e.g. a recorder).
-CLOCK_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
 
 class ClockSchedule:
@@ -152,189 +151,77 @@ class ClockSchedule:
 
 def clock_params() -> list[Param]:
     return [
-        Param("speed", 1.0, "simulated seconds per wall second", positive, lo=1e-3, hi=1000.0),
-        Param("step", 0.001, "simulated seconds per /clock message, at most", positive,
+        Param('speed', 1.0, 'simulated seconds per wall second', positive_number, lo=1e-3, hi=1000.0),
+        Param('step', 0.001, 'simulated seconds per /clock message, at most', positive_number,
               lo=1e-6, hi=1.0),
-        Param("max_rate", 1000.0, "most /clock messages per wall second", positive,
+        Param('max_rate', 1000.0, 'most /clock messages per wall second', positive_number,
               lo=1.0, hi=100000.0),
-        Param("start", 0.0, "simulated time at the start [s]", non_negative, lo=0.0, hi=1e9,
+        Param('start', 0.0, 'simulated time at the start [s]', non_negative, lo=0.0, hi=1e9,
               read_only=True),
-        Param("paused", False, "hold the clock (settable at run time)"),
-        Param("lock_to_wall", False, "keep exactly speed x wall time, jumping when late "
-              "(default: slip one step at a time, never jump)", read_only=True),
-        Param("hold_rate", 20.0, "messages per wall second while paused", positive,
+        Param('paused', False, 'hold the clock (settable at run time)'),
+        Param('lock_to_wall', False, 'keep exactly speed x wall time, jumping when late '
+              '(default: slip one step at a time, never jump)', read_only=True),
+        Param('hold_rate', 20.0, 'messages per wall second while paused', positive_number,
               lo=0.1, hi=1000.0),
-        Param("min_subscribers", 0, "hold at the start until this many /clock "
-              "subscriptions match", int_at_least(0), lo=0, hi=100000, read_only=True),
-        Param("pace_topics", [""], "'pkg/msg/Type:/topic' streams with a std_msgs/Header "
-              "first; the clock does not run more than max_lag ahead of any of them "
+        Param('min_subscribers', 0, 'hold at the start until this many /clock '
+              'subscriptions match', int_at_least(0), lo=0, hi=100000, read_only=True),
+        Param('pace_topics', [''], "'pkg/msg/Type:/topic' streams with a std_msgs/Header "
+              'first; the clock does not run more than max_lag ahead of any of them '
               "('pkg/msg/Type:/topic:LAG': LAG simulated seconds for this one)",
               pace_list, read_only=True),
-        Param("max_lag", 0.06, "simulated seconds the clock may run ahead of a pace stream",
-              positive, lo=1e-3, hi=60.0),
-        Param("wait_for_first", False, "hold at the first step until every pace stream "
-              "has published once (a convoy that starts at one instant)", read_only=True),
-        Param("first_timeout", 15.0, "wall seconds wait_for_first waits at most (DDS "
-              "discovery between two processes can take a few seconds)", positive,
+        Param('max_lag', 0.06, 'simulated seconds the clock may run ahead of a pace stream',
+              positive_number, lo=1e-3, hi=60.0),
+        Param('wait_for_first', False, 'hold at the first step until every pace stream '
+              'has published once (a convoy that starts at one instant)', read_only=True),
+        Param('first_timeout', 15.0, 'wall seconds wait_for_first waits at most (DDS '
+              'discovery between two processes can take a few seconds)', positive_number,
               lo=1e-3, hi=600.0, read_only=True),
-        Param("silent_after", 3.0, "wall seconds after which a quiet pace stream is not "
-              "waited for (until it publishes again)", positive, lo=1e-3, hi=60.0),
+        Param('silent_after', 3.0, 'wall seconds after which a quiet pace stream is not '
+              'waited for (until it publishes again)', positive_number, lo=1e-3, hi=60.0),
     ]
-
-
-def pace_item(item: str) -> tuple[str, str, float | None]:
-    """``'pkg/msg/Type:/topic'`` or ``'pkg/msg/Type:/topic:LAG'`` -> (type, topic, lag in
-    simulated seconds or None for ``max_lag``). ValueError if malformed."""
-    typ, sep, rest = item.partition(":")
-    topic, sep2, lag_s = rest.partition(":")
-    if not sep or typ.count("/") != 2 or not topic.startswith("/"):
-        raise ValueError(f"want 'pkg/msg/Type:/topic[:LAG]' items, got {item!r}")
-    if not sep2:
-        return typ, topic, None
-    try:
-        lag = float(lag_s)
-    except ValueError:
-        lag = math.nan
-    if not (math.isfinite(lag) and lag > 0):
-        raise ValueError(f"the LAG of {item!r} must be a number of seconds > 0")
-    return typ, topic, lag
-
-
-def pace_list(v) -> list[str]:
-    """``pace_topics``: ``pkg/msg/Type:/topic[:LAG]`` items (an empty string means none)."""
-    out = []
-    for item in v:
-        if not item:
-            continue
-        pace_item(item)
-        out.append(item)
-    return out
-
-
-def starts_with_header(typ: str, cls) -> bool:
-    """A pace type: ``std_msgs/msg/Header`` itself (the convoy runner's progress) or a
-    message whose first field is a ``std_msgs/Header``; either way its CDR begins with
-    the stamp that :func:`header_stamp_ns` reads."""
-    if typ == "std_msgs/msg/Header":
-        return True
-    fields = cls.get_fields_and_field_types()
-    return next(iter(fields), None) == "header" and fields["header"] == "std_msgs/Header"
-
-
-def header_stamp_ns(raw: bytes) -> int | None:
-    """The ``header.stamp`` of a serialized message whose first field is a std_msgs/Header
-    (CDR: 4 bytes of encapsulation, then int32 sec and uint32 nanosec) without
-    deserializing it."""
-    if len(raw) < 12:
-        return None
-    endian = "<" if raw[1] & 1 else ">"
-    sec, nsec = struct.unpack_from(endian + "iI", raw, 4)
-    return sec * NS + nsec
-
-
-class PaceStream:
-    """The newest stamp of one paced topic, and when (wall) it last published."""
-
-    __slots__ = ("topic", "stamp_ns", "wall_ns", "wake", "sub", "lag_ns")
-
-    def __init__(self, topic: str, wake: threading.Event | None = None,
-                 lag_ns: int | None = None):
-        self.topic = topic
-        self.lag_ns = lag_ns        # its own max_lag, or None for the clock's
-        self.sub = None
-        self.stamp_ns: int | None = None
-        self.wall_ns = 0
-        self.wake = wake
-
-    def on_raw(self, raw: bytes) -> None:
-        """Only a newer stamp counts as the stream publishing: the nodes repeat their
-        newest message while the clock is held (for a subscriber that matched late), and
-        a stream that repeats without moving on must still go quiet after silent_after,
-        or a robot that has stopped stepping would hold the clock for ever."""
-        st = header_stamp_ns(raw)
-        if st is None or (self.stamp_ns is not None and st <= self.stamp_ns):
-            return
-        self.stamp_ns = st
-        self.wall_ns = time.monotonic_ns()
-        if self.wake is not None:
-            self.wake.set()
-
-
-def behind(streams, sim_ns: int, max_lag_ns: int, silent_ns: int, wall_ns: int,
-           first_since_ns: int | None = None, first_wait_ns: int = 0):
-    """The streams more than ``max_lag`` (or their own ``lag_ns``) behind ``sim_ns``; a
-    stream quiet for ``silent`` wall time is not waited for. A stream that never published is not waited for either,
-    unless ``first_since_ns`` (the wall time the clock started running) is given: then it
-    is, for ``first_wait_ns`` of wall time from there (``wait_for_first``)."""
-    out = []
-    for s in streams:
-        if s.stamp_ns is None:
-            if first_since_ns is not None and wall_ns - first_since_ns < first_wait_ns:
-                out.append(s)
-        elif wall_ns - s.wall_ns < silent_ns and sim_ns - s.stamp_ns > (
-                max_lag_ns if s.lag_ns is None else s.lag_ns):
-            out.append(s)
-    return out
-
-
-def let_go(streams, sim_ns: int, max_lag_ns: int, silent_ns: int, wall_ns: int,
-           first_since_ns: int | None = None, first_wait_ns: int = 0):
-    """The streams that lock step has let go of: more than their lag behind ``sim_ns``
-    but quiet for ``silent`` wall time, or (``first_since_ns`` given) never heard once
-    ``first_wait_ns`` has passed. :func:`behind` no longer waits for them, so simulated
-    time runs on without them and the run is no longer the offline one."""
-    out = []
-    for s in streams:
-        if s.stamp_ns is None:
-            if first_since_ns is not None and wall_ns - first_since_ns >= first_wait_ns:
-                out.append(s)
-        elif wall_ns - s.wall_ns >= silent_ns and sim_ns - s.stamp_ns > (
-                max_lag_ns if s.lag_ns is None else s.lag_ns):
-            out.append(s)
-    return out
 
 
 class SimClock(Node):
     """The clock node; the publishing loop runs in its own thread from construction until
-    :meth:`on_shutdown` (called by :func:`~formation_ros.nodes.common.run`)."""
+    :meth:`on_shutdown` (called by :func:`~formation_ros.nodes.runtime.run`)."""
 
-    def __init__(self, node_name: str = "sim_clock", start_thread: bool = True, **kwargs) -> None:
+    def __init__(self, node_name: str = 'sim_clock', start_thread: bool = True, **kwargs) -> None:
         super().__init__(node_name, **kwargs)
-        if self.get_parameter("use_sim_time").value:
+        if self.get_parameter('use_sim_time').value:
             raise ParameterError("parameter 'use_sim_time': must be false for the clock source")
         self.params = v = ParameterSet(self, clock_params())
-        self.sched = ClockSchedule(v["speed"], v["step"], v["max_rate"], v["start"],
-                                   v["lock_to_wall"])
-        self.want_paused = bool(v["paused"])
-        self.hold_rate = v["hold_rate"]
-        self.min_subscribers = v["min_subscribers"]
+        self.sched = ClockSchedule(v['speed'], v['step'], v['max_rate'], v['start'],
+                                   v['lock_to_wall'])
+        self.want_paused = bool(v['paused'])
+        self.hold_rate = v['hold_rate']
+        self.min_subscribers = v['min_subscribers']
         self.started = False
         self.lock = threading.Lock()
         self.wake = threading.Event()
         self.stop = threading.Event()
-        self.pub = self.create_publisher(Clock, "/clock", CLOCK_QOS)
-        v.on_change(("paused", "speed", "step", "max_rate", "hold_rate", "max_lag",
-                     "silent_after"), self._apply)
-        self.max_lag_ns = int(v["max_lag"] * NS)
-        self.silent_ns = int(v["silent_after"] * NS)
+        self.pub = self.create_publisher(Clock, contract.CLOCK_TOPIC, contract.CLOCK_QOS)
+        v.on_change(('paused', 'speed', 'step', 'max_rate', 'hold_rate', 'max_lag',
+                     'silent_after'), self._apply)
+        self.max_lag_ns = int(v['max_lag'] * NS)
+        self.silent_ns = int(v['silent_after'] * NS)
         self.streams: list[PaceStream] = []
-        for item in v["pace_topics"]:
+        for item in v['pace_topics']:
             typ, topic, lag = pace_item(item)
-            pkg, _, name = typ.split("/")
+            pkg, _, name = typ.split('/')
             try:
-                cls = getattr(importlib.import_module(f"{pkg}.msg"), name)
+                cls = getattr(importlib.import_module(f'{pkg}.msg'), name)
             except (ImportError, AttributeError):
                 raise ParameterError(f"parameter 'pace_topics': no message type {typ!r}") from None
             if not starts_with_header(typ, cls):
                 raise ParameterError(f"parameter 'pace_topics': {typ} does not start with a "
-                                     "std_msgs/Header")
+                                     'std_msgs/Header')
             st = PaceStream(topic, self.wake, None if lag is None else int(round(lag * NS)))
             self.streams.append(st)
             # reliable (the publishers are), raw: only the stamp is read
-            st.sub = self.create_subscription(cls, topic, st.on_raw, QoSProfile(
-                depth=10, reliability=ReliabilityPolicy.RELIABLE), raw=True)
-        self.wait_for_first = bool(v["wait_for_first"])
-        self.first_wait_ns = int(v["first_timeout"] * NS)
+            st.sub = self.create_subscription(cls, topic, st.on_raw, contract.RELIABLE_QOS,
+                                              raw=True)
+        self.wait_for_first = bool(v['wait_for_first'])
+        self.first_wait_ns = int(v['first_timeout'] * NS)
         self.started_wall: int | None = None   # wall time the clock first ran
         self.held_wall_ns = 0  # wall time the pace streams held the clock
         self.holds = 0
@@ -347,19 +234,19 @@ class SimClock(Node):
         self.thread = None
         if start_thread:
             self.thread = threading.Thread(target=self.publish_loop, args=(lambda: not self.stop.is_set(),),
-                                           name="clock", daemon=True)
+                                           name='clock', daemon=True)
             self.thread.start()
 
     def _apply(self, v: dict) -> None:
         with self.lock:
             now = time.monotonic_ns()
-            self.want_paused = bool(v["paused"])
-            self.hold_rate = v["hold_rate"]
-            self.max_lag_ns = int(v["max_lag"] * NS)
-            self.silent_ns = int(v["silent_after"] * NS)
-            self.sched.base_step = v["step"]
-            self.sched.max_rate = v["max_rate"]
-            self.sched.set_speed(v["speed"], now)
+            self.want_paused = bool(v['paused'])
+            self.hold_rate = v['hold_rate']
+            self.max_lag_ns = int(v['max_lag'] * NS)
+            self.silent_ns = int(v['silent_after'] * NS)
+            self.sched.base_step = v['step']
+            self.sched.max_rate = v['max_rate']
+            self.sched.set_speed(v['speed'], now)
         self.wake.set()
 
     def on_shutdown(self) -> None:
@@ -368,20 +255,20 @@ class SimClock(Node):
         if self.thread is not None:
             self.thread.join(timeout=2.0)
         sc = self.sched
-        sim = (sc.last or 0) - int(round(self.params["start"] * NS))
+        sim = (sc.last or 0) - int(round(self.params['start'] * NS))
         wall = self.run_wall_ns + self.held_wall_ns
         real = sim / wall if wall else math.nan
         self.get_logger().info(
-            f"stopped at {(sc.last or 0) / NS:.3f} s simulated: {self.published} messages, "
-            f"{real:.3f}x real time achieved ({sc.speed:g}x asked), {sc.slips} slip(s) "
-            f"losing {sc.slipped_ns / NS:.3f} s simulated, latest wake-up "
-            f"{self.late_max_ns / 1e6:.2f} ms late"
-            + (f"; held {self.holds} time(s), {self.held_wall_ns / NS:.3f} s wall in all, "
-               f"waiting for {len(self.streams)} pace stream(s)" if self.streams else "")
-            + (f"; lock step let go {self.let_go_count} time(s)" if self.let_go_count else "")
-            + (" (behind at a hold: " + ", ".join(
-                f"{t} {n}" for t, n in sorted(self.held_by.items(), key=lambda kv: -kv[1]))
-               + ")" if self.held_by else ""))
+            f'stopped at {(sc.last or 0) / NS:.3f} s simulated: {self.published} messages, '
+            f'{real:.3f}x real time achieved ({sc.speed:g}x asked), {sc.slips} slip(s) '
+            f'losing {sc.slipped_ns / NS:.3f} s simulated, latest wake-up '
+            f'{self.late_max_ns / 1e6:.2f} ms late'
+            + (f'; held {self.holds} time(s), {self.held_wall_ns / NS:.3f} s wall in all, '
+               f'waiting for {len(self.streams)} pace stream(s)' if self.streams else '')
+            + (f'; lock step let go {self.let_go_count} time(s)' if self.let_go_count else '')
+            + (' (behind at a hold: ' + ', '.join(
+                f'{t} {n}' for t, n in sorted(self.held_by.items(), key=lambda kv: -kv[1]))
+               + ')' if self.held_by else ''))
 
     def _note_let_go(self, streams, sim_ns: int) -> None:
         """One warning each time lock step lets go of a stream (the convoy runner reports
@@ -390,11 +277,11 @@ class SimClock(Node):
         for s in streams:
             if s.topic not in self.let_go_topics:
                 self.let_go_count += 1
-                why = ("never heard" if s.stamp_ns is None else
-                       f"quiet for {self.silent_ns / NS:g} s wall, "
-                       f"{(sim_ns - s.stamp_ns) / NS:.3f} s simulated behind")
+                why = ('never heard' if s.stamp_ns is None else
+                       f'quiet for {self.silent_ns / NS:g} s wall, '
+                       f'{(sim_ns - s.stamp_ns) / NS:.3f} s simulated behind')
                 self.get_logger().warning(
-                    f"lock step let go of {s.topic} at {sim_ns / NS:.3f} s simulated: {why}")
+                    f'lock step let go of {s.topic} at {sim_ns / NS:.3f} s simulated: {why}')
         self.let_go_topics = topics
 
     def _pace_matched(self) -> bool:
@@ -430,9 +317,9 @@ class SimClock(Node):
                     self.started = True
                     self.started_wall = now
                     self.get_logger().info(
-                        f"running at {sched.speed:g}x real time, steps of "
-                        f"{sched.step_ns / 1e6:g} ms, {self.pub.get_subscription_count()} "
-                        f"subscriber(s)")
+                        f'running at {sched.speed:g}x real time, steps of '
+                        f'{sched.step_ns / 1e6:g} ms, {self.pub.get_subscription_count()} '
+                        f'subscriber(s)')
                 held = False
                 first = self.started_wall if self.wait_for_first else None
                 if running and self.streams and sched.last is not None \
@@ -489,8 +376,8 @@ class SimClock(Node):
 
 def main(args: list[str] | None = None) -> int:
     """``sim_clock --ros-args -p speed:=4.0``."""
-    return run(SimClock, args, prog="sim_clock")
+    return run(SimClock, args, prog='sim_clock')
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     sys.exit(main())
