@@ -123,6 +123,7 @@ class Host:
         from formation_ros.nodes.khepera_sim import KheperaSim
         from formation_ros.nodes.robot_node import FOLLOWER, LEADER, RobotNode
         from formation_ros.nodes.trajectory_node import TrajectoryNode
+        from formation_ros.nodes.common import make_executor
 
         self.cfg = cfg
         self.rclpy = rclpy
@@ -173,18 +174,9 @@ class Host:
             raise
         self.nodes = ([self.trajectory_node] if self.trajectory_node else []) + \
             self.sim_nodes + self.robot_nodes
-        self.executor = self._make_executor(cfg.executor)
+        self.executor = make_executor(cfg.executor)
         for nd in self.nodes:
             self.executor.add_node(nd)
-
-    @staticmethod
-    def _make_executor(kind: str):
-        """The nodes' own executor choice, ``kind`` (single | events) forced through its
-        ``FORMATION_EXECUTOR`` switch."""
-        from formation_ros.nodes.common import make_executor
-
-        os.environ['FORMATION_EXECUTOR'] = kind
-        return make_executor()
 
     def spin(self, until: Callable[[], bool], slice_s: float = 0.1) -> None:
         """Spin the one executor until ``until()`` is true (checked at least every

@@ -200,7 +200,7 @@ class Runner:
             self.estop_state.command(True, force=True)
         if self.a.record:
             self.recorder = self._start_recorder(node)
-        ex = make_executor(node)
+        ex = make_executor()
         ex.add_node(node)
         return node, ex, mon
 
