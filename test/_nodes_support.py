@@ -16,11 +16,12 @@ import subprocess
 import sys
 import threading
 import time
+import traceback
 from collections import deque
 from pathlib import Path
 from typing import Callable
 
-os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
 import rclpy  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticStatus  # noqa: E402
@@ -37,20 +38,26 @@ from formation_ros.contract import REFERENCE_QOS, RELIABLE_QOS  # noqa: E402
 from _lockstep import reference_msg  # noqa: E402,I100
 
 REPO = Path(__file__).resolve().parent.parent
-ROBOTS = ("khepera0", "khepera1", "khepera2")
+ROBOTS = ('khepera0', 'khepera1', 'khepera2')
 
 
 def spin_in_thread(ctx, executor) -> threading.Thread:
-    """Spin ``executor`` in a daemon thread until ``ctx`` shuts down (an exception from
-    shutting down under it ends the thread quietly)."""
+    """Spin ``executor`` in a daemon thread until ``ctx`` shuts down. An exception while
+    the context is up is kept in the thread's ``errors`` (tracebacks) and the spin goes on,
+    so a test that goes deaf can say why; one from shutting down under it ends the thread."""
+    errors: list[str] = []
+
     def spin() -> None:
-        try:
-            while ctx.ok():
+        while ctx.ok() and len(errors) < 20:
+            try:
                 executor.spin_once(timeout_sec=0.05)
-        except Exception:   # noqa: BLE001 - context shut down under us at close()
-            pass
+            except Exception:   # noqa: BLE001 - kept for the test's failure message
+                if not ctx.ok():
+                    return
+                errors.append(traceback.format_exc())
 
     th = threading.Thread(target=spin, daemon=True)
+    th.errors = errors
     th.start()
     return th
 
@@ -67,37 +74,37 @@ def wait_for(pred: Callable[[], bool], timeout: float, step: float = 0.005) -> b
 
 def node_cmd(role: str, *params: str, index: int | None = None) -> list[str]:
     """The command line of a node run as a module (what the console scripts run)."""
-    if role == "trajectory":
-        cmd = [sys.executable, "-m", "formation_ros.nodes.trajectory"]
-    elif role == "khepera_sim":
-        cmd = [sys.executable, "-m", "formation_ros.nodes.khepera_sim"]
+    if role == 'trajectory':
+        cmd = [sys.executable, '-m', 'formation_ros.nodes.trajectory']
+    elif role == 'khepera_sim':
+        cmd = [sys.executable, '-m', 'formation_ros.nodes.khepera_sim']
     else:
-        cmd = [sys.executable, "-m", "formation_ros.nodes.robot.node", role]
-    cmd += ["--ros-args"]
+        cmd = [sys.executable, '-m', 'formation_ros.nodes.robot.node', role]
+    cmd += ['--ros-args']
     if index is not None:
-        cmd += ["-p", f"index:={index}"]
+        cmd += ['-p', f'index:={index}']
     for p in params:
-        cmd += ["-p", p]
+        cmd += ['-p', p]
     return cmd
 
 
 def env() -> dict:
     e = dict(os.environ)
-    e["PYTHONPATH"] = str(REPO) + os.pathsep + e.get("PYTHONPATH", "")
-    e["PYTHONUNBUFFERED"] = "1"
-    e.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
+    e['PYTHONPATH'] = str(REPO) + os.pathsep + e.get('PYTHONPATH', '')
+    e['PYTHONUNBUFFERED'] = '1'
+    e.setdefault('RCUTILS_COLORIZED_OUTPUT', '0')
     return e
 
 
 class NodeProcess:
     """A node in a subprocess, stdout/stderr to files (read them with :meth:`output`)."""
 
-    def __init__(self, cmd: list[str], workdir: Path, name: str = "node"):
+    def __init__(self, cmd: list[str], workdir: Path, name: str = 'node'):
         self.cmd = cmd
-        self.out_path = workdir / f"{name}.out"
-        self.err_path = workdir / f"{name}.err"
-        self._out = self.out_path.open("w")
-        self._err = self.err_path.open("w")
+        self.out_path = workdir / f'{name}.out'
+        self.err_path = workdir / f'{name}.err'
+        self._out = self.out_path.open('w')
+        self._err = self.err_path.open('w')
         self.proc = subprocess.Popen(cmd, stdout=self._out, stderr=self._err, env=env(),
                                      cwd=workdir,
                                      preexec_fn=lambda: signal.signal(signal.SIGINT,
@@ -147,7 +154,7 @@ class World:
         self.circle = Circle()
         self.ctx = Context()
         rclpy.init(context=self.ctx)
-        self.node = rclpy.create_node(f"test_world_{os.getpid()}", context=self.ctx)
+        self.node = rclpy.create_node(f'test_world_{os.getpid()}', context=self.ctx)
         n = self.node
         self.clock = n.get_clock()
         self.lock = threading.Lock()
@@ -160,18 +167,18 @@ class World:
         self.ticks = 0
         self.own_on = True                          # the switch the tests flip
         self.cmds: deque = deque(maxlen=100000)     # (monotonic, nu, omega)
-        self.own_pub = n.create_publisher(PoseStamped, f"/vrpn_mocap/{self.name}/pose",
+        self.own_pub = n.create_publisher(PoseStamped, f'/vrpn_mocap/{self.name}/pose',
                                           RELIABLE_QOS)
-        self.ref_pub = n.create_publisher(MultiDOFJointTrajectory, "/formation/reference",
+        self.ref_pub = n.create_publisher(MultiDOFJointTrajectory, '/formation/reference',
                                           REFERENCE_QOS)
         if index > 0:
             pred = ROBOTS[index - 1]
-            self.pred_pub = n.create_publisher(PoseStamped, f"/vrpn_mocap/{pred}/pose",
+            self.pred_pub = n.create_publisher(PoseStamped, f'/vrpn_mocap/{pred}/pose',
                                                RELIABLE_QOS)
-            self.pred_delay_pub = n.create_publisher(JointState, f"/{pred}/delay", RELIABLE_QOS)
-            self.pred_status_pub = n.create_publisher(DiagnosticStatus, f"/{pred}/status",
+            self.pred_delay_pub = n.create_publisher(JointState, f'/{pred}/delay', RELIABLE_QOS)
+            self.pred_status_pub = n.create_publisher(DiagnosticStatus, f'/{pred}/status',
                                                       RELIABLE_QOS)
-        n.create_subscription(Twist, f"/{self.name}/cmd_vel", self._on_cmd, RELIABLE_QOS)
+        n.create_subscription(Twist, f'/{self.name}/cmd_vel', self._on_cmd, RELIABLE_QOS)
         n.create_timer(self.MOCAP_PERIOD, self._tick)
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(n)
@@ -188,7 +195,7 @@ class World:
 
     def pose_msg(self, t: float, x: float, y: float) -> PoseStamped:
         m = PoseStamped()
-        m.header.frame_id = "world"
+        m.header.frame_id = 'world'
         ns = int(round(t * 1e9))
         m.header.stamp.sec, m.header.stamp.nanosec = divmod(ns, 1_000_000_000)
         m.pose.position.x = x
@@ -215,11 +222,11 @@ class World:
         self.ref_pub.publish(reference_msg(int(round(t * 1e9)), *self.circle.sample(tr)))
         if self.index > 0:
             tau = 2.5 * (self.index - 1)
-            self.pred_delay_pub.publish(JointState(name=["tau", "s"], position=[tau, tau],
+            self.pred_delay_pub.publish(JointState(name=['tau', 's'], position=[tau, tau],
                                                    velocity=[0.0, 0.0]))
             if self.ticks % 50 == 0:
                 self.pred_status_pub.publish(DiagnosticStatus(
-                    level=DiagnosticStatus.OK, name="fake_pred", message="running",
+                    level=DiagnosticStatus.OK, name='fake_pred', message='running',
                     hardware_id=ROBOTS[self.index - 1]))
 
     def _on_cmd(self, msg) -> None:

@@ -32,7 +32,7 @@ from std_msgs.msg import Bool  # noqa: E402
 from std_srvs.srv import SetBool  # noqa: E402
 
 from formation_ros.core.reference import Circle  # noqa: E402
-from formation_ros.core.sim import default_layout  # noqa: E402
+from formation_ros.sim.single import default_layout  # noqa: E402
 from formation_ros.contract import LATCHED_SUB_QOS, RELIABLE_QOS  # noqa: E402
 from formation_ros.nodes.estop import parse_status  # noqa: E402
 
@@ -43,7 +43,7 @@ PERIOD_NS = 20_000_000            # the control period (default 0.02 s)
 TICK_NS = 10_000_000              # one mocap period (khepera_sim's default 100 Hz)
 ACK_S = 20.0                      # wall deadline for every status to acknowledge
 STEP_S = 20.0                     # wall deadline for one clock step's commands to arrive
-UNHEARD = "/estop_test/unheard"   # the followers' e-stop command topic: nobody publishes it
+UNHEARD = '/estop_test/unheard'   # the followers' e-stop command topic: nobody publishes it
 
 
 class Bench:
@@ -52,18 +52,19 @@ class Bench:
     def __init__(self):
         self.ctx = Context()
         rclpy.init(context=self.ctx)
-        n = self.node = rclpy.create_node("estop_bench", context=self.ctx)
-        self.clock_pub = n.create_publisher(Clock, "/clock", RELIABLE_QOS)
+        n = self.node = rclpy.create_node('estop_bench', context=self.ctx)
+        self.cli_node = rclpy.create_node('estop_bench_cli', context=self.ctx)   # never spun
+        self.clock_pub = n.create_publisher(Clock, '/clock', RELIABLE_QOS)
         self.t_ns = 0
         self.cmds = {r: [] for r in ROBOTS}          # (stamp ns, nu, omega)
         self.status = {r: None for r in ROBOTS}       # newest DiagnosticStatus
         for r in ROBOTS:
-            n.create_subscription(TwistStamped, f"/{r}/cmd_vel",
+            n.create_subscription(TwistStamped, f'/{r}/cmd_vel',
                                   lambda m, r=r: self._on_cmd(r, m), RELIABLE_QOS)
-            n.create_subscription(DiagnosticStatus, f"/{r}/status",
+            n.create_subscription(DiagnosticStatus, f'/{r}/status',
                                   lambda m, r=r: self.status.__setitem__(r, m),
                                   LATCHED_SUB_QOS)
-        self.srv = n.create_client(SetBool, "/formation/estop")
+        self.srv = n.create_client(SetBool, '/formation/estop')
         self.ex = SingleThreadedExecutor(context=self.ctx)
         self.ex.add_node(n)
         self.th = spin_in_thread(self.ctx, self.ex)
@@ -74,6 +75,7 @@ class Bench:
 
     def close(self):
         self.ex.shutdown(timeout_sec=1.0)
+        self.cli_node.destroy_node()
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.ctx)
         self.th.join(timeout=2)
@@ -102,8 +104,8 @@ class Bench:
             end = time.monotonic() + STEP_S
             while not all(self.stepped(r) for r in robots):
                 assert time.monotonic() < end, (
-                    f"no command in the period up to {self.t_ns / NS:.2f} s from "
-                    f"{[r for r in robots if not self.stepped(r)]}")
+                    f'no command in the period up to {self.t_ns / NS:.2f} s from '
+                    f'{[r for r in robots if not self.stepped(r)]}')
                 self.publish_clock()
                 wait_for(lambda: all(self.stepped(r) for r in robots), 0.05, 0.002)
 
@@ -127,46 +129,50 @@ class Bench:
         publisher that publishes as soon as the first subscriber matches and is destroyed
         0.1 s later (the CLI's own wall-clock behaviour, copied). Returns the wall time
         of the publication."""
-        pub = self.node.create_publisher(Bool, "/formation/estop", RELIABLE_QOS)
+        # on a node the spin thread does not spin: destroying a publisher destroys its QoS
+        # event handlers, which that thread's wait set would otherwise hold (the race
+        # killed the thread under load, and every later status went unseen)
+        pub = self.cli_node.create_publisher(Bool, '/formation/estop', RELIABLE_QOS)
         assert wait_for(lambda: pub.get_subscription_count() >= 1, ACK_S)
         pub.publish(Bool(data=data))
         t = time.monotonic()
         time.sleep(0.1)
-        self.node.destroy_publisher(pub)
+        self.cli_node.destroy_publisher(pub)
         return t
 
     def call(self, data: bool, timeout: float = 60.0):
         assert self.srv.wait_for_service(timeout_sec=ACK_S)
         fut = self.srv.call_async(SetBool.Request(data=data))
-        assert wait_for(fut.done, timeout), "no answer from the e-stop service"
+        assert wait_for(fut.done, timeout), 'no answer from the e-stop service'
         return fut.result()
 
 
 def robot_cmd(j: int) -> list[str]:
     if j == 0:
-        return node_cmd("leader", "use_sim_time:=true", "cmd_vel_stamped:=true")
-    return node_cmd("follower", "use_sim_time:=true", "cmd_vel_stamped:=true",
-                    f"estop_topic:={UNHEARD}", index=j)
+        return node_cmd('leader', 'use_sim_time:=true', 'cmd_vel_stamped:=true')
+    return node_cmd('follower', 'use_sim_time:=true', 'cmd_vel_stamped:=true',
+                    f'estop_topic:={UNHEARD}', index=j)
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def convoy(tmp_path_factory):
-    work = tmp_path_factory.mktemp("estop")
+    work = tmp_path_factory.mktemp('estop')
     bench = Bench()
-    procs = {"trajectory": NodeProcess(node_cmd("trajectory", "use_sim_time:=true",
-                                                "estop_timeout:=3.0"), work, "trajectory")}
+    procs = {'trajectory': NodeProcess(node_cmd('trajectory', 'use_sim_time:=true',
+                                                'estop_timeout:=3.0'), work, 'trajectory')}
     layout = default_layout(Circle(), len(ROBOTS), 0.3, None)
     for j, (x, y, th) in enumerate(layout):
-        procs[f"sim{j}"] = NodeProcess(node_cmd(
-            "khepera_sim", "use_sim_time:=true", "cmd_vel_stamped:=true", f"x:={x}",
-            f"y:={y}", f"theta:={th}", index=j), work, f"sim{j}")
+        procs[f'sim{j}'] = NodeProcess(node_cmd(
+            'khepera_sim', 'use_sim_time:=true', 'cmd_vel_stamped:=true', f'x:={x}',
+            f'y:={y}', f'theta:={th}', index=j), work, f'sim{j}')
         procs[ROBOTS[j]] = NodeProcess(robot_cmd(j), work, ROBOTS[j])
-    c = type("Convoy", (), {})()
+    c = type('Convoy', (), {})()
     c.bench, c.procs, c.work = bench, procs, work
 
     def dump():
-        return "\n".join(f"--- {k}\n{(p.out_path.read_text() + p.err_path.read_text())[-3000:]}"
-                         for k, p in c.procs.items())
+        return '\n'.join(f'--- {k}\n{(p.out_path.read_text() + p.err_path.read_text())[-3000:]}'
+                         for k, p in c.procs.items()) + ''.join(
+            f'\n--- the bench spin thread raised:\n{e}' for e in bench.th.errors)
     c.dump = dump
     try:
         # each robot's first status, then time runs: the convoy starts moving
@@ -178,8 +184,8 @@ def convoy(tmp_path_factory):
             assert bench.t_ns < 20 * NS, dump()
             bench.step_to(bench.t_ns + NS // 10)
         bench.step_to(bench.t_ns + NS // 2)
-        print(f"convoy moving at {bench.t_ns / NS:.2f} s simulated, "
-              f"{time.monotonic() - t0:.1f} s wall")
+        print(f'convoy moving at {bench.t_ns / NS:.2f} s simulated, '
+              f'{time.monotonic() - t0:.1f} s wall')
         yield c
     finally:
         for p in procs.values():
@@ -195,7 +201,7 @@ def _engaged_for_all(c, t_e: int):
         after = b.commands_after(r, t_e)
         assert after and after[0][0] <= t_e + PERIOD_NS, (r, after[:3])
         assert all(nu == 0.0 and om == 0.0 for _, nu, om in after), (r, after[:5])
-        assert "e-stop" in b.status[r].message, (r, b.status[r].message)
+        assert 'e-stop' in b.status[r].message, (r, b.status[r].message)
 
 
 def test_a_once_published_volatile_estop_stops_every_robot_and_the_release_frees_them(convoy):
@@ -204,7 +210,7 @@ def test_a_once_published_volatile_estop_stops_every_robot_and_the_release_frees
     t0 = b.publish_once(True)
     # time is held: every robot acknowledges, those the CLI publisher never reached too
     assert wait_for(lambda: b.acked(True), ACK_S), convoy.dump()
-    print(f"e-stop acknowledged by all {time.monotonic() - t0:.3f} s (wall) after the publish")
+    print(f'e-stop acknowledged by all {time.monotonic() - t0:.3f} s (wall) after the publish')
     _engaged_for_all(convoy, t_e)
 
     t_r = b.t_ns
@@ -220,7 +226,7 @@ def test_the_service_answers_after_every_robot_acknowledged(convoy):
     t_e = b.t_ns
     res = b.call(True)
     assert res.success, res.message
-    assert "every robot acknowledged" in res.message
+    assert 'every robot acknowledged' in res.message
     # the answer came after the acknowledgements: this monitor's copies are at most in flight
     assert wait_for(lambda: b.acked(True), ACK_S)
     _engaged_for_all(convoy, t_e)
@@ -234,8 +240,8 @@ def test_the_service_answers_after_every_robot_acknowledged(convoy):
 
 
 def _estop_exe(*args: str) -> subprocess.CompletedProcess:
-    exe = Path(sys.executable).parent / "estop"     # the venv's console script
-    assert exe.exists(), f"{exe}: not installed (pip install -e .)"
+    exe = Path(sys.executable).parent / 'estop'     # the venv's console script
+    assert exe.exists(), f'{exe}: not installed (pip install -e .)'
     return subprocess.run([str(exe)] + list(args), capture_output=True, text=True,
                           timeout=120, env=env())
 
@@ -255,25 +261,25 @@ def test_missing_robot_is_named_and_a_robot_started_after_the_estop_comes_up_sto
     except AssertionError:
         raise AssertionError(convoy.dump()) from None
     assert not res.success, res.message
-    assert last in res.message and ROBOTS[0] not in res.message.split(":")[-1], res.message
+    assert last in res.message and ROBOTS[0] not in res.message.split(':')[-1], res.message
     # the estop tool likewise: non-zero, naming it
-    p = _estop_exe("--timeout", "5")
+    p = _estop_exe('--timeout', '5')
     assert p.returncode == 1, (p.returncode, p.stdout, p.stderr)
-    assert last in p.stderr and ROBOTS[1] not in p.stderr.split(":")[-1], p.stderr
+    assert last in p.stderr and ROBOTS[1] not in p.stderr.split(':')[-1], p.stderr
     # the robot starts again, long after the CLI publisher is gone: it comes up stopped
-    procs[last] = NodeProcess(robot_cmd(len(ROBOTS) - 1), convoy.work, last + "_again")
+    procs[last] = NodeProcess(robot_cmd(len(ROBOTS) - 1), convoy.work, last + '_again')
     assert wait_for(lambda: b.acked(True), 60), convoy.dump()
     b.step_to(b.t_ns + NS)
     assert b.commands_after(last, t_e), convoy.dump()
     for r in ROBOTS:
         assert not b.moving_after(r, t_e), r
     # the tool with every robot there: exit 0 for the e-stop and for the release
-    p = _estop_exe("--robots", ",".join(ROBOTS), "--timeout", "20")
+    p = _estop_exe('--robots', ','.join(ROBOTS), '--timeout', '20')
     assert p.returncode == 0, (p.returncode, p.stdout, p.stderr)
     t_r = b.t_ns
-    p = _estop_exe("--release", "--ros-args", "-p", f"robots:=[{','.join(ROBOTS)}]")
+    p = _estop_exe('--release', '--ros-args', '-p', f"robots:=[{','.join(ROBOTS)}]")
     assert p.returncode == 0, (p.returncode, p.stdout, p.stderr)
-    assert "every robot acknowledged" in p.stdout
+    assert 'every robot acknowledged' in p.stdout
     assert b.acked(False) or wait_for(lambda: b.acked(False), ACK_S)
     b.step_to(t_r + NS // 2)
     for r in ROBOTS[:-1]:

@@ -26,15 +26,15 @@ import _netns
 import _offline_exact
 from _netns import UDP_ONLY, die_with_parent, hosts  # noqa: F401  (the fixture)
 
-from formation_ros.nodes.clock_offset import ENV as CLOCK_OFFSET_ENV
-from formation_ros.tools import domains
-from formation_ros.tools.dds import PROFILE_VARS
+from formation_ros.nodes.robot.clock_offset import ENV as CLOCK_OFFSET_ENV
+from formation_ros.convoy import domains
+from formation_ros.convoy.dds import PROFILE_VARS
 
 pytestmark = [pytest.mark.dds, pytest.mark.slow]
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 HERE = os.path.dirname(os.path.abspath(__file__))
-ROBOTS = ["khepera0", "khepera1", "khepera2"]
-PLACES = {"leader": "b", "follower_1": "c", "follower_2": "d"}   # the rest run on A
+ROBOTS = ['khepera0', 'khepera1', 'khepera2']
+PLACES = {'leader': 'b', 'follower_1': 'c', 'follower_2': 'd'}   # the rest run on A
 PERIOD = 0.02
 POSE_TIMEOUT, DELAY_TIMEOUT = 0.2, 0.25       # the robot nodes' defaults
 SAFETY = 0.13 + 0.03                          # khepera3 body diameter + the 3 cm margin
@@ -51,11 +51,11 @@ def lab_env() -> tuple[dict, dict]:
     """config/multihost.env, what a lab sources on every computer: its settings, and the
     optional ones it shows commented out (``# KEY=value``)."""
     active, optional = {}, {}
-    for line in (Path(ROOT) / "config" / "multihost.env").read_text().splitlines():
+    for line in (Path(ROOT) / 'config' / 'multihost.env').read_text().splitlines():
         line = line.strip()
-        commented = line.startswith("#")
-        key, sep, value = line.lstrip("# ").partition("=")
-        if sep and key.isupper() and " " not in key:
+        commented = line.startswith('#')
+        key, sep, value = line.lstrip('# ').partition('=')
+        if sep and key.isupper() and ' ' not in key:
             (optional if commented else active)[key] = value
     return active, optional
 
@@ -63,13 +63,13 @@ def lab_env() -> tuple[dict, dict]:
 def host_env(domain: int, udp_only: dict = UDP_ONLY, **extra: str) -> dict:
     """A host's environment: the lab's env file, this test's domain, UDP only."""
     active, _ = lab_env()
-    assert active["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SUBNET"
+    assert active['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'SUBNET'
     # nothing of this session's own DDS set-up (a profile, a server) leaks into the hosts
     outer = {k: v for k, v in os.environ.items() if k not in (
-        *PROFILE_VARS, "ROS_DISCOVERY_SERVER", "ROS_SUPER_CLIENT", "FASTDDS_BUILTIN_TRANSPORTS")}
+        *PROFILE_VARS, 'ROS_DISCOVERY_SERVER', 'ROS_SUPER_CLIENT', 'FASTDDS_BUILTIN_TRANSPORTS')}
     env = dict(outer, **active, **udp_only,
-               PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    env["ROS_DOMAIN_ID"] = str(domain)
+               PYTHONPATH=ROOT + os.pathsep + os.environ.get('PYTHONPATH', ''))
+    env['ROS_DOMAIN_ID'] = str(domain)
     env.update(extra)
     return env
 
@@ -78,15 +78,15 @@ class Convoy:
     """The runner on host A, its output read line by line (``went`` is set at "go")."""
 
     def __init__(self, h, tmp_path, env, *args, wrap: dict | None = None):
-        self.json = tmp_path / "result.json"
-        self.series, self.tmp, self.args = tmp_path / "series.npz", tmp_path, list(args)
+        self.json = tmp_path / 'result.json'
+        self.series, self.tmp, self.args = tmp_path / 'series.npz', tmp_path, list(args)
         prefixes = []
         for child, host in PLACES.items():
-            prefixes += ["--prefix", f"{child}=" + " ".join(h.prefix(host)
+            prefixes += ['--prefix', f'{child}=' + ' '.join(h.prefix(host)
                                                             + (wrap or {}).get(child, []))]
-        argv = h.prefix("a") + [sys.executable, "-m", "formation_ros.tools.convoy", "--quiet",
-                                "--json", str(self.json), "--log-dir", str(tmp_path / "logs"),
-                                "--save-series", str(self.series),
+        argv = h.prefix('a') + [sys.executable, '-m', 'formation_ros.convoy.cli', '--quiet',
+                                '--json', str(self.json), '--log-dir', str(tmp_path / 'logs'),
+                                '--save-series', str(self.series),
                                 *prefixes, *args]
         self.lines: list[str] = []
         self.went = threading.Event()
@@ -100,7 +100,7 @@ class Convoy:
     def _read(self):
         for line in self.proc.stdout:
             self.lines.append(line)
-            if ": go (" in line and self.t_go is None:
+            if ': go (' in line and self.t_go is None:
                 self.t_go = time.monotonic()
                 self.went.set()
 
@@ -110,7 +110,7 @@ class Convoy:
         except subprocess.TimeoutExpired:
             os.killpg(self.proc.pid, signal.SIGKILL)
             self.proc.wait()
-            raise AssertionError("the convoy runner did not finish in time:\n" + self.text())
+            raise AssertionError('the convoy runner did not finish in time:\n' + self.text())
         self.reader.join(5)
         return rc
 
@@ -124,7 +124,7 @@ class Convoy:
                 self.proc.wait()
 
     def text(self) -> str:
-        return "".join(self.lines)
+        return ''.join(self.lines)
 
     def result(self) -> dict:
         return json.loads(self.json.read_text()) if self.json.exists() else {}
@@ -136,15 +136,15 @@ class Observers:
     def __init__(self, h, env, tmp_path, on):
         self.procs, self.out = {}, {}
         for host in on:
-            self.out[host] = tmp_path / f"observed_{host}.json"
+            self.out[host] = tmp_path / f'observed_{host}.json'
             self.procs[host] = subprocess.Popen(
-                h.prefix(host) + [sys.executable, os.path.join(HERE, "_mh_observer.py"),
+                h.prefix(host) + [sys.executable, os.path.join(HERE, '_mh_observer.py'),
                                   str(self.out[host])],
                 env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                 start_new_session=True, preexec_fn=die_with_parent)
         for host, p in self.procs.items():
             line = p.stdout.readline()
-            assert line.strip() == "ready", (host, line + p.stdout.read())
+            assert line.strip() == 'ready', (host, line + p.stdout.read())
 
     def stop(self) -> dict:
         for p in self.procs.values():
@@ -165,40 +165,40 @@ def check_exact_offline(c: Convoy, result: dict, duration: float) -> None:
     """Lock step makes the run the core's offline simulation of the same set-up: every
     control instant present, each value of every step equal to 1e-9 (measured 7e-14 m /
     rad across hosts and on one host alike: rounding)."""
-    assert result.get("rows") and result.get("offline"), c.text()
-    assert result["lock_step_let_go"] == [], c.text()
-    apart = _offline_exact.steps_apart(c.series, c.args, c.tmp / "offline")
+    assert result.get('rows') and result.get('offline'), c.text()
+    assert result['lock_step_let_go'] == [], c.text()
+    apart = _offline_exact.steps_apart(c.series, c.args, c.tmp / 'offline')
     for name, a in apart.items():
-        assert a["offline_steps"] == round(duration / PERIOD) + 1, a
-        assert a["missing"] == 0 and a["steps"] == a["offline_steps"], (name, a, c.text())
-        assert max(a["worst"].values()) < 1e-9, (name, a)
-    print("largest difference from offline per robot:", {
-        n: max(a["worst"].values()) for n, a in apart.items()})
-    for row, off in zip(result["rows"], result["offline"]):
-        for k in ("rms_distance", "rms_orientation", "rms_observation"):
+        assert a['offline_steps'] == round(duration / PERIOD) + 1, a
+        assert a['missing'] == 0 and a['steps'] == a['offline_steps'], (name, a, c.text())
+        assert max(a['worst'].values()) < 1e-9, (name, a)
+    print('largest difference from offline per robot:', {
+        n: max(a['worst'].values()) for n, a in apart.items()})
+    for row, off in zip(result['rows'], result['offline']):
+        for k in ('rms_distance', 'rms_orientation', 'rms_observation'):
             assert row[k] == pytest.approx(off[k], rel=1e-9, abs=1e-12), (k, row, off)
 
 
 # ---------------------------------------------------------------- the harness
 def test_hosts_are_torn_down_and_stale_ones_cleaned_up(hosts):  # noqa: F811 (the fixture)
     def ours():
-        names = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout
-        links = subprocess.run(["ip", "-o", "link"], capture_output=True, text=True).stdout
+        names = subprocess.run(['ip', 'netns', 'list'], capture_output=True, text=True).stdout
+        links = subprocess.run(['ip', '-o', 'link'], capture_output=True, text=True).stdout
         return [n for n in (names + links).split() if n.startswith(_netns.PREFIX)]
 
-    h = hosts(["a", "b"])
-    up = subprocess.run(h.prefix("a") + ["ip", "-o", "addr", "show", "eth0"],
+    h = hosts(['a', 'b'])
+    up = subprocess.run(h.prefix('a') + ['ip', '-o', 'addr', 'show', 'eth0'],
                         capture_output=True, text=True).stdout
     assert f"{h.addr['a']}/24" in up
-    routes = subprocess.run(h.prefix("b") + ["ip", "route"], capture_output=True, text=True).stdout
-    assert "224.0.0.0/4 dev eth0" in routes
+    routes = subprocess.run(h.prefix('b') + ['ip', 'route'], capture_output=True, text=True).stdout
+    assert '224.0.0.0/4 dev eth0' in routes
     h.close()
     assert not [n for n in ours() if n.startswith(h.tag)]
     # what a killed session left (its pid is gone) goes at the next start
-    dead = subprocess.Popen(["true"])
+    dead = subprocess.Popen(['true'])
     dead.wait()
-    stale = f"{_netns.PREFIX}{dead.pid}x1a"
-    subprocess.run(["ip", "netns", "add", stale], check=True)
+    stale = f'{_netns.PREFIX}{dead.pid}x1a'
+    subprocess.run(['ip', 'netns', 'add', stale], check=True)
     _netns.cleanup_stale()
     assert stale not in ours()
 
@@ -214,46 +214,46 @@ print(sorted({m for m in maps if m.startswith("/dev/shm/fastrtps")}))
 """
 
 
-@pytest.mark.parametrize("udp_only", [
-    UDP_ONLY, {"FASTRTPS_DEFAULT_PROFILES_FILE": os.path.join(ROOT, "config",
-                                                              "fastdds_udp_only.xml")}],
-    ids=["env", "profile"])
+@pytest.mark.parametrize('udp_only', [
+    UDP_ONLY, {'FASTRTPS_DEFAULT_PROFILES_FILE': os.path.join(ROOT, 'config',
+                                                              'fastdds_udp_only.xml')}],
+    ids=['env', 'profile'])
 def test_udp_only_leaves_fast_dds_no_shared_memory(hosts, domain, udp_only):  # noqa: F811 (the fixture)
     """What the hosts use (the env variable) and the lab's profile: Fast DDS maps none of
     its shared-memory segments, which it does with its default transports."""
-    h = hosts(["a"])
+    h = hosts(['a'])
 
     def segments(env):
-        p = subprocess.run(h.prefix("a") + [sys.executable, "-c", SHM_PROBE], env=env,
+        p = subprocess.run(h.prefix('a') + [sys.executable, '-c', SHM_PROBE], env=env,
                            capture_output=True, text=True, timeout=60)
         assert p.returncode == 0, p.stderr
         return p.stdout.strip()
 
-    assert segments(host_env(domain, udp_only={})) != "[]"
-    assert segments(host_env(domain, udp_only=udp_only)) == "[]"
+    assert segments(host_env(domain, udp_only={})) != '[]'
+    assert segments(host_env(domain, udp_only=udp_only)) == '[]'
 
 
 # ---------------------------------------------------------------- lock step, multicast
 def test_convoy_across_four_hosts_forms_as_the_offline_simulation(hosts, domain, tmp_path):  # noqa: F811 (the fixture)
-    h = hosts(["a", "b", "c", "d"])
-    c = Convoy(h, tmp_path, host_env(domain), "--duration", "10", "--speed", "8")
+    h = hosts(['a', 'b', 'c', 'd'])
+    c = Convoy(h, tmp_path, host_env(domain), '--duration', '10', '--speed', '8')
     try:
         rc = c.finish(timeout=180)      # measured: 10 s wall in all, 3.4 s of it the run
     finally:
         c.kill()
     result = c.result()
-    assert rc == 0 and result["formed"], c.text()
-    assert all(code == 0 for code in result["exit_codes"].values()), result["exit_codes"]
+    assert rc == 0 and result['formed'], c.text()
+    assert all(code == 0 for code in result['exit_codes'].values()), result['exit_codes']
     check_exact_offline(c, result, 10.0)
-    assert result["min_spacing_formed"] >= 0.13, result["min_spacing_formed"]
+    assert result['min_spacing_formed'] >= 0.13, result['min_spacing_formed']
 
 
 # ---------------------------------------------------------------- faults (wall clock)
-def first_zero(cmds, t0, t1=float("inf")):
+def first_zero(cmds, t0, t1=float('inf')):
     return next((t for t, nu, om in cmds if t0 <= t <= t1 and nu == 0.0 and om == 0.0), None)
 
 
-def moving(cmds, t0, t1=float("inf")):
+def moving(cmds, t0, t1=float('inf')):
     return any(nu != 0.0 or om != 0.0 for t, nu, om in cmds if t0 <= t <= t1)
 
 
@@ -261,7 +261,7 @@ def closest(pos: dict, t0: float) -> float:
     """The smallest distance between two robots' true positions from ``t0`` on (each
     sample against the other robots' newest ones)."""
     events = sorted((t, r, x, y) for r in ROBOTS for t, x, y, _ in pos[r] if t >= t0)
-    last, best = {}, float("inf")
+    last, best = {}, float('inf')
     for t, r, x, y in events:
         last[r] = (x, y)
         for o, (ox, oy) in last.items():
@@ -275,36 +275,36 @@ def test_wifi_dropout_of_a_follower_host_and_loss_of_the_leader_host(hosts, doma
     their own clocks). Host D's clock is 50 ms ahead of the others' (clock_offset.py):
     follower 2 forms all the same, and shows the offset. Then host C (follower 1) is off
     the network for 0.5 s, and later host B (the leader) for good."""
-    h = hosts(["a", "b", "c", "d"])
+    h = hosts(['a', 'b', 'c', 'd'])
     # the lab's UDP-only profile (the link cut below shows it holds)
-    env = host_env(domain, udp_only={"FASTRTPS_DEFAULT_PROFILES_FILE": os.path.join(
-        ROOT, "config", "fastdds_udp_only.xml")})
-    obs = Observers(h, env, tmp_path, ["a", "c", "d"])
+    env = host_env(domain, udp_only={'FASTRTPS_DEFAULT_PROFILES_FILE': os.path.join(
+        ROOT, 'config', 'fastdds_udp_only.xml')})
+    obs = Observers(h, env, tmp_path, ['a', 'c', 'd'])
     # the faults come once the convoy has formed (follower 2 by 5.6 s, measured), past the
     # start, where the proximity guard holds the followers near the safety distance (down
     # to 0.156 m until 4.9 s, on one host and offline alike); a short stop timeout for the
     # leader cut off on B; the run is stopped (SIGTERM) 2 s after B is gone
-    c = Convoy(h, tmp_path, env, "--wall-clock", "--duration", "60", "--stop-timeout", "3",
-               wrap={"follower_2": ["env", f"{CLOCK_OFFSET_ENV}=0.05"]})
+    c = Convoy(h, tmp_path, env, '--wall-clock', '--duration', '60', '--stop-timeout', '3',
+               wrap={'follower_2': ['env', f'{CLOCK_OFFSET_ENV}=0.05']})
     try:
         assert c.went.wait(120), c.text()
         time.sleep(max(0.0, c.t_go + 7.5 - time.monotonic()))
         t_c = time.monotonic()
-        h.link("c", False)
+        h.link('c', False)
         down_wall = time.time()              # on the wall clock, as the mocap stamps
         time.sleep(max(0.0, t_c + 0.5 - time.monotonic()))
         up_wall = time.time()
-        h.link("c", True)
+        h.link('c', True)
         t_c_up = time.monotonic()
         time.sleep(max(0.0, c.t_go + 9.5 - time.monotonic()))
         t_b = time.monotonic()
-        h.link("b", False)
+        h.link('b', False)
         t_end = t_b + 2.0
         time.sleep(max(0.0, t_end + 0.05 - time.monotonic()))
     finally:
         c.kill()
         seen = obs.stop()
-    a, cc, d = seen["a"], seen["c"], seen["d"]
+    a, cc, d = seen['a'], seen['c'], seen['d']
     k0, k1, k2 = ROBOTS
     # -- the clock offset: its watchdogs use receive times, which an offset cannot trip;
     # it steps and looks the reference up on its own clock, so it forms 50 ms further
@@ -312,24 +312,24 @@ def test_wifi_dropout_of_a_follower_host_and_loss_of_the_leader_host(hosts, doma
     # is its clock minus the newest mocap stamp)
     # formed: the RMS of its |x~| over the second before the dropout under 1 cm, the
     # runner's criterion (a loaded machine's late step can spike one sample: 2.6 cm seen)
-    err = [e for t, e in d["err"][k2] if t_c - 1.0 <= t <= t_c]
-    formed = (sum(e * e for e in err) / len(err)) ** 0.5 if err else float("inf")
+    err = [e for t, e in d['err'][k2] if t_c - 1.0 <= t <= t_c]
+    formed = (sum(e * e for e in err) / len(err)) ** 0.5 if err else float('inf')
     assert len(err) > 25 and formed < 0.01, (formed, len(err))
-    ages = {n: float(v["own_pose.stamp_age"]) for n, v in d["diag"].items()
-            if "own_pose.stamp_age" in v}
     # its age is the 50 ms plus the transport latency, the others' that latency alone
-    # (measured: 0.002-0.02 s on a loaded machine)
-    assert 0.045 < ages["follower_2"] < 0.1, ages
-    assert all(-0.005 < ages[n] < 0.04 for n in ("leader", "follower_1")), ages
+    # (measured: 0.002-0.02 s on a loaded machine); the least of each node's 1 Hz reports,
+    # since one report can carry a scheduling delay near the offset (0.043 s seen)
+    ages = d['least_age']
+    assert 0.045 < ages['follower_2'] < 0.1, ages
+    assert all(-0.005 < ages[n] < 0.04 for n in ('leader', 'follower_1')), ages
     print(f"clock offset: stamp ages {ages}; follower 2's RMS |x~| before the faults "
-          f"{formed:.4f} m")
+          f'{formed:.4f} m')
     # before the dropout every robot moves
     for where, r in ((a, k0), (cc, k1), (d, k2)):
-        assert moving(where["cmd"][r], t_c - 0.5, t_c), (r, c.text())
+        assert moving(where['cmd'][r], t_c - 0.5, t_c), (r, c.text())
     # -- the dropout of C: follower 1 (its inputs all come from elsewhere) stops at its
     # pose timeout, follower 2 at its delay-chain timeout (follower 1's delay is cut off);
-    z1 = first_zero(cc["cmd"][k1], t_c)
-    z2 = first_zero(d["cmd"][k2], t_c)
+    z1 = first_zero(cc['cmd'][k1], t_c)
+    z2 = first_zero(d['cmd'][k2], t_c)
     assert z1 is not None and z2 is not None, c.text()
     # bounds: the timeout + one period + 0.25 s (measured: 0.01 s over the timeout on an
     # idle machine, 0.12 s with this machine loaded by other test sessions)
@@ -337,41 +337,41 @@ def test_wifi_dropout_of_a_follower_host_and_loss_of_the_leader_host(hosts, doma
     # host A can go quiet some time before the cut: follower 1 once stopped 0.115 s
     # after it); follower 1's commands stand for its delay chain, sent with them
     late = PERIOD + 0.25
-    last_pose = max(t for t, *_ in cc["pos"][k1] if t < t_c + 0.4)
-    last_delay = max(t for t, *_ in d["cmd"][k1] if t < t_c + 0.4)
+    last_pose = max(t for t, *_ in cc['pos'][k1] if t < t_c + 0.4)
+    last_delay = max(t for t, *_ in d['cmd'][k1] if t < t_c + 0.4)
     assert POSE_TIMEOUT - 0.03 <= z1 - last_pose and z1 - t_c <= POSE_TIMEOUT + late, (
         z1 - t_c, z1 - last_pose)
     assert DELAY_TIMEOUT - 0.03 <= z2 - last_delay and z2 - t_c <= DELAY_TIMEOUT + late, (
         z2 - t_c, z2 - last_delay)
     # no data crossed the cut link (UDP only: no shared-memory path around it)
-    assert not moving(cc["cmd"][k1], z1 + 1e-6, t_c_up), "follower 1 moved while cut off"
-    assert not moving(d["cmd"][k2], z2 + 1e-6, t_c_up), "follower 2 moved during the dropout"
+    assert not moving(cc['cmd'][k1], z1 + 1e-6, t_c_up), 'follower 1 moved while cut off'
+    assert not moving(d['cmd'][k2], z2 + 1e-6, t_c_up), 'follower 2 moved during the dropout'
     # (by stamp, the simulators' wall clock: a late callback here is no leak)
     # (a sample stamped just before the link came back may be sent just after it)
-    leaked = [st - down_wall for *_, st in cc["pos"][k0]
+    leaked = [st - down_wall for *_, st in cc['pos'][k0]
               if down_wall + 0.005 < st < up_wall - 0.05]
-    assert not leaked, ("mocap stamped during the dropout reached C", leaked)
+    assert not leaked, ('mocap stamped during the dropout reached C', leaked)
     # the leader goes on; all resume when the link returns
-    assert first_zero(a["cmd"][k0], t_c, t_b) is None and moving(a["cmd"][k0], t_c, t_c_up)
-    assert moving(cc["cmd"][k1], t_c_up, t_b) and moving(d["cmd"][k2], t_c_up, t_b), c.text()
+    assert first_zero(a['cmd'][k0], t_c, t_b) is None and moving(a['cmd'][k0], t_c, t_c_up)
+    assert moving(cc['cmd'][k1], t_c_up, t_b) and moving(d['cmd'][k2], t_c_up, t_b), c.text()
     # -- host B gone: the followers stop and stay stopped, with ERROR statuses naming why
-    print(f"dropout of C: follower 1 stopped after {z1 - t_c:.3f} s, follower 2 after "
-          f"{z2 - t_c:.3f} s")
-    z1 = first_zero(cc["cmd"][k1], t_b)
-    z2 = first_zero(d["cmd"][k2], t_b)
-    print(f"B gone: follower 1 stopped after {z1 - t_b:.3f} s, follower 2 after "
-          f"{z2 - t_b:.3f} s; closest "
+    print(f'dropout of C: follower 1 stopped after {z1 - t_c:.3f} s, follower 2 after '
+          f'{z2 - t_c:.3f} s')
+    z1 = first_zero(cc['cmd'][k1], t_b)
+    z2 = first_zero(d['cmd'][k2], t_b)
+    print(f'B gone: follower 1 stopped after {z1 - t_b:.3f} s, follower 2 after '
+          f'{z2 - t_b:.3f} s; closest '
           f"{closest(a['pos'], t_c - 0.5):.3f} m")
     assert z1 is not None and z1 - t_b <= DELAY_TIMEOUT + late, (z1, t_b)
     assert z2 is not None and z2 - t_b <= DELAY_TIMEOUT + PERIOD + late, (z2, t_b)
-    assert not moving(cc["cmd"][k1], z1 + 1e-6, t_end)
-    assert not moving(d["cmd"][k2], z2 + 1e-6, t_end)
-    err1 = [m for t, lvl, m in cc["status"][k1] if t_b < t < t_end and lvl == 2]
-    err2 = [m for t, lvl, m in d["status"][k2] if t_b < t < t_end and lvl == 2]
-    assert err1 and all("delay chain stale" in m for m in err1), cc["status"][k1][-5:]
-    assert err2 and all(f"{k1} in fault" in m for m in err2), d["status"][k2][-5:]
+    assert not moving(cc['cmd'][k1], z1 + 1e-6, t_end)
+    assert not moving(d['cmd'][k2], z2 + 1e-6, t_end)
+    err1 = [m for t, lvl, m in cc['status'][k1] if t_b < t < t_end and lvl == 2]
+    err2 = [m for t, lvl, m in d['status'][k2] if t_b < t < t_end and lvl == 2]
+    assert err1 and all('delay chain stale' in m for m in err1), cc['status'][k1][-5:]
+    assert err2 and all(f'{k1} in fault' in m for m in err2), d['status'][k2][-5:]
     # the true positions (simulated on A): nobody ever within the safety distance
-    assert closest(a["pos"], t_c - 0.5) > SAFETY, closest(a["pos"], t_c - 0.5)
+    assert closest(a['pos'], t_c - 0.5) > SAFETY, closest(a['pos'], t_c - 0.5)
 
 
 # ---------------------------------------------------------------- discovery server
@@ -379,26 +379,26 @@ def test_multicast_blocked_the_convoy_forms_only_through_a_discovery_server(host
                                                                             tmp_path):
     """Two networks of four hosts, multicast blocked on both bridges, run at once: one
     without a discovery server (the convoy must not form), one with a server on A."""
-    alone, served = hosts(["a", "b", "c", "d"]), hosts(["a", "b", "c", "d"])
+    alone, served = hosts(['a', 'b', 'c', 'd']), hosts(['a', 'b', 'c', 'd'])
     alone.block_multicast()
     served.block_multicast()
     # without a server: host A's own processes meet (multicast loops back on A), the
     # robot nodes on B, C and D are never seen
-    no = Convoy(alone, tmp_path / "alone", host_env(domain), "--duration", "4", "--speed",
-                "8", "--startup-timeout", "8", "--restart-unseen", "0")
+    no = Convoy(alone, tmp_path / 'alone', host_env(domain), '--duration', '4', '--speed',
+                '8', '--startup-timeout', '8', '--restart-unseen', '0')
     # through a discovery server on A: the robot nodes are plain clients; the runner (a
     # monitor that looks at the whole graph, like the ros2 CLI) a super client
-    server = subprocess.Popen(served.prefix("a") + [
-        os.path.join(os.path.dirname(sys.executable), "fast-discovery-server"),
-        "-i", "0", "-l", served.addr["a"], "-p", str(DS_PORT)],
+    server = subprocess.Popen(served.prefix('a') + [
+        os.path.join(os.path.dirname(sys.executable), 'fast-discovery-server'),
+        '-i', '0', '-l', served.addr['a'], '-p', str(DS_PORT)],
         stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, preexec_fn=die_with_parent)
     try:
         _, optional = lab_env()       # what the env file tells a lab to set
-        assert optional["ROS_DISCOVERY_SERVER"].endswith(f":{DS_PORT}")
+        assert optional['ROS_DISCOVERY_SERVER'].endswith(f':{DS_PORT}')
         env = host_env(domain, ROS_DISCOVERY_SERVER=f"{served.addr['a']}:{DS_PORT}",
-                       ROS_SUPER_CLIENT=optional["ROS_SUPER_CLIENT"])
-        plain = ["env", "-u", "ROS_SUPER_CLIENT"]
-        c = Convoy(served, tmp_path / "server", env, "--duration", "8", "--speed", "8",
+                       ROS_SUPER_CLIENT=optional['ROS_SUPER_CLIENT'])
+        plain = ['env', '-u', 'ROS_SUPER_CLIENT']
+        c = Convoy(served, tmp_path / 'server', env, '--duration', '8', '--speed', '8',
                    wrap={n: plain for n in PLACES})
         try:
             rc = c.finish(timeout=180)
@@ -410,9 +410,9 @@ def test_multicast_blocked_the_convoy_forms_only_through_a_discovery_server(host
         server.terminate()
         server.wait(10)
     text = no.text()
-    unseen = {n for n in ["trajectory", "khepera_sim_0", *PLACES] if f"  {n}: process " in text}
+    unseen = {n for n in ['trajectory', 'khepera_sim_0', *PLACES] if f'  {n}: process ' in text}
     assert unseen == set(PLACES), text
     result = c.result()
-    assert rc == 0 and result["formed"], c.text()
-    assert all(code == 0 for code in result["exit_codes"].values()), c.text()
+    assert rc == 0 and result['formed'], c.text()
+    assert all(code == 0 for code in result['exit_codes'].values()), c.text()
     check_exact_offline(c, result, 8.0)
