@@ -26,8 +26,8 @@ import time
 from pathlib import Path
 
 from common import save, summary
-from formation_ros.core.batch import simulate_batch
-from formation_ros.core.sim import SimConfig, simulate
+from formation_ros.sim.batch import simulate_batch
+from formation_ros.sim.single import SimConfig, simulate
 
 ROOT = Path(__file__).resolve().parent.parent
 REPEATS = 7
@@ -58,7 +58,7 @@ def _three(sim_module):
 
 
 def _other_revision(rev: str, work: Path):
-    """``formation_ros.core.sim`` of ``rev``, imported from a worktree under ``work``."""
+    """``formation_ros.sim.single`` of ``rev``, imported from a worktree under ``work``."""
     tree = work / "tree"
     subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", "-q", str(tree), rev],
                    check=True)
@@ -67,7 +67,7 @@ def _other_revision(rev: str, work: Path):
         del sys.modules[k]
     sys.path.insert(0, str(tree))
     try:
-        mod = importlib.import_module("formation_ros.core.sim")
+        mod = importlib.import_module("formation_ros.sim.single")
     finally:
         sys.path.pop(0)
         for k in [k for k in sys.modules if k.startswith("formation_ros")]:

@@ -2,15 +2,15 @@
 
     python bench/host.py --robots N [--with-sim] [--duration S]
 
-Each robot is a :class:`~formation_ros.nodes.robot_node.RobotNode` with its own
+Each robot is a :class:`~formation_ros.nodes.robot.node.RobotNode` with its own
 ``parameter_overrides`` (``robots``, ``index``, ``use_sim_time``, ...), each simulator a
 :class:`~formation_ros.nodes.khepera_sim.KheperaSim`, the trajectory a
-:class:`~formation_ros.nodes.trajectory_node.TrajectoryNode`; all of them are added to one
-executor (:func:`formation_ros.nodes.common.make_executor`; ``--executor``, default
+:class:`~formation_ros.nodes.trajectory.TrajectoryNode`; all of them are added to one
+executor (:func:`formation_ros.nodes.runtime.make_executor`; ``--executor``, default
 ``single``) spun by one Python thread. The same nodes
 and code as the one-process-per-node executables; only the process boundary is gone.
 
-Shutdown (the Jazzy idiom of :func:`formation_ros.nodes.common.run`, for many nodes):
+Shutdown (the Jazzy idiom of :func:`formation_ros.nodes.runtime.run`, for many nodes):
 rclpy starts without its signal handlers; SIGINT/SIGTERM only ask the spin loop to stop;
 then every robot node's ``on_shutdown()`` sends its zero command (and its ERROR status)
 while the context, and the simulators, are still alive; then every node is destroyed and
@@ -119,11 +119,11 @@ class Host:
         from rclpy.parameter import Parameter
 
         from formation_ros.core.reference import make_trajectory
-        from formation_ros.core.sim import default_layout
+        from formation_ros.sim.single import default_layout
         from formation_ros.nodes.khepera_sim import KheperaSim
-        from formation_ros.nodes.robot_node import FOLLOWER, LEADER, RobotNode
-        from formation_ros.nodes.trajectory_node import TrajectoryNode
-        from formation_ros.nodes.common import make_executor
+        from formation_ros.nodes.robot.node import FOLLOWER, LEADER, RobotNode
+        from formation_ros.nodes.trajectory import TrajectoryNode
+        from formation_ros.nodes.runtime import make_executor
 
         self.cfg = cfg
         self.rclpy = rclpy
@@ -223,7 +223,7 @@ class Host:
     def shutdown_hooks(self) -> int:
         """Every robot node's zero command and ERROR status (on_shutdown), while every
         node in this process still exists. 0, or 1 if a hook failed."""
-        from formation_ros.nodes.common import shutdown_hooks
+        from formation_ros.nodes.runtime import shutdown_hooks
 
         return shutdown_hooks(self.robot_nodes, 'host')
 
@@ -260,7 +260,7 @@ def run_host(cfg: HostConfig, duration: float | None = None, args: Sequence[str]
     from rclpy.signals import SignalHandlerOptions
 
     from formation_ros.core.errors import FormationError
-    from formation_ros.nodes.common import StopRequest   # the nodes' own SIGINT/SIGTERM handling
+    from formation_ros.nodes.runtime import StopRequest  # the nodes' own SIGINT/SIGTERM handling
 
     rargs = list(args or [])
     if cfg.params_file:

@@ -28,7 +28,7 @@ def main(argv=None) -> int:
     rclpy.init()
     node = Relay(argv[0] if argv else "/vrpn_mocap/khepera0/pose", argv[1] if len(argv) > 1 else "/khepera0/cmd_vel")
     try:
-        from formation_ros.nodes.common import make_executor
+        from formation_ros.nodes.runtime import make_executor
 
         ex = make_executor()
         ex.add_node(node)

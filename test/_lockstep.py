@@ -11,7 +11,7 @@ import os
 import time
 from typing import Callable
 
-os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
 import rclpy  # noqa: E402
 from geometry_msgs.msg import Transform, Twist  # noqa: E402
@@ -42,7 +42,7 @@ def wait_until(pred: Callable[[], bool], what: str, spin: Callable[[], None] | N
             if now != mark:
                 mark, end = now, time.monotonic() + idle
         if time.monotonic() > end:
-            raise AssertionError(f"no progress for {idle} s waiting for {what}")
+            raise AssertionError(f'no progress for {idle} s waiting for {what}')
 
 
 def stamp_ns(stamp) -> int:
@@ -57,7 +57,7 @@ def reference_msg(t_ns: int, x: float, y: float, vx: float, vy: float
                   ) -> MultiDOFJointTrajectory:
     """One reference point as the trajectory node publishes it, stamped ``t_ns``."""
     m = MultiDOFJointTrajectory()
-    m.header.frame_id = "world"
+    m.header.frame_id = 'world'
     set_stamp(m.header, t_ns)
     p = MultiDOFJointTrajectoryPoint(transforms=[Transform()], velocities=[Twist()],
                                      accelerations=[Twist()])
@@ -74,7 +74,7 @@ class ClockDriver:
     """``/clock`` published from ``node``; :meth:`set` returns once every clock shows it."""
 
     def __init__(self, node):
-        self.pub = node.create_publisher(Clock, "/clock", 10)
+        self.pub = node.create_publisher(Clock, '/clock', 10)
         self.t_ns: int | None = None
 
     def set(self, t_ns: int, clocks, spin: Callable[[], None] | None = None) -> None:
@@ -91,7 +91,7 @@ class ClockDriver:
                 last[0] = time.monotonic()
             return False
 
-        wait_until(seen, f"every clock to show /clock = {t_ns} ns", spin)
+        wait_until(seen, f'every clock to show /clock = {t_ns} ns', spin)
 
 
 class NodeUnderTest:
@@ -99,10 +99,10 @@ class NodeUnderTest:
     both spun here; :meth:`tick` sets the clock and runs that instant's timers. For nodes
     whose whole world is the clock (the trajectory)."""
 
-    def __init__(self, factory, name: str = "lockstep_test"):
+    def __init__(self, factory, name: str = 'lockstep_test'):
         self.ctx = Context()
         rclpy.init(context=self.ctx)
-        self.test = rclpy.create_node(f"{name}_{os.getpid()}", context=self.ctx)
+        self.test = rclpy.create_node(f'{name}_{os.getpid()}', context=self.ctx)
         self.node = factory(self.ctx)
         self.clock = ClockDriver(self.test)
         self.sent: dict[str, int] = {}
@@ -131,7 +131,7 @@ class NodeUnderTest:
     def tick(self, t_ns: int) -> None:
         self.clock.set(t_ns, [self.node.get_clock()], self.spin)
         self.wait(lambda: all(tm.time_until_next_call() > 0 for tm in self.timers),
-                  f"the timers of t = {t_ns} ns")
+                  f'the timers of t = {t_ns} ns')
 
     def close(self) -> None:
         self.ex.shutdown(timeout_sec=1.0)

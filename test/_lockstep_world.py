@@ -33,7 +33,7 @@ from formation_ros.core.robot import KHEPERA_III, SimRobot
 from formation_ros.contract import ESTOP_STATE_TOPIC, LATCHED_QOS, REFERENCE_QOS, RELIABLE_QOS
 from formation_ros.nodes.estop import EstopRelay
 
-ROBOTS = ("khepera0", "khepera1", "khepera2")
+ROBOTS = ('khepera0', 'khepera1', 'khepera2')
 
 
 class _Logged:
@@ -48,21 +48,21 @@ class _Logged:
         return getattr(self._logger, name)
 
     def debug(self, msg, **kw):
-        self.lines.append(("debug", str(msg)))
+        self.lines.append(('debug', str(msg)))
         return self._logger.debug(msg, **kw)
 
     def info(self, msg, **kw):
-        self.lines.append(("info", str(msg)))
+        self.lines.append(('info', str(msg)))
         return self._logger.info(msg, **kw)
 
     def warning(self, msg, **kw):
-        self.lines.append(("warning", str(msg)))
+        self.lines.append(('warning', str(msg)))
         return self._logger.warning(msg, **kw)
 
     warn = warning
 
     def error(self, msg, **kw):
-        self.lines.append(("error", str(msg)))
+        self.lines.append(('error', str(msg)))
         return self._logger.error(msg, **kw)
 
 
@@ -72,7 +72,7 @@ class LockstepWorld:
     PERIOD = 0.01                  # mocap
     T0 = 10.0                      # simulated time of the first instant [s]
 
-    def __init__(self, role: str = "follower", index: int = 1, *params: Parameter,
+    def __init__(self, role: str = 'follower', index: int = 1, *params: Parameter,
                  lag: float = 3.5, estop_publisher: bool = False, estop: bool | None = None):
         from formation_ros.nodes.robot.node import RobotNode
 
@@ -81,7 +81,7 @@ class LockstepWorld:
         self.circle = Circle()
         self.ctx = Context()
         rclpy.init(context=self.ctx)
-        self.test = n = rclpy.create_node(f"lockstep_world_{os.getpid()}", context=self.ctx)
+        self.test = n = rclpy.create_node(f'lockstep_world_{os.getpid()}', context=self.ctx)
         self.clock = ClockDriver(n)
         self.k = -1
         self.t_ns = 0
@@ -101,13 +101,13 @@ class LockstepWorld:
         self.resent = 0
         # every input sent, in order: (kind, stamp [s] as the node converts it, values)
         self.log: list[tuple] = []
-        self.own_pub = n.create_publisher(PoseStamped, f"/vrpn_mocap/{self.name}/pose",
+        self.own_pub = n.create_publisher(PoseStamped, f'/vrpn_mocap/{self.name}/pose',
                                           RELIABLE_QOS)
-        self.ref_pub = n.create_publisher(MultiDOFJointTrajectory, "/formation/reference",
+        self.ref_pub = n.create_publisher(MultiDOFJointTrajectory, '/formation/reference',
                                           REFERENCE_QOS)
         self.estop_pub = None
         if estop_publisher or estop is not None:
-            self.estop_pub = n.create_publisher(Bool, "/formation/estop", LATCHED_QOS)
+            self.estop_pub = n.create_publisher(Bool, '/formation/estop', LATCHED_QOS)
             if estop is not None:
                 self.estop_pub.publish(Bool(data=estop))
                 # the nodes take the command volatile: a node started later learns the
@@ -116,34 +116,34 @@ class LockstepWorld:
                 self.estop_state.command(estop, force=True)
         if index > 0:
             pred = ROBOTS[index - 1]
-            self.pred_pub = n.create_publisher(PoseStamped, f"/vrpn_mocap/{pred}/pose",
+            self.pred_pub = n.create_publisher(PoseStamped, f'/vrpn_mocap/{pred}/pose',
                                                RELIABLE_QOS)
-            self.pred_delay_pub = n.create_publisher(JointState, f"/{pred}/delay",
+            self.pred_delay_pub = n.create_publisher(JointState, f'/{pred}/delay',
                                                      RELIABLE_QOS)
-            self.pred_status_pub = n.create_publisher(DiagnosticStatus, f"/{pred}/status",
+            self.pred_status_pub = n.create_publisher(DiagnosticStatus, f'/{pred}/status',
                                                       RELIABLE_QOS)
-        n.create_subscription(TwistStamped, f"/{self.name}/cmd_vel", self._on_cmd, RELIABLE_QOS)
-        n.create_subscription(DiagnosticStatus, f"/{self.name}/status", self._on_status,
+        n.create_subscription(TwistStamped, f'/{self.name}/cmd_vel', self._on_cmd, RELIABLE_QOS)
+        n.create_subscription(DiagnosticStatus, f'/{self.name}/status', self._on_status,
                               RELIABLE_QOS)
-        n.create_subscription(JointState, f"/{self.name}/delay", self._on_delay, RELIABLE_QOS)
-        n.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, RELIABLE_QOS)
+        n.create_subscription(JointState, f'/{self.name}/delay', self._on_delay, RELIABLE_QOS)
+        n.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, RELIABLE_QOS)
 
-        overrides = [Parameter("use_sim_time", value=True),
-                     Parameter("cmd_vel_stamped", value=True),
-                     Parameter("index", value=index), *params]
-        name = "leader" if role == "leader" else f"follower_{index}"
+        overrides = [Parameter('use_sim_time', value=True),
+                     Parameter('cmd_vel_stamped', value=True),
+                     Parameter('index', value=index), *params]
+        name = 'leader' if role == 'leader' else f'follower_{index}'
         self.node = node = RobotNode(role, name, context=self.ctx, parameter_overrides=overrides)
         node._logger = _Logged(node._logger, self.logs)
         # the node's publications counted, to wait for each to arrive here
-        self.sent = {"cmd": 0, "status": 0, "delay": 0}
-        for key, pub in (("cmd", node.cmd_pub), ("status", node.status_pub),
-                         ("delay", node.delay_pub)):
+        self.sent = {'cmd': 0, 'status': 0, 'delay': 0}
+        for key, pub in (('cmd', node.cmd_pub), ('status', node.status_pub),
+                         ('delay', node.delay_pub)):
             pub.publish = self._counting(key, pub.publish)
-        self.got = {"cmd": 0, "status": 0, "delay": 0}
+        self.got = {'cmd': 0, 'status': 0, 'delay': 0}
         # the node's subscriptions counted, to wait until it has taken each input
         self.taken: dict[str, int] = {}
         for sub in node.subscriptions:
-            if sub.topic_name != "/clock":
+            if sub.topic_name != '/clock':
                 sub.callback = self._taking(sub.topic_name, sub.callback)
         self.ros_timers = [tm for tm in node.timers
                            if tm.clock.clock_type == ClockType.ROS_TIME]
@@ -182,7 +182,7 @@ class LockstepWorld:
         nd = self.node
         outs = [nd.cmd_pub, nd.status_pub, nd.delay_pub]
         self.wait(lambda: all(p.get_subscription_count() >= 1 for p in pubs + outs),
-                  "discovery between the test and the node")
+                  'discovery between the test and the node')
         self.got = dict(self.sent)   # what went out before discovery is not waited for
 
     def close(self) -> None:
@@ -229,7 +229,7 @@ class LockstepWorld:
                 px, py, _, _ = self.circle.sample(tr - 2.5 * (self.index - 1))
                 px, py = px + self.pred_offset[0], py + self.pred_offset[1]
                 self.pred_pub.publish(self.pose_msg(px, py))
-                self.log.append(("pred", self.t, px, py))
+                self.log.append(('pred', self.t, px, py))
                 expect[self.pred_pub.topic_name] = 1
             if self.delay_on and self.k % 2 == 0:
                 # a delay that varies, so that the (1 - tau_dot) factor of (24a) and the
@@ -237,22 +237,22 @@ class LockstepWorld:
                 t = self.t_ns * 1e-9
                 tau = 2.5 * (self.index - 1) + 0.2 * (1.0 - math.cos(0.5 * t))
                 tau_dot = 0.1 * math.sin(0.5 * t)
-                m = JointState(name=["tau", "s"], position=[tau, tau],
+                m = JointState(name=['tau', 's'], position=[tau, tau],
                                velocity=[tau_dot, tau_dot])
                 set_stamp(m.header, self.t_ns)
                 self.pred_delay_pub.publish(m)
-                self.log.append(("delay", t, tau, tau_dot, tau, tau_dot))
+                self.log.append(('delay', t, tau, tau_dot, tau, tau_dot))
                 expect[self.pred_delay_pub.topic_name] = 1
         if self.ref_on and self.k % 2 == 0:
             self.ref_pub.publish(self.reference_msg(tr))
-            self.log.append(("ref", self.t_ns * 1e-9, *self.circle.sample(tr)))
+            self.log.append(('ref', self.t_ns * 1e-9, *self.circle.sample(tr)))
             expect[self.ref_pub.topic_name] = 1
         # the instant's other inputs first, then the own pose that triggers the step: the
         # node steps on the same inputs whatever order DDS delivers topics in
         self.deliver(expect)
         if self.own_on:
             self.own_pub.publish(self.pose_msg(self.robot.x, self.robot.y))
-            self.log.append(("own", self.t, self.robot.x, self.robot.y))
+            self.log.append(('own', self.t, self.robot.x, self.robot.y))
             self.deliver({self.own_pub.topic_name: 1})
 
     def deliver(self, expect: dict[str, int]) -> None:
@@ -268,7 +268,7 @@ class LockstepWorld:
                 return True
             if time.monotonic() - t_pub > 0.5:
                 for tp in goal:
-                    if self.taken.get(tp, 0) < goal[tp] and tp.startswith("/vrpn_mocap"):
+                    if self.taken.get(tp, 0) < goal[tp] and tp.startswith('/vrpn_mocap'):
                         self._last_pose[tp]()
                         self.resent += 1
                 t_pub = time.monotonic()
@@ -277,7 +277,7 @@ class LockstepWorld:
         self._last_pose = {self.own_pub.topic_name: self._resend_own}
         if self.index > 0:
             self._last_pose[self.pred_pub.topic_name] = self._resend_pred
-        self.wait(done, f"the node to take {expect} at t = {self.t:.2f}")
+        self.wait(done, f'the node to take {expect} at t = {self.t:.2f}')
         self.wait(lambda: all(self.got[k] >= self.sent[k] for k in self.sent),
                   f"the node's outputs of t = {self.t:.2f} to arrive")
         if self.cmds:
@@ -294,7 +294,7 @@ class LockstepWorld:
     # ------------------------------------------------------------ messages
 
     def pose_msg(self, x: float, y: float, t_ns: int | None = None,
-                 frame: str = "world") -> PoseStamped:
+                 frame: str = 'world') -> PoseStamped:
         m = PoseStamped()
         m.header.frame_id = frame
         set_stamp(m.header, self.t_ns if t_ns is None else t_ns)
@@ -306,11 +306,11 @@ class LockstepWorld:
     def reference_msg(self, tr: float) -> MultiDOFJointTrajectory:
         return reference_msg(self.t_ns, *self.circle.sample(tr))
 
-    def publish_pred_status(self, level: bytes, message: str = "") -> None:
+    def publish_pred_status(self, level: bytes, message: str = '') -> None:
         self.pred_level = level
         self.pred_status_pub.publish(DiagnosticStatus(
-            level=level, name="fake_pred", hardware_id=ROBOTS[self.index - 1],
-            message=message or ("running" if level == DiagnosticStatus.OK else "fault: test")))
+            level=level, name='fake_pred', hardware_id=ROBOTS[self.index - 1],
+            message=message or ('running' if level == DiagnosticStatus.OK else 'fault: test')))
 
     def send(self, pub, msg) -> None:
         """Publish ``msg`` now (at this instant) and wait until the node has taken it."""
@@ -319,22 +319,22 @@ class LockstepWorld:
 
     def estop(self, on: bool) -> None:
         if self.estop_pub is None:
-            self.estop_pub = self.test.create_publisher(Bool, "/formation/estop", LATCHED_QOS)
+            self.estop_pub = self.test.create_publisher(Bool, '/formation/estop', LATCHED_QOS)
         self.send(self.estop_pub, Bool(data=on))
 
     # ------------------------------------------------------------ records
 
     def _on_cmd(self, msg: TwistStamped) -> None:
-        self.got["cmd"] += 1
+        self.got['cmd'] += 1
         self.cmds.append((stamp_ns(msg.header.stamp) / NS, msg.twist.linear.x,
                           msg.twist.angular.z))
 
     def _on_status(self, msg: DiagnosticStatus) -> None:
-        self.got["status"] += 1
+        self.got['status'] += 1
         self.statuses.append((self.t, msg.level, msg.message))
 
     def _on_delay(self, msg: JointState) -> None:
-        self.got["delay"] += 1
+        self.got['delay'] += 1
         self.delays.append((stamp_ns(msg.header.stamp) / NS, msg.position[0], msg.velocity[0]))
 
     def _on_diag(self, msg: DiagnosticArray) -> None:
@@ -360,7 +360,7 @@ class LockstepWorld:
         return next((s for s, nu, om in self.cmds_since(t) if nu == 0.0 and om == 0.0), None)
 
     def status_now(self) -> tuple[bytes, str]:
-        return self.statuses[-1][1:] if self.statuses else (None, "")
+        return self.statuses[-1][1:] if self.statuses else (None, '')
 
     def fresh_diag(self) -> dict[str, str]:
         """The robot's /diagnostics of the next whole simulated second."""
@@ -368,7 +368,7 @@ class LockstepWorld:
         while self.diag_count == n:
             self.step()
             if self.k % 100 == 0:          # the 1 Hz timer has run: wait for its message
-                self.wait(lambda: self.diag_count > n, "/diagnostics")
+                self.wait(lambda: self.diag_count > n, '/diagnostics')
         return dict(self.diag)
 
     def log_count(self, text: str) -> int:
@@ -380,5 +380,5 @@ class LockstepWorld:
             if pred():
                 return self.t
             self.step()
-        assert pred(), f"{what}: not within {seconds} s of simulated time"
+        assert pred(), f'{what}: not within {seconds} s of simulated time'
         return self.t

@@ -2,7 +2,7 @@
 
 Several test sessions may run on one machine at once (CI, a developer's shell); two
 convoys in one domain drive each other's robots. Each run gets a domain of its own from
-formation_ros.tools.domains: 1..100 (above 100 Fast DDS's ports fall in Linux's ephemeral
+formation_ros.convoy.domains: 1..100 (above 100 Fast DDS's ports fall in Linux's ephemeral
 range, where discovery fails at random), reserved by a lock the kernel drops when this
 session exits, and one where no participant answers within a short look.
 """
@@ -32,19 +32,19 @@ _HELD: list = []
 
 
 def _busy(domain: int, look: float) -> bool:
-    p = subprocess.run([sys.executable, "-c", PROBE, str(domain), str(look)],
+    p = subprocess.run([sys.executable, '-c', PROBE, str(domain), str(look)],
                        capture_output=True, text=True, timeout=60,
                        env=dict(os.environ, ROS_DOMAIN_ID=str(domain)))
-    return not (p.returncode == 0 and p.stdout.strip() == "0")
+    return not (p.returncode == 0 and p.stdout.strip() == '0')
 
 
 def free_domain(look: float = 0.7, tries: int = 6) -> int:
     """A reserved domain in 1..100 other than this session's, empty as far as a
-    ``look``-second probe can tell; :class:`~formation_ros.tools.domains.NoFreeDomain`
+    ``look``-second probe can tell; :class:`~formation_ros.convoy.domains.NoFreeDomain`
     when ``tries`` of them were all busy."""
-    from formation_ros.tools.domains import reserve_unused
+    from formation_ros.convoy.domains import reserve_unused
 
-    used = int(os.environ.get("ROS_DOMAIN_ID", "0"))
+    used = int(os.environ.get('ROS_DOMAIN_ID', '0'))
     r = reserve_unused(lambda d: _busy(d, look), exclude={r.domain for r in _HELD} | {used},
                        tries=tries, held=_HELD)
     return r.domain

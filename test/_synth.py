@@ -134,7 +134,7 @@ def circle_path(t: Sequence[float] | np.ndarray, *, radius: float = 0.3, period:
 
 def write_convoy_bag(path: str | Path, series: Sequence[Any], names: Sequence[str], *,
                      origin_ns: int = 1_700_000_000 * 1_000_000_000, recv_lag_ns: int = 300_000) -> Path:
-    """A convoy run in the contract's topics, from ``core.metrics.RobotSeries`` (e.g. the core's sim).
+    """A convoy run in the contract's topics, from ``analysis.metrics.RobotSeries`` (e.g. the core's sim).
 
     At each control tick t of robot N: ``/vrpn_mocap/N/pose`` (true pose), ``/N/estimated_pose``
     (position, θ̂), ``/N/desired_pose`` (x_d(t − τ), θ_d), ``/N/tracking_error``, ``/N/cmd_vel``

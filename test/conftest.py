@@ -12,7 +12,7 @@ import os
 
 import pytest
 
-#: This session's domain, reserved (formation_ros.tools.domains) for as long as it runs:
+#: This session's domain, reserved (formation_ros.convoy.domains) for as long as it runs:
 #: 1..100, clear of 0 (everyone's default) and of Linux's ephemeral port range, and of
 #: every other session on this machine that reserves its domain the same way.
 _RESERVATION = None
@@ -25,7 +25,7 @@ def _session_domain() -> int:
         if not pinned.isdigit() or not 0 <= int(pinned) <= 232:
             raise pytest.UsageError(f'FORMATION_TEST_DOMAIN={pinned!r}: want 0..232')
         return int(pinned)
-    from formation_ros.tools.domains import reserve
+    from formation_ros.convoy.domains import reserve
 
     _RESERVATION = reserve()
     return _RESERVATION.domain

@@ -18,7 +18,7 @@ from formation_ros.bag.writer import recover
 
 REPO = Path(__file__).resolve().parents[1]
 
-WRITER = textwrap.dedent('''
+WRITER = textwrap.dedent("""
     import sys, time
     import _synth as synth
     from formation_ros.bag.writer import BagWriter
@@ -36,7 +36,7 @@ WRITER = textwrap.dedent('''
             print('flushed', w.flushed_count, flush=True)
         i += 1
         time.sleep(0.0005)
-''')
+""")
 
 
 def test_sigkill_mid_run_keeps_every_flushed_message(tmp_path):

@@ -17,8 +17,8 @@ from formation_ros.bag.report import main as report_main, report
 from formation_ros.bag.report.convoy import convoy_series
 from formation_ros.contract import POSE_2D, TWIST
 from formation_ros.bag.writer import BagWriter
-from formation_ros.core.metrics import format_table, score
-from formation_ros.core.sim import SimConfig, simulate
+from formation_ros.analysis.metrics import format_table, score
+from formation_ros.sim.single import SimConfig, simulate
 
 NAMES = ['khepera0', 'khepera1', 'khepera2']
 

@@ -21,7 +21,7 @@ def test_unset_the_node_reads_its_own_clock(monkeypatch):
 
 
 def test_set_the_node_reads_its_clock_that_far_ahead(monkeypatch):
-    monkeypatch.setenv(ENV, "0.05")
+    monkeypatch.setenv(ENV, '0.05')
     n = FakeNode()
     c = node_clock(n)
     assert isinstance(c, OffsetClock) and c.offset_ns == 50_000_000

@@ -8,7 +8,7 @@ import argparse
 import numpy as np
 import pytest
 
-from formation_ros.core.metrics import PAPER_TABLES, score
+from formation_ros.analysis.metrics import PAPER_TABLES, score
 from formation_ros.core.streams import stream_preset
 from formation_ros.convoy import lab
 from formation_ros.convoy.cli import parse_args
@@ -17,41 +17,41 @@ from formation_ros.convoy.predict import offline_prediction
 
 
 def test_lab_plan(tmp_path):
-    a = parse_args(["--lab", "--speed", "4"])
+    a = parse_args(['--lab', '--speed', '4'])
     plan = make_plan(a, tmp_path)
-    sims = [c.params for c in plan.children if c.exe == "khepera_sim"]
-    robots = [c.params for c in plan.children if c.exe in ("leader", "follower")]
+    sims = [c.params for c in plan.children if c.exe == 'khepera_sim']
+    robots = [c.params for c in plan.children if c.exe in ('leader', 'follower')]
     assert len(sims) == len(robots) == 3
-    assert all(s["stream"] == "lab" for s in sims)
-    assert all((r["attitude_observer"], r["speed_law"]) == ("robust", "aligned") for r in robots)
+    assert all(s['stream'] == 'lab' for s in sims)
+    assert all((r['attitude_observer'], r['speed_law']) == ('robust', 'aligned') for r in robots)
     clock = plan.children[0].params
-    assert clock["max_lag"] == pytest.approx(2 * stream_preset("lab").burst_period + 0.02 + a.clock_step)
-    plain = make_plan(parse_args(["--speed", "4"]), tmp_path)
-    assert not any({"stream", "attitude_observer", "speed_law"} & set(c.params) for c in plain.children)
-    assert plain.children[0].params["max_lag"] < 0.02
+    assert clock['max_lag'] == pytest.approx(2 * stream_preset('lab').burst_period + 0.02 + a.clock_step)
+    plain = make_plan(parse_args(['--speed', '4']), tmp_path)
+    assert not any({'stream', 'attitude_observer', 'speed_law'} & set(c.params) for c in plain.children)
+    assert plain.children[0].params['max_lag'] < 0.02
 
 
 def test_lab_offline_prediction_is_the_lab_set_up(tmp_path, monkeypatch):
     seen = {}
 
     def fake_simulate(cfg):
-        seen["cfg"] = cfg
+        seen['cfg'] = cfg
         return argparse.Namespace(robots=[])
 
-    monkeypatch.setattr("formation_ros.core.sim.simulate", fake_simulate)
-    a = parse_args(["--lab", "--duration", "5"])
+    monkeypatch.setattr('formation_ros.sim.single.simulate', fake_simulate)
+    a = parse_args(['--lab', '--duration', '5'])
     offline_prediction(make_plan(a, tmp_path), a)
-    cfg = seen["cfg"]
+    cfg = seen['cfg']
     assert (cfg.stream, cfg.attitude_observer, cfg.measured_omega, cfg.speed_law) == (
-        lab.OFFLINE["stream"], "robust", False, "aligned")
+        lab.OFFLINE['stream'], 'robust', False, 'aligned')
 
 
 def _offline(trajectory: str, tmp_path):
-    a = parse_args(["--lab", "--trajectory", trajectory])
+    a = parse_args(['--lab', '--trajectory', trajectory])
     return offline_prediction(make_plan(a, tmp_path), a).robots
 
 
-@pytest.mark.parametrize("trajectory", ["circle", "lemniscate"])
+@pytest.mark.parametrize('trajectory', ['circle', 'lemniscate'])
 def test_lab_offline_figures_against_the_paper_tables(trajectory, tmp_path):
     """``convoy --lab --duration 60``'s offline prediction (seed 0): the leader and follower 1
     within the paper's Table 2 / 3 distance over the whole run, every robot once formed, no

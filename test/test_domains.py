@@ -17,8 +17,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 @pytest.fixture
 def locks(tmp_path, monkeypatch):
-    monkeypatch.setenv("FORMATION_DOMAIN_LOCKS", str(tmp_path / "locks"))
-    return tmp_path / "locks"
+    monkeypatch.setenv('FORMATION_DOMAIN_LOCKS', str(tmp_path / 'locks'))
+    return tmp_path / 'locks'
 
 
 def test_safe_domains_keep_every_port_below_linux_ephemeral_range():
@@ -28,15 +28,15 @@ def test_safe_domains_keep_every_port_below_linux_ephemeral_range():
 
 
 def test_unsafe_reason_names_the_domain_and_the_ranges(monkeypatch):
-    monkeypatch.setattr(domains, "ephemeral_range", lambda: (32768, 60999))
+    monkeypatch.setattr(domains, 'ephemeral_range', lambda: (32768, 60999))
     assert domains.unsafe_reason(50) is None
     why = domains.unsafe_reason(196)
-    assert "ROS_DOMAIN_ID=196" in why and "56400" in why and "32768-60999" in why
-    assert "1..100" in why
+    assert 'ROS_DOMAIN_ID=196' in why and '56400' in why and '32768-60999' in why
+    assert '1..100' in why
     assert domains.unsafe_reason(101) is not None     # room for 54 participants only
-    assert "outside" in domains.unsafe_reason(233)
+    assert 'outside' in domains.unsafe_reason(233)
     # a machine whose ephemeral range starts higher: 150 is fine there
-    monkeypatch.setattr(domains, "ephemeral_range", lambda: (61000, 65535))
+    monkeypatch.setattr(domains, 'ephemeral_range', lambda: (61000, 65535))
     assert domains.unsafe_reason(150) is None
 
 
@@ -57,7 +57,7 @@ def test_exclude_and_exhaustion(locks):
     held = sorted((domains.reserve(candidates=range(10, 13)) for _ in range(3)),
                   key=lambda r: r.domain)
     assert [r.domain for r in held] == [10, 11, 12]
-    with pytest.raises(RuntimeError, match="reserved by another process"):
+    with pytest.raises(RuntimeError, match='reserved by another process'):
         domains.reserve(candidates=range(10, 13))
     held[1].release()
     with pytest.raises(RuntimeError):
@@ -79,10 +79,10 @@ time.sleep(60)
 
 def test_a_sigkilled_holder_leaves_no_stale_reservation(locks):
     env = dict(os.environ, PYTHONPATH=ROOT, FORMATION_DOMAIN_LOCKS=str(locks))
-    p = subprocess.Popen([sys.executable, "-c", HOLDER, "42"], env=env, stdout=subprocess.PIPE,
+    p = subprocess.Popen([sys.executable, '-c', HOLDER, '42'], env=env, stdout=subprocess.PIPE,
                          text=True)
     try:
-        assert p.stdout.readline().strip() == "held"
+        assert p.stdout.readline().strip() == 'held'
         assert domains.try_reserve(42) is None      # held by the other process
     finally:
         p.send_signal(signal.SIGKILL)
@@ -93,9 +93,9 @@ def test_a_sigkilled_holder_leaves_no_stale_reservation(locks):
 
 
 def test_the_session_domain_is_reserved_and_safe():
-    d = int(os.environ["ROS_DOMAIN_ID"])
-    if "FORMATION_TEST_DOMAIN" in os.environ:
-        pytest.skip("domain pinned by FORMATION_TEST_DOMAIN")
+    d = int(os.environ['ROS_DOMAIN_ID'])
+    if 'FORMATION_TEST_DOMAIN' in os.environ:
+        pytest.skip('domain pinned by FORMATION_TEST_DOMAIN')
     assert d in domains.SAFE
     assert domains.try_reserve(d) is None           # conftest holds it
 
@@ -109,7 +109,7 @@ def test_no_free_domain_fails_loudly_and_keeps_the_busy_ones(locks):
         looked.append(d)
         return True
 
-    with pytest.raises(domains.NoFreeDomain, match="participants") as e:
+    with pytest.raises(domains.NoFreeDomain, match='participants') as e:
         domains.reserve_unused(busy, tries=4, held=held, candidates=range(20, 30))
     assert len(looked) == 4 and len(set(looked)) == 4
     assert all(str(d) in str(e.value) for d in looked)
@@ -118,7 +118,7 @@ def test_no_free_domain_fails_loudly_and_keeps_the_busy_ones(locks):
     # the one empty domain among busy ones is taken; then all are reserved: loud too
     r = domains.reserve_unused(lambda d: d != 42, held=held, tries=3, candidates=range(40, 43))
     assert r.domain == 42
-    with pytest.raises(domains.NoFreeDomain, match="reserved by another process"):
+    with pytest.raises(domains.NoFreeDomain, match='reserved by another process'):
         domains.reserve_unused(lambda d: False, candidates=[42])
     for r in held:
         r.release()

@@ -15,7 +15,7 @@ import subprocess
 import sys
 import time
 
-os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
@@ -24,7 +24,7 @@ from _sim_support import free_domain  # noqa: E402
 
 pytestmark = [pytest.mark.dds, pytest.mark.slow]
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-ROBOTS = ["khepera0", "khepera1", "khepera2"]
+ROBOTS = ['khepera0', 'khepera1', 'khepera2']
 DURATION = 16.0      # simulated seconds
 # the offline simulation of this set-up converges by 6 s; from 10 s on its worst |x~| is
 # 0.20 mm (follower 2; 0.17 mm the others)
@@ -35,7 +35,7 @@ RUN_DEADLINE = 300.0
 
 def runner_env(domain: int):
     return dict(os.environ, ROS_DOMAIN_ID=str(domain),
-                PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
+                PYTHONPATH=ROOT + os.pathsep + os.environ.get('PYTHONPATH', ''))
 
 
 class Observer:
@@ -49,7 +49,7 @@ class Observer:
 
         self.rclpy = rclpy
         rclpy.init(domain_id=domain)
-        self.node = Node("e2e_observer")
+        self.node = Node('e2e_observer')
         qos = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)
         self.mocap = {r: [] for r in ROBOTS}
         self.desired = {r: [] for r in ROBOTS}
@@ -66,23 +66,23 @@ class Observer:
         self.ex.add_node(self.node)
         for r in ROBOTS:
             self.node.create_subscription(
-                PoseStamped, f"/vrpn_mocap/{r}/pose",
+                PoseStamped, f'/vrpn_mocap/{r}/pose',
                 lambda m, r=r: self.mocap[r].append(
                     (st(m), m.pose.position.x, m.pose.position.y, m.pose.orientation.x,
                      m.pose.orientation.y, m.pose.orientation.z, m.pose.orientation.w)), qos)
             self.node.create_subscription(
-                PoseStamped, f"/{r}/desired_pose",
+                PoseStamped, f'/{r}/desired_pose',
                 lambda m, r=r: self.desired[r].append((st(m), m.pose.position.x,
                                                        m.pose.position.y)), qos)
             self.node.create_subscription(
-                Vector3Stamped, f"/{r}/tracking_error",
+                Vector3Stamped, f'/{r}/tracking_error',
                 lambda m, r=r: self.err[r].append((st(m), m.vector.z)), qos)
 
     def spin_while(self, proc, deadline):
         while proc.poll() is None:
             if time.monotonic() > deadline:
                 proc.kill()
-                raise AssertionError("the convoy run did not finish in time")
+                raise AssertionError('the convoy run did not finish in time')
             self.ex.spin_once(timeout_sec=0.05)
         # what is still queued (a loaded machine leaves this observer seconds behind):
         # until nothing more has come for 1 s
@@ -103,16 +103,16 @@ class Observer:
 
 
 def run_convoy(tmp_path, *extra):
-    out = tmp_path / "result.json"
+    out = tmp_path / 'result.json'
     # a domain of its own: other sessions' convoys, and participants of processes an
     # earlier test SIGKILLed (they linger until their lease expires), stay out
     domain = free_domain()
     obs = Observer(domain)
     try:
         proc = subprocess.Popen(
-            [sys.executable, "-m", "formation_ros.convoy", "--duration", str(DURATION),
-             "--speed", str(SPEED), "--quiet", "--json", str(out), "--log-dir",
-             str(tmp_path / "logs"), "--save-series", str(tmp_path / "series.npz"), *extra],
+            [sys.executable, '-m', 'formation_ros.convoy', '--duration', str(DURATION),
+             '--speed', str(SPEED), '--quiet', '--json', str(out), '--log-dir',
+             str(tmp_path / 'logs'), '--save-series', str(tmp_path / 'series.npz'), *extra],
             env=runner_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
             start_new_session=True)
         t0 = time.monotonic()
@@ -143,7 +143,7 @@ def check_formation(obs: Observer, result: dict):
     """|x~| = |x_d(t - tau) - x(t)| with x(t) the true (simulated mocap) position at the
     step's stamp t, as the paper scores it; spacing from the true positions. Returns the
     worst |x~| after formation, the closest spacing and each robot's RMS |x~| over the run."""
-    t_start = result["t_start"]
+    t_start = result['t_start']
     formed = t_start + FORMED_AFTER
     end = t_start + DURATION
     worst, rms = {}, {}
@@ -157,7 +157,7 @@ def check_formation(obs: Observer, result: dict):
         # this observer is not paced by the clock: beside a busy loop its reliable readers
         # lost up to 17 % of the steps (664 of 800 kept) when the publishers' keep-last
         # history ran past them; the runner's paced series has every step (compared below)
-        assert sel.sum() >= 0.5 * 50 * (DURATION - FORMED_AFTER), f"{r}: too few control steps"
+        assert sel.sum() >= 0.5 * 50 * (DURATION - FORMED_AFTER), f'{r}: too few control steps'
         td = d[sel, 0]
         x = np.interp(td, m[:, 0], m[:, 1])
         y = np.interp(td, m[:, 0], m[:, 2])
@@ -170,7 +170,7 @@ def check_formation(obs: Observer, result: dict):
         # the node's own x~ (its newest sample, up to a clock tick old): 0.15 mm measured
         er = np.array(obs.err[r])
         er = er[(er[:, 0] >= formed) & (er[:, 0] <= end), 1]
-        assert er.size and er.max() < 5e-4, f"{r}: its own |x~| reached {er.max():.6f} m"
+        assert er.size and er.max() < 5e-4, f'{r}: its own |x~| reached {er.max():.6f} m'
     # measured 0.14-0.16 mm for every robot, with true or random orientations
     assert max(w for w, _ in worst.values()) < 5e-4, (
         f"|x~| after formation (worst, at t): {worst}; faults {result['faults']}")
@@ -186,18 +186,18 @@ def check_formation(obs: Observer, result: dict):
             pos.append((np.interp(tt, m[:, 0], m[:, 1]), np.interp(tt, m[:, 0], m[:, 2])))
         gaps.append(min(float(np.min(np.hypot(pos[i][0] - pos[k][0], pos[i][1] - pos[k][1])))
                         for i in range(3) for k in range(i + 1, 3)))
-    assert gaps[1] >= 0.13, f"two robots came {gaps[1]:.3f} m close after formation"
+    assert gaps[1] >= 0.13, f'two robots came {gaps[1]:.3f} m close after formation'
     return worst, gaps, rms
 
 
 #: what a robot's step computes, from the runner's series (its monitor is paced by the
 #: clock, so it has every step: the runner fails a run with a missing one)
-STEP_COLUMNS = ("ref_x", "ref_y", "theta_hat", "tau", "x", "y")
+STEP_COLUMNS = ('ref_x', 'ref_y', 'theta_hat', 'tau', 'x', 'y')
 
 
 def steps_over_the_run(series_file) -> dict:
     with np.load(series_file) as z:
-        return {r: {c: z[f"{c}_{j}"] for c in ("t",) + STEP_COLUMNS} for j, r in enumerate(ROBOTS)}
+        return {r: {c: z[f'{c}_{j}'] for c in ('t',) + STEP_COLUMNS} for j, r in enumerate(ROBOTS)}
 
 
 def test_convoy_forms_over_dds_as_offline_and_never_reads_the_orientation(tmp_path):
@@ -206,43 +206,43 @@ def test_convoy_forms_over_dds_as_offline_and_never_reads_the_orientation(tmp_pa
     path, step for step, from the start."""
     runs = {}
     for random_orientation in (False, True):
-        extra = ["--random-orientation"] if random_orientation else []
+        extra = ['--random-orientation'] if random_orientation else []
         rc, text, result, obs, wall = run_convoy(tmp_path / str(random_orientation), *extra)
         assert rc == 0, text
-        assert result["formed"] and all(c == 0 for c in result["exit_codes"].values()), text
+        assert result['formed'] and all(c == 0 for c in result['exit_codes'].values()), text
         mism = [heading_mismatch(np.array(obs.mocap[r])) for r in ROBOTS]
         if random_orientation:
-            assert min(mism) > 0.5, f"the orientations were not random: {mism}"
+            assert min(mism) > 0.5, f'the orientations were not random: {mism}'
         else:
-            assert max(mism) < 0.15, f"the true orientation was not published: {mism}"
+            assert max(mism) < 0.15, f'the true orientation was not published: {mism}'
         worst, gaps, rms = check_formation(obs, result)
-        # against the offline simulation of the same set-up (core.sim): lock step makes
+        # against the offline simulation of the same set-up (sim.single): lock step makes
         # the run the offline one, so long as the clock never let go of a robot
         # (measured: equal, 0.0 apart, with true and with random orientations)
         # The runner's figures, from its monitor, which the clock paces: it has every step.
         # This test's observer is not paced and can miss a run's first samples, where the
         # leader's |x~| is largest (5.7 % apart for the leader alone, once, that way).
-        assert result["lock_step_let_go"] == [], text
-        off = {r: o["rms_distance"] for r, o in zip(ROBOTS, result["offline"])}
-        dds = {r: row["rms_distance"] for r, row in zip(ROBOTS, result["rows"])}
+        assert result['lock_step_let_go'] == [], text
+        off = {r: o['rms_distance'] for r, o in zip(ROBOTS, result['offline'])}
+        dds = {r: row['rms_distance'] for r, row in zip(ROBOTS, result['rows'])}
         apart = {r: dds[r] / off[r] - 1 for r in ROBOTS}
         print(f"RMS |x~| over the run against offline: {apart} (this observer's: "
-              f"{ {r: round(rms[r] / off[r] - 1, 4) for r in ROBOTS} })")
+              f'{ {r: round(rms[r] / off[r] - 1, 4) for r in ROBOTS} })')
         assert all(abs(x) <= 1e-9 for x in apart.values()), (apart, text)
         runs[random_orientation] = steps_over_the_run(tmp_path / str(random_orientation)
-                                                      / "series.npz")
-        print(f"wall {wall:.1f} s; worst |x~| after formation {worst}; closest "
-              f"{gaps[1]:.3f} m after formation, {gaps[0]:.3f} m over the whole run; "
-              f"RMS |x~| {rms}")
+                                                      / 'series.npz')
+        print(f'wall {wall:.1f} s; worst |x~| after formation {worst}; closest '
+              f'{gaps[1]:.3f} m after formation, {gaps[0]:.3f} m over the whole run; '
+              f'RMS |x~| {rms}')
     # the orientation is never read: every step computes the same desired point, heading
     # estimate and delay, and the robots are where they were, to 1e-12 (lock step makes
     # both runs the offline one; measured: 0.0 apart at every step of the 801)
     true, rand = runs[False], runs[True]
     gaps = {}
     for r in ROBOTS:
-        assert true[r]["t"].shape == rand[r]["t"].shape and np.allclose(
-            true[r]["t"], rand[r]["t"], rtol=0, atol=1e-9), f"{r}: not the same steps"
-        assert true[r]["t"].size >= 50 * DURATION, f"{r}: {true[r]['t'].size} steps"
+        assert true[r]['t'].shape == rand[r]['t'].shape and np.allclose(
+            true[r]['t'], rand[r]['t'], rtol=0, atol=1e-9), f'{r}: not the same steps'
+        assert true[r]['t'].size >= 50 * DURATION, f"{r}: {true[r]['t'].size} steps"
         gaps[r] = {c: float(np.nanmax(np.abs(true[r][c] - rand[r][c]))) for c in STEP_COLUMNS}
-    print(f"each step, true against random orientation, over the run: {gaps}")
+    print(f'each step, true against random orientation, over the run: {gaps}')
     assert max(g for v in gaps.values() for g in v.values()) <= 1e-12, gaps

@@ -55,7 +55,7 @@ def test_acks_name_the_robots_that_do_not_report_the_state_of_the_command():
 
 
 def test_the_estop_tool_takes_robots_as_a_list_or_comma_separated_and_keeps_ros_args():
-    from formation_ros.tools.estop import main, parse_args
+    from formation_ros.convoy.estop import main, parse_args
 
     a, ros = parse_args(['--release', '--robots', 'a,b', 'c', '--ros-args', '-p', 'x:=1'])
     assert a.release and a.robots == ['a', 'b', 'c'] and ros == ['--ros-args', '-p', 'x:=1']

@@ -28,7 +28,7 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Bool  # noqa: E402
 
 from formation_ros.core.reference import Circle  # noqa: E402
-from formation_ros.core.sim import default_layout  # noqa: E402
+from formation_ros.sim.single import default_layout  # noqa: E402
 from formation_ros.contract import LATCHED_QOS, RELIABLE_QOS  # noqa: E402
 
 pytestmark = [pytest.mark.dds, pytest.mark.slow]
@@ -37,7 +37,7 @@ PERIOD = 0.02
 POSE_TIMEOUT = 0.2
 DELAY_TIMEOUT = 0.25
 SAFETY = 0.13 + 0.03              # khepera3 body diameter + 3 cm: the followers' default
-PRIVATE = "/sim_private/{name}/pose"
+PRIVATE = '/sim_private/{name}/pose'
 FORM_S = 30.0                     # deadline for the convoy to form (it takes about 8 s)
 
 
@@ -47,7 +47,7 @@ class Observer:
     def __init__(self):
         self.ctx = Context()
         rclpy.init(context=self.ctx)
-        n = self.node = rclpy.create_node("fault_observer", context=self.ctx)
+        n = self.node = rclpy.create_node('fault_observer', context=self.ctx)
         self.cmds = {r: deque(maxlen=200000) for r in ROBOTS}
         self.err = {r: deque(maxlen=200000) for r in ROBOTS}
         self.pos = {r: deque(maxlen=400000) for r in ROBOTS}
@@ -55,29 +55,29 @@ class Observer:
         self.blackout = False
         self.relayed = 0
         for r in ROBOTS:
-            n.create_subscription(Twist, f"/{r}/cmd_vel",
+            n.create_subscription(Twist, f'/{r}/cmd_vel',
                                   lambda m, r=r: self.cmds[r].append(
                                       (time.monotonic(), m.linear.x, m.angular.z)),
                                   RELIABLE_QOS)
-            n.create_subscription(Vector3Stamped, f"/{r}/tracking_error",
+            n.create_subscription(Vector3Stamped, f'/{r}/tracking_error',
                                   lambda m, r=r: self.err[r].append((time.monotonic(), m.vector.z)),
                                   RELIABLE_QOS)
-            n.create_subscription(DiagnosticStatus, f"/{r}/status",
+            n.create_subscription(DiagnosticStatus, f'/{r}/status',
                                   lambda m, r=r: self.status[r].append(
                                       (time.monotonic(), m.level, m.message)), RELIABLE_QOS)
-            topic = (PRIVATE if r == ROBOTS[1] else "/vrpn_mocap/{name}/pose").format(name=r)
+            topic = (PRIVATE if r == ROBOTS[1] else '/vrpn_mocap/{name}/pose').format(name=r)
             n.create_subscription(PoseStamped, topic, lambda m, r=r: self._on_pose(r, m),
                                   RELIABLE_QOS)
         self.delay_rx = {r: deque(maxlen=100000) for r in ROBOTS}
         for r in ROBOTS:
-            n.create_subscription(JointState, f"/{r}/delay",
+            n.create_subscription(JointState, f'/{r}/delay',
                                   lambda m, r=r: self.delay_rx[r].append(time.monotonic()),
                                   RELIABLE_QOS)
         self.diag: dict[str, dict[str, str]] = {}
-        n.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, RELIABLE_QOS)
-        self.relay = n.create_publisher(PoseStamped, f"/vrpn_mocap/{ROBOTS[1]}/pose",
+        n.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, RELIABLE_QOS)
+        self.relay = n.create_publisher(PoseStamped, f'/vrpn_mocap/{ROBOTS[1]}/pose',
                                         RELIABLE_QOS)
-        self.estop_pub = n.create_publisher(Bool, "/formation/estop", LATCHED_QOS)
+        self.estop_pub = n.create_publisher(Bool, '/formation/estop', LATCHED_QOS)
         # the EventsExecutor: this observer takes ~700 messages a second, and its receive
         # times are what the timing bounds below are checked on
         self.ex = EventsExecutor(context=self.ctx)
@@ -155,23 +155,23 @@ class Convoy:
         layout = default_layout(ref, 3, 0.25, None)
         for j, (x, y, th) in enumerate(layout):
             th += rng.uniform(-0.6, 0.6)       # a wrong initial heading guess for θ̂
-            extra = [f"mocap_topic:={PRIVATE}"] if j == 1 else []
-            self.start(f"sim{j}", node_cmd("khepera_sim", f"x:={x}", f"y:={y}", f"theta:={th}",
-                                           f"seed:={seed}", *extra, *sim_params, index=j))
-        self.start("leader", node_cmd("leader"))
+            extra = [f'mocap_topic:={PRIVATE}'] if j == 1 else []
+            self.start(f'sim{j}', node_cmd('khepera_sim', f'x:={x}', f'y:={y}', f'theta:={th}',
+                                           f'seed:={seed}', *extra, *sim_params, index=j))
+        self.start('leader', node_cmd('leader'))
         for j in (1, 2):
-            self.start(f"follower{j}", node_cmd("follower", index=j))
+            self.start(f'follower{j}', node_cmd('follower', index=j))
         # every robot node up and waiting for the reference before the path starts
-        assert wait_for(lambda: all(self.obs.status[r] and "no reference" in
+        assert wait_for(lambda: all(self.obs.status[r] and 'no reference' in
                                     self.obs.status[r][-1][2] for r in ROBOTS), 60), self.dump()
-        self.start("trajectory", node_cmd("trajectory"))
+        self.start('trajectory', node_cmd('trajectory'))
         self.t_start = time.monotonic()
 
     def start(self, key, cmd):
         self.procs[key] = NodeProcess(cmd, self.workdir, key)
 
     def dump(self) -> str:
-        return "\n".join(f"--- {k}\n{p.output()[-1500:]}" for k, p in self.procs.items())
+        return '\n'.join(f'--- {k}\n{p.output()[-1500:]}' for k, p in self.procs.items())
 
     def wait_formed(self, timeout=FORM_S):
         assert wait_for(self.obs.formed, timeout, 0.1), (
@@ -188,7 +188,7 @@ def log_lines(p: NodeProcess, t0: float, t1: float) -> list[str]:
     """The node's log lines stamped (wall clock) within [t0, t1]."""
     out = []
     for ln in p.output().splitlines():
-        m = re.match(r"\[\w+\] \[(\d+\.\d+)\]", ln)
+        m = re.match(r'\[\w+\] \[(\d+\.\d+)\]', ln)
         if m and t0 <= float(m.group(1)) <= t1:
             out.append(ln)
     return out
@@ -219,7 +219,7 @@ REACT_S = 1.0        # wall seconds a loaded machine may take to show a node's r
 
 
 def test_wall_clock_faults_in_a_row_on_one_convoy_under_20_percent_dropout(convoy):
-    c = convoy(sim_params=("dropout:=0.2",))
+    c = convoy(sim_params=('dropout:=0.2',))
     o = c.obs
     _dropout_still_converges(c, o)
     _blackout_stops_that_robot_and_those_behind_then_all_resume(c, o)
@@ -239,8 +239,8 @@ def _dropout_still_converges(c, o):
     # the drops really happened (the simulators count them)
     for j, r in enumerate(ROBOTS):
         # the simulator's status is named after its node (/khepera_sim_j)
-        d = next(v for k, v in o.diag.items() if k.lstrip("/").startswith(f"khepera_sim_{j}"))
-        assert 0.17 < int(d["dropped"]) / int(d["samples"]) < 0.23, d
+        d = next(v for k, v in o.diag.items() if k.lstrip('/').startswith(f'khepera_sim_{j}'))
+        assert 0.17 < int(d['dropped']) / int(d['samples']) < 0.23, d
     assert all(p.alive() for p in c.procs.values()), c.dump()
 
 
@@ -263,8 +263,8 @@ def _blackout_stops_that_robot_and_those_behind_then_all_resume(c, o):
         assert wait_for(lambda r=r: o.moving(r, t_back), 10), (r, c.dump())
     c.wait_formed()
     assert o.min_distance(t_b) > 0.13
-    lines = log_lines(c.procs["follower1"], t_b_wall - 0.05, t_b_wall + 1.5 + REACT_S)
-    assert any("fault: own pose stale" in ln for ln in lines), lines
+    lines = log_lines(c.procs['follower1'], t_b_wall - 0.05, t_b_wall + 1.5 + REACT_S)
+    assert any('fault: own pose stale' in ln for ln in lines), lines
 
 
 def _estop_stops_every_robot_latches_and_releases(c, o):
@@ -279,7 +279,7 @@ def _estop_stops_every_robot_latches_and_releases(c, o):
         # from the reaction bound on, nothing but zero (latched)
         assert not o.moving(r, deadline), r
         assert o.still(r, deadline + 0.1, time.monotonic()), r
-        assert "e-stop" in o.status[r][-1][2]
+        assert 'e-stop' in o.status[r][-1][2]
     t2 = time.monotonic()
     o.estop_pub.publish(Bool(data=False))
     for r in ROBOTS:
@@ -288,7 +288,7 @@ def _estop_stops_every_robot_latches_and_releases(c, o):
 
 
 def _a_restarted_follower_rejoins(c, o):
-    p = c.procs["follower2"]
+    p = c.procs['follower2']
     t_sig = time.monotonic()
     p.signal(signal.SIGTERM)
     assert p.wait(30) == 0
@@ -296,17 +296,17 @@ def _a_restarted_follower_rejoins(c, o):
     # its last word was a zero command (delivered; our callback may run a little later)
     assert wait_for(lambda: o.first_zero(ROBOTS[2], t_sig) is not None, 5)
     assert not o.moving(ROBOTS[2], o.first_zero(ROBOTS[2], t_sig) + 1e-6, t + 0.5)
-    c.start("follower2b", node_cmd("follower", index=2))
+    c.start('follower2b', node_cmd('follower', index=2))
     assert wait_for(lambda: o.moving(ROBOTS[2], t + 0.5), 60), c.dump()
     c.wait_formed(40)
-    assert o.status[ROBOTS[2]][-1][2] == "running"
+    assert o.status[ROBOTS[2]][-1][2] == 'running'
 
 
 def _leader_killed_followers_stop_within_their_timeout_and_keep_apart(c, o):
     """The SIGKILLed leader: only on wall time (nobody is left to step a clock)."""
     t_k, t_k_wall = time.monotonic(), time.time()
-    c.procs["leader"].proc.kill()
-    c.procs["leader"].wait(5)
+    c.procs['leader'].proc.kill()
+    c.procs['leader'].wait(5)
     assert wait_for(lambda: time.monotonic() > t_k + DELAY_TIMEOUT + REACT_S + 0.5, 5.0)
     assert o.delay_rx[ROBOTS[0]][-1] <= t_k + 0.05
     for j, r in enumerate(ROBOTS[1:], start=1):
@@ -321,7 +321,7 @@ def _leader_killed_followers_stop_within_their_timeout_and_keep_apart(c, o):
     # the followers stop: nobody comes closer than the safety distance
     assert o.min_distance(t_k) > SAFETY, o.min_distance(t_k)
     assert o.still(ROBOTS[0], t_k + 0.5 + REACT_S, time.monotonic())
-    after = log_lines(c.procs["follower1"], t_k_wall, t_k_wall + DELAY_TIMEOUT + REACT_S)
-    assert any("fault: delay chain stale" in ln for ln in after), after
-    after = log_lines(c.procs["follower2b"], t_k_wall, t_k_wall + DELAY_TIMEOUT + REACT_S)
-    assert any("khepera1 in fault" in ln for ln in after), after
+    after = log_lines(c.procs['follower1'], t_k_wall, t_k_wall + DELAY_TIMEOUT + REACT_S)
+    assert any('fault: delay chain stale' in ln for ln in after), after
+    after = log_lines(c.procs['follower2b'], t_k_wall, t_k_wall + DELAY_TIMEOUT + REACT_S)
+    assert any('khepera1 in fault' in ln for ln in after), after

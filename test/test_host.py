@@ -25,22 +25,22 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 pytestmark = [pytest.mark.dds, pytest.mark.slow]
 
 REPO = Path(__file__).resolve().parent.parent
-ROBOTS = ["khepera0", "khepera1", "khepera2"]
+ROBOTS = ['khepera0', 'khepera1', 'khepera2']
 FORM_M = 0.01
 HOLD_S = 2.0
 
 
 def test_three_robots_and_sims_in_one_process_form_and_stop_on_sigint(tmp_path: Path) -> None:
     env = dict(os.environ)
-    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
-    env["PYTHONUNBUFFERED"] = "1"
-    out = open(tmp_path / "host.out", "w")
-    proc = subprocess.Popen([sys.executable, str(REPO / "bench" / "host.py"), "--robots", "3",
-                             "--with-sim"], stdout=out, stderr=subprocess.STDOUT, env=env,
+    env['PYTHONPATH'] = str(REPO) + os.pathsep + env.get('PYTHONPATH', '')
+    env['PYTHONUNBUFFERED'] = '1'
+    out = open(tmp_path / 'host.out', 'w')
+    proc = subprocess.Popen([sys.executable, str(REPO / 'bench' / 'host.py'), '--robots', '3',
+                             '--with-sim'], stdout=out, stderr=subprocess.STDOUT, env=env,
                             start_new_session=True)
     ctx = Context()
     rclpy.init(context=ctx)
-    node = rclpy.create_node("test_host_observer", context=ctx)
+    node = rclpy.create_node('test_host_observer', context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
     qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
@@ -57,15 +57,15 @@ def test_three_robots_and_sims_in_one_process_form_and_stop_on_sigint(tmp_path: 
             below_since[r] = None
 
     for r in ROBOTS:
-        node.create_subscription(Vector3Stamped, f"/{r}/tracking_error",
+        node.create_subscription(Vector3Stamped, f'/{r}/tracking_error',
                                  lambda m, r=r: on_err(m, r), qos)
-        node.create_subscription(Twist, f"/{r}/cmd_vel",
+        node.create_subscription(Twist, f'/{r}/cmd_vel',
                                  lambda m, r=r: cmds[r].append(
                                      (time.monotonic(), m.linear.x, m.angular.z)), qos)
 
     def log() -> str:
         out.flush()
-        return (tmp_path / "host.out").read_text()
+        return (tmp_path / 'host.out').read_text()
 
     try:
         def formed() -> bool:
@@ -74,20 +74,20 @@ def test_three_robots_and_sims_in_one_process_form_and_stop_on_sigint(tmp_path: 
 
         deadline = time.monotonic() + 90.0
         while not formed():
-            assert proc.poll() is None, f"host exited early ({proc.returncode}):\n{log()}"
+            assert proc.poll() is None, f'host exited early ({proc.returncode}):\n{log()}'
             assert time.monotonic() < deadline, \
-                f"the convoy did not form: |x~| = {err}\n{log()[-3000:]}"
+                f'the convoy did not form: |x~| = {err}\n{log()[-3000:]}'
             ex.spin_once(timeout_sec=0.05)
         assert all(e < FORM_M for e in err.values())
         t_sig = time.monotonic()
         moving = {r: any(abs(nu) > 1e-3 for t, nu, om in c if t > t_sig - 1.0)
                   for r, c in cmds.items()}
-        assert all(moving.values()), f"not every robot was driving before SIGINT: {moving}"
+        assert all(moving.values()), f'not every robot was driving before SIGINT: {moving}'
         os.killpg(proc.pid, signal.SIGINT)
         end = time.monotonic() + 30.0
         while proc.poll() is None and time.monotonic() < end:
             ex.spin_once(timeout_sec=0.05)
-        assert proc.poll() is not None, "host did not exit within 30 s of SIGINT"
+        assert proc.poll() is not None, 'host did not exit within 30 s of SIGINT'
         # what was in flight arrives (each node waited for its zero to be acknowledged)
         end = time.monotonic() + 1.0
         while time.monotonic() < end:
@@ -95,9 +95,9 @@ def test_three_robots_and_sims_in_one_process_form_and_stop_on_sigint(tmp_path: 
         assert proc.returncode == 0, log()[-3000:]
         for r in ROBOTS:
             after = [c for c in cmds[r] if c[0] >= t_sig]
-            assert after, f"{r}: no command after SIGINT"
-            assert after[-1][1:] == (0.0, 0.0), f"{r}: last command {after[-1][1:]} is not zero"
-        assert log().count("shut down: zero command sent") == 3, log()[-3000:]
+            assert after, f'{r}: no command after SIGINT'
+            assert after[-1][1:] == (0.0, 0.0), f'{r}: last command {after[-1][1:]} is not zero'
+        assert log().count('shut down: zero command sent') == 3, log()[-3000:]
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)

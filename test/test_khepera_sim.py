@@ -15,7 +15,7 @@ import threading
 import time
 
 # isolation before rclpy is imported (test/conftest.py does the same when present)
-os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
 import pytest  # noqa: E402
 import rclpy  # noqa: E402
@@ -36,16 +36,16 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DEADLINE = 20.0
 
 
-def wait_for(pred, timeout=DEADLINE, what="condition"):
+def wait_for(pred, timeout=DEADLINE, what='condition'):
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         if pred():
             return
         time.sleep(0.002)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+    raise AssertionError(f'timed out after {timeout} s waiting for {what}')
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def ros():
     rclpy.init()
     yield
@@ -56,18 +56,18 @@ class Harness:
     """A KheperaSim node on sim time plus a test node that owns /clock and cmd_vel."""
 
     def __init__(self, stamped=False, **params):
-        overrides = [Parameter("use_sim_time", value=True), Parameter("cmd_vel_stamped", value=stamped)]
+        overrides = [Parameter('use_sim_time', value=True), Parameter('cmd_vel_stamped', value=stamped)]
         overrides += [Parameter(k, value=v) for k, v in params.items()]
         self.sim = KheperaSim(parameter_overrides=overrides)
-        self.test = Node("sim_test_driver")
+        self.test = Node('sim_test_driver')
         self.clock = ClockDriver(self.test)
         self.clock_pub = self.clock.pub
         self.cmd_pub = self.test.create_publisher(TwistStamped if stamped else Twist,
-                                                  f"/{self.sim.robot_name}/cmd_vel", 10)
+                                                  f'/{self.sim.robot_name}/cmd_vel', 10)
         self.stamped = stamped
         self.poses: list[tuple[int, PoseStamped, int]] = []
         self.clock_ns = 0
-        self.test.create_subscription(PoseStamped, f"/vrpn_mocap/{self.sim.robot_name}/pose",
+        self.test.create_subscription(PoseStamped, f'/vrpn_mocap/{self.sim.robot_name}/pose',
                                       self._on_pose,
                                       QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
         self.ex = SingleThreadedExecutor()
@@ -77,11 +77,11 @@ class Harness:
         self.thread.start()
         wait_for(lambda: self.clock_pub.get_subscription_count() >= 1
                  and self.cmd_pub.get_subscription_count() >= 1
-                 and self.sim.pub.get_subscription_count() >= 1, what="discovery")
+                 and self.sim.pub.get_subscription_count() >= 1, what='discovery')
 
     def _spin(self):
         try:
-            while rclpy.ok() and not getattr(self, "stop", False):
+            while rclpy.ok() and not getattr(self, 'stop', False):
                 self.ex.spin_once(timeout_sec=0.05)
         except Exception:  # context shut down under us at teardown
             pass
@@ -96,7 +96,7 @@ class Harness:
         self.clock.set(t_ns, [self.sim.get_clock()])
         # the timer callback of this clock value has run once it has caught up
         wait_for(lambda: self.sim.t_state is not None and self.sim.t_state >= t_ns,
-                 what="the simulator to integrate to the clock")
+                 what='the simulator to integrate to the clock')
 
     def run_clock(self, t0: float, t1: float, step: float = 0.01):
         k0, k1 = int(round(t0 / step)), int(round(t1 / step))
@@ -104,7 +104,7 @@ class Harness:
             self.set_clock(int(round(k * step * NS)))
 
     def command(self, nu, omega):
-        n = self.sim.counters["commands"] + self.sim.counters["ignored_commands"]
+        n = self.sim.counters['commands'] + self.sim.counters['ignored_commands']
         if self.stamped:
             msg = TwistStamped()
             tw = msg.twist
@@ -112,11 +112,11 @@ class Harness:
             msg = tw = Twist()
         tw.linear.x, tw.angular.z = float(nu), float(omega)
         self.cmd_pub.publish(msg)
-        wait_for(lambda: self.sim.counters["commands"] + self.sim.counters["ignored_commands"] > n,
-                 what="the command to arrive")
+        wait_for(lambda: self.sim.counters['commands'] + self.sim.counters['ignored_commands'] > n,
+                 what='the command to arrive')
 
     def wait_samples(self, n):
-        wait_for(lambda: len(self.poses) >= n, what=f"{n} pose samples (have {len(self.poses)})")
+        wait_for(lambda: len(self.poses) >= n, what=f'{n} pose samples (have {len(self.poses)})')
 
     def close(self):
         self.stop = True
@@ -147,7 +147,7 @@ def yaw(q) -> float:
 def expected_track(x0, y0, th0, schedule, t_end, period):
     """Reference poses at every mocap instant from the core model and a command schedule
     [(t, nu, omega)], the robot stopping at ``t_last + 0.5`` (cmd_timeout)."""
-    rb = SimRobot(preset("khepera3"), x0, y0, th0)
+    rb = SimRobot(preset('khepera3'), x0, y0, th0)
     events = [(t, nu, om) for t, nu, om in schedule]
     events.append((schedule[-1][0] + 0.5, 0.0, 0.0))
     out = {}
@@ -179,10 +179,10 @@ def test_poses_follow_the_core_model_exactly_and_stop_on_stale_commands(harness)
     expected = expected_track(0.1, -0.2, 0.3, [(1.0, 0.1, 0.5), (1.2, 0.05, -1.0)], 2.5, 0.01)
     h.wait_samples(len(expected))
     stamps = [s for s, _, _ in h.poses]
-    assert stamps == sorted(expected), "one sample per 10 ms instant, stamped exactly"
+    assert stamps == sorted(expected), 'one sample per 10 ms instant, stamped exactly'
     for s, msg, _ in h.poses:
         x, y, th = expected[s]
-        assert msg.header.frame_id == "world"
+        assert msg.header.frame_id == 'world'
         assert msg.pose.position.x == pytest.approx(x, abs=1e-12)
         assert msg.pose.position.y == pytest.approx(y, abs=1e-12)
         assert math.remainder(yaw(msg.pose.orientation) - th, 2 * math.pi) == pytest.approx(0, abs=1e-9)
@@ -192,7 +192,7 @@ def test_poses_follow_the_core_model_exactly_and_stop_on_stale_commands(harness)
     p17, p25 = at[1_700_000_000], at[2_500_000_000]
     assert (p17.x, p17.y) == (p25.x, p25.y)
     assert math.dist((p17.x, p17.y), (0.1, -0.2)) > 0.04   # 0.1 m/s x 0.2 s + 0.05 m/s x 0.5 s
-    assert h.sim.counters["stale_stops"] == 1
+    assert h.sim.counters['stale_stops'] == 1
     assert h.sim.robot.nu == 0.0 and h.sim.robot.omega == 0.0
 
 
@@ -218,16 +218,16 @@ def test_lock_step_a_command_that_comes_after_the_next_tick_acts_at_its_step(har
     h.set_clock(1 * NS + 20_000_000)                 # the next step's sample, 1.02
     h.clock.set(1 * NS + 40_000_000, [h.sim.get_clock()])   # the tick after, before it
     h.command(0.2, 0.0)                              # the command of 1.02, late
-    wait_for(lambda: h.sim.t_state == 1 * NS + 40_000_000, what="the catch-up to 1.04")
+    wait_for(lambda: h.sim.t_state == 1 * NS + 40_000_000, what='the catch-up to 1.04')
     h.wait_samples(5)
     xs = {s: m.pose.position.x for s, m, _ in h.poses}
     # 0.1 m/s from 1.00 to 1.02, then 0.2 m/s (on arrival at 1.04 it would be 0.1 m/s)
     assert xs[1 * NS + 40_000_000] == pytest.approx(0.1 * 0.02 + 0.2 * 0.02, abs=1e-12)
     assert xs[1 * NS + 30_000_000] == pytest.approx(0.1 * 0.02 + 0.2 * 0.01, abs=1e-12)
-    assert h.sim.counters["late_commands"] == 1
+    assert h.sim.counters['late_commands'] == 1
     # no command for 1.04: past 1.04 + 2 periods the robot runs on with the last one
     h.set_clock(1 * NS + 90_000_000)
-    assert h.sim.counters["hold_releases"] == 1
+    assert h.sim.counters['hold_releases'] == 1
     h.wait_samples(10)
     assert {s: m.pose.position.x for s, m, _ in h.poses}[1 * NS + 90_000_000] == \
         pytest.approx(0.1 * 0.02 + 0.2 * 0.07, abs=1e-12)
@@ -255,10 +255,10 @@ def test_non_finite_commands_are_ignored(harness):
     h = harness()
     h.set_clock(1 * NS)
     h.command(0.1, 0.0)
-    h.command(float("nan"), 0.0)
+    h.command(float('nan'), 0.0)
     h.run_clock(1.0, 1.1)
     h.wait_samples(11)
-    assert h.sim.counters["ignored_commands"] == 1
+    assert h.sim.counters['ignored_commands'] == 1
     assert h.poses[-1][1].pose.position.x == pytest.approx(0.1 * 0.1, abs=1e-12)
 
 
@@ -278,8 +278,8 @@ def test_random_orientation_keeps_positions_true(harness):
         assert math.sqrt(q.x ** 2 + q.y ** 2 + q.z ** 2 + q.w ** 2) == pytest.approx(1.0)
         diffs.append(abs(math.remainder(yaw(q) - th, 2 * math.pi)))
         tilted += math.hypot(q.x, q.y) > 0.05
-    assert sum(diffs) / len(diffs) > 0.5, "the orientation must not be the true heading"
-    assert tilted > len(diffs) // 2, "nor even a rotation about z"
+    assert sum(diffs) / len(diffs) > 0.5, 'the orientation must not be the true heading'
+    assert tilted > len(diffs) // 2, 'nor even a rotation about z'
 
 
 def test_dropout_loses_that_share_of_samples(harness):
@@ -287,9 +287,9 @@ def test_dropout_loses_that_share_of_samples(harness):
     h.set_clock(1 * NS)
     h.set_clock(5 * NS)   # one jump over 4 s at 100 Hz: 401 instants
     c = h.sim.counters
-    assert c["samples"] == 401
-    assert 0.2 < c["dropped"] / c["samples"] < 0.4
-    assert c["published"] == c["samples"] - c["dropped"]
+    assert c['samples'] == 401
+    assert 0.2 < c['dropped'] / c['samples'] < 0.4
+    assert c['published'] == c['samples'] - c['dropped']
 
 
 def test_noise_std_matches(harness):
@@ -321,7 +321,7 @@ def test_latency_delays_publication_not_the_stamp(harness):
 def test_nothing_moves_before_the_clock_starts(harness):
     h = harness()
     h.command(0.1, 0.0)          # sim time 0: no clock yet
-    assert h.sim.t_state is None and h.sim.counters["ignored_commands"] == 1
+    assert h.sim.t_state is None and h.sim.counters['ignored_commands'] == 1
     h.set_clock(3 * NS)
     h.wait_samples(1)
     assert h.poses[0][1].pose.position.x == 0.0
@@ -329,27 +329,27 @@ def test_nothing_moves_before_the_clock_starts(harness):
 
 # ---------------------------------------------------------------- the executable
 def run_sim(*ros_args, **kw):
-    env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    return subprocess.Popen([sys.executable, "-m", "formation_ros.nodes.khepera_sim",
-                             "--ros-args", *ros_args], env=env, stdout=subprocess.PIPE,
+    env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get('PYTHONPATH', ''))
+    return subprocess.Popen([sys.executable, '-m', 'formation_ros.nodes.khepera_sim',
+                             '--ros-args', *ros_args], env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, **kw)
 
 
 # bad parameters: test_nodes_params (through khepera_sim's main, and once as a process)
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
 def test_clean_exit_on_signal(ros, sig):
-    node = Node("exit_watcher")
+    node = Node('exit_watcher')
     got = threading.Event()
-    node.create_subscription(PoseStamped, "/vrpn_mocap/khepera1/pose", lambda m: got.set(),
+    node.create_subscription(PoseStamped, '/vrpn_mocap/khepera1/pose', lambda m: got.set(),
                              QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT))
-    p = run_sim("-p", "index:=1")
+    p = run_sim('-p', 'index:=1')
     try:
         end = time.monotonic() + 60
         while not got.is_set() and time.monotonic() < end and p.poll() is None:
             rclpy.spin_once(node, timeout_sec=0.05)
-        assert got.is_set(), "no pose from the wall-clock simulator"
+        assert got.is_set(), 'no pose from the wall-clock simulator'
         p.send_signal(sig)
         out, err = p.communicate(timeout=30)
     finally:
@@ -357,7 +357,7 @@ def test_clean_exit_on_signal(ros, sig):
             p.kill()
         node.destroy_node()
     assert p.returncode == 0, err
-    assert "Traceback" not in err, err
+    assert 'Traceback' not in err, err
 
 
 def test_lab_stream_publishes_what_the_core_stream_model_delivers(harness):
@@ -368,31 +368,31 @@ def test_lab_stream_publishes_what_the_core_stream_model_delivers(harness):
     from formation_ros.core.streams import stream_preset
     from formation_ros.nodes.sim_stream import SimStream
 
-    lab = stream_preset("lab")
-    h = harness(stream="lab", seed=3, index=1, x=0.1, y=-0.2, theta=0.5, cmd_timeout=100.0)
+    lab = stream_preset('lab')
+    h = harness(stream='lab', seed=3, index=1, x=0.1, y=-0.2, theta=0.5, cmd_timeout=100.0)
     odom = []
-    h.test.create_subscription(Odometry, "/khepera1/odom", lambda m: odom.append((m, h.clock_ns)),
+    h.test.create_subscription(Odometry, '/khepera1/odom', lambda m: odom.append((m, h.clock_ns)),
                                QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
-    wait_for(lambda: h.sim.odom_pub.get_subscription_count() >= 1, what="odometry discovery")
+    wait_for(lambda: h.sim.odom_pub.get_subscription_count() >= 1, what='odometry discovery')
     # the oracle: the same stream model, stepped at the node's instants (its capture instants
     # every round(1e9 / 120) ns, and each clock value it integrates to)
-    ref = SimStream(lab, preset("khepera3"), 3, 1, 0.1, -0.2, 0.5)
+    ref = SimStream(lab, preset('khepera3'), 3, 1, 0.1, -0.2, 0.5)
     period = int(round(NS / lab.capture_rate))
     want_frames, want_odom, state = [], [], {}
 
     def oracle(now):
-        if "t" not in state:
-            state["t"], state["next"] = now, -(-now // period) * period
-        while state["next"] <= now:
-            ref.robot.advance((state["next"] - state["t"]) / NS)
-            state["t"] = state["next"]
-            frames, w = ref.capture(state["t"] / NS)
+        if 't' not in state:
+            state['t'], state['next'] = now, -(-now // period) * period
+        while state['next'] <= now:
+            ref.robot.advance((state['next'] - state['t']) / NS)
+            state['t'] = state['next']
+            frames, w = ref.capture(state['t'] / NS)
             want_frames.extend(frames)
             if w is not None:
                 want_odom.append(w)
-            state["next"] += period
-        ref.robot.advance((now - state["t"]) / NS)
-        state["t"] = now
+            state['next'] += period
+        ref.robot.advance((now - state['t']) / NS)
+        state['t'] = now
 
     script = [(0.01, 1.0, None), (1.0, 3.0, (0.1, 0.4)), (3.0, 5.0, (0.0, 0.35))]
     for t0, t1, cmd in script:
@@ -404,7 +404,7 @@ def test_lab_stream_publishes_what_the_core_stream_model_delivers(harness):
             h.set_clock(now)
             oracle(now)
     h.wait_samples(len(want_frames))
-    wait_for(lambda: len(odom) >= len(want_odom), what="the odometry")
+    wait_for(lambda: len(odom) >= len(want_odom), what='the odometry')
     assert len(h.poses) == len(want_frames) and len(odom) == len(want_odom)
     for (st, msg, _), f in zip(h.poses, want_frames):
         assert st == int(round(f.stamp * NS))

@@ -287,7 +287,7 @@ def test_waypoints_file_argument(monkeypatch: pytest.MonkeyPatch, tmp_path: Path
     assert all(n.overrides['waypoints_file'] == str(path) for n in nodes)
     sims = [n.overrides for n in nodes if n.executable == 'khepera_sim']
     # the simulators start behind the first waypoint along the first leg, 0.2 m apart,
-    # each moved up to 4 cm at random (core.sim.default_layout)
+    # each moved up to 4 cm at random (sim.single.default_layout)
     assert (sims[0]['x'], sims[0]['y']) == (pytest.approx(0.0, abs=0.05),) * 2
     assert (sims[1]['x'], sims[1]['y']) == (pytest.approx(-0.2, abs=0.05),
                                             pytest.approx(0.0, abs=0.05))

@@ -18,13 +18,13 @@ from console_scripts import CONSOLE_SCRIPTS
 
 REPO = Path(__file__).resolve().parent.parent
 
-PROBE = '''
+PROBE = """
 import importlib.metadata as m, json, formation_ros, formation_ros.paths as p
 d = m.distribution("formation_ros")
 print(json.dumps({"entry_points": {e.name: e.value for e in d.entry_points
                                    if e.group == "console_scripts"},
                   "module": formation_ros.__file__, "share": str(p.share_dir())}))
-'''
+"""
 
 
 def colcon_build(tmp_path: Path, *extra: str) -> Path:

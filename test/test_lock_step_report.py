@@ -17,50 +17,50 @@ def _clock_log(path: Path, events: list[tuple[int, PaceStream]]) -> None:
     lines: list[str] = []
     fake = SimpleNamespace(let_go_topics=set(), let_go_count=0, silent_ns=3 * NS,
                            get_logger=lambda: SimpleNamespace(
-                               warning=lambda m: lines.append(f"[WARN] [1.0] [sim_clock]: {m}")))
+                               warning=lambda m: lines.append(f'[WARN] [1.0] [sim_clock]: {m}')))
     for sim_ns, s in events:
         SimClock._note_let_go(fake, [s], sim_ns)
-    path.write_text("\n".join(["[INFO] [0.5] [sim_clock]: running at 4x"] + lines) + "\n")
+    path.write_text('\n'.join(['[INFO] [0.5] [sim_clock]: running at 4x'] + lines) + '\n')
     assert fake.let_go_count == len(events)
 
 
 def test_let_go_lines_up_to_the_end_of_the_run_are_reported(tmp_path: Path) -> None:
-    robot, ref = PaceStream("/khepera1/desired_pose"), PaceStream("/formation/reference")
+    robot, ref = PaceStream('/khepera1/desired_pose'), PaceStream('/formation/reference')
     robot.stamp_ns, ref.stamp_ns = 12_300_000_000, None
     early = (12_340_000_000, robot)
     never = (20_000_000, ref)
-    robot2 = PaceStream("/khepera2/desired_pose")
+    robot2 = PaceStream('/khepera2/desired_pose')
     robot2.stamp_ns = 60_700_000_000
     late = (60_720_000_000, robot2)             # the robots being stopped after the run
-    log = tmp_path / "sim_clock.log"
+    log = tmp_path / 'sim_clock.log'
     _clock_log(log, [early, never, late])
     got = lock_step_verdict.let_go(log, 60.02)
-    assert got == ["/khepera1/desired_pose at 12.340 s simulated: quiet for 3 s wall, "
-                   "0.040 s simulated behind",
-                   "/formation/reference at 0.020 s simulated: never heard"], got
-    assert lock_step_verdict.let_go(log, 70.0)[-1].startswith("/khepera2/desired_pose at 60.720")
+    assert got == ['/khepera1/desired_pose at 12.340 s simulated: quiet for 3 s wall, '
+                   '0.040 s simulated behind',
+                   '/formation/reference at 0.020 s simulated: never heard'], got
+    assert lock_step_verdict.let_go(log, 70.0)[-1].startswith('/khepera2/desired_pose at 60.720')
 
 
 def test_no_clock_log_no_report(tmp_path: Path) -> None:
     assert lock_step_verdict.let_go(None, 10.0) == []            # no clock in this run
-    assert lock_step_verdict.let_go(tmp_path / "sim_clock.log", 10.0) == []   # no log written
+    assert lock_step_verdict.let_go(tmp_path / 'sim_clock.log', 10.0) == []   # no log written
 
 
 def test_a_let_go_names_the_robot_and_the_instant_into_the_run() -> None:
-    lines = ["/khepera1/desired_pose at 12.340 s simulated: quiet for 3 s wall, 0.040 s "
-             "simulated behind", "/formation/reference at 10.020 s simulated: never heard"]
-    got = lock_step_verdict.stalls(lines, ["khepera0", "khepera1"], 10.0)
-    assert got == ["khepera1 stalled at t=2.340 s: the clock ran on without "
-                   "/khepera1/desired_pose (quiet for 3 s wall, 0.040 s simulated behind)",
-                   "/formation/reference stalled at t=0.020 s: the clock ran on without "
-                   "/formation/reference (never heard)"]
+    lines = ['/khepera1/desired_pose at 12.340 s simulated: quiet for 3 s wall, 0.040 s '
+             'simulated behind', '/formation/reference at 10.020 s simulated: never heard']
+    got = lock_step_verdict.stalls(lines, ['khepera0', 'khepera1'], 10.0)
+    assert got == ['khepera1 stalled at t=2.340 s: the clock ran on without '
+                   '/khepera1/desired_pose (quiet for 3 s wall, 0.040 s simulated behind)',
+                   '/formation/reference stalled at t=0.020 s: the clock ran on without '
+                   '/formation/reference (never heard)']
 
 
 def test_every_control_instant_must_have_a_step() -> None:
     full = np.arange(51) * 0.02
     holed = np.delete(full, [10, 11, 30])
-    assert lock_step_verdict.missing_steps(["a", "b"], [full, full + 1e-9], 1.0, 0.02) == []
-    assert lock_step_verdict.missing_steps(["a", "b"], [full, holed], 1.0, 0.02) == [
-        "b has no step at t=0.200 s and at 2 later instant(s)"]
-    assert lock_step_verdict.missing_steps(["a"], [full[:-1]], 1.0, 0.02) == [
-        "a has no step at t=1.000 s"]
+    assert lock_step_verdict.missing_steps(['a', 'b'], [full, full + 1e-9], 1.0, 0.02) == []
+    assert lock_step_verdict.missing_steps(['a', 'b'], [full, holed], 1.0, 0.02) == [
+        'b has no step at t=0.200 s and at 2 later instant(s)']
+    assert lock_step_verdict.missing_steps(['a'], [full[:-1]], 1.0, 0.02) == [
+        'a has no step at t=1.000 s']

@@ -21,21 +21,21 @@ pytestmark = pytest.mark.dds
 
 def wait_for_log(log, text: str, timeout: float = 60.0) -> None:
     """Until ``text`` is in ``log`` (the deadline allows a loaded machine)."""
-    assert wait_for(lambda: text in log.read_text(errors="replace"), timeout, 0.05), (
-        text, log.read_text(errors="replace"))
+    assert wait_for(lambda: text in log.read_text(errors='replace'), timeout, 0.05), (
+        text, log.read_text(errors='replace'))
 
 
 def test_a_robot_that_stalls_fails_the_run_naming_it_and_the_instant(tmp_path):
-    run = Run(tmp_path, "--duration", "10", "--speed", "4", "--quiet")
+    run = Run(tmp_path, '--duration', '10', '--speed', '4', '--quiet')
     victim = None
     try:
         run.wait_running()
-        victim = next(pid for pid, name in run.children().items() if name == "follower_1")
-        log = tmp_path / "logs" / "sim_clock.log"
+        victim = next(pid for pid, name in run.children().items() if name == 'follower_1')
+        log = tmp_path / 'logs' / 'sim_clock.log'
         # once the clock runs (before, it waits for every pace stream to match it)
-        wait_for_log(log, "running at")
+        wait_for_log(log, 'running at')
         os.kill(victim, signal.SIGSTOP)
-        wait_for_log(log, "let go of /khepera1/desired_pose")    # silent_after, 3 s on
+        wait_for_log(log, 'let go of /khepera1/desired_pose')    # silent_after, 3 s on
         os.kill(victim, signal.SIGCONT)
         rc = run.finish(timeout=180)
     finally:
@@ -48,9 +48,9 @@ def test_a_robot_that_stalls_fails_the_run_naming_it_and_the_instant(tmp_path):
             os.killpg(run.p.pid, signal.SIGKILL)
     text = run.text()
     assert rc == 1, text
-    assert "convoy: FAILED: lock step broke" in text, text
-    broken = json.loads(run.json.read_text())["lock_step_broken"]
-    first = re.match(r"khepera1 stalled at t=([0-9.]+) s: the clock ran on without "
-                     r"/khepera1/desired_pose", broken[0])
+    assert 'convoy: FAILED: lock step broke' in text, text
+    broken = json.loads(run.json.read_text())['lock_step_broken']
+    first = re.match(r'khepera1 stalled at t=([0-9.]+) s: the clock ran on without '
+                     r'/khepera1/desired_pose', broken[0])
     assert first and 0.0 <= float(first.group(1)) < 10.0, broken
-    print("the runner's verdict:", "; ".join(broken))
+    print("the runner's verdict:", '; '.join(broken))

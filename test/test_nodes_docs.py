@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
-DOC = REPO / "docs" / "nodes.md"
+DOC = REPO / 'docs' / 'nodes.md'
 sys.path.insert(0, str(REPO))
 
 from formation_ros.core.robot import KHEPERA_III  # noqa: E402
@@ -20,15 +20,15 @@ from formation_ros.nodes.trajectory import trajectory_params  # noqa: E402
 
 def tables() -> dict[str, str]:
     return {
-        "robot parameters": param_table(robot_params("follower")
+        'robot parameters': param_table(robot_params('follower')
                                         + control_params(KHEPERA_III)),
-        "trajectory parameters": param_table(trajectory_params()),
+        'trajectory parameters': param_table(trajectory_params()),
     }
 
 
 def render(text: str) -> str:
     for key, table in tables().items():
-        pat = re.compile(rf"(<!-- BEGIN {key} -->\n).*?(<!-- END {key} -->)", re.S)
+        pat = re.compile(rf'(<!-- BEGIN {key} -->\n).*?(<!-- END {key} -->)', re.S)
         assert pat.search(text), key
         text = pat.sub(lambda m: m.group(1) + table + m.group(2), text)
     return text
@@ -36,9 +36,9 @@ def render(text: str) -> str:
 
 def test_parameter_tables_match_the_code():
     text = DOC.read_text()
-    assert render(text) == text, "docs/nodes.md is stale: run python test/test_nodes_docs.py"
+    assert render(text) == text, 'docs/nodes.md is stale: run python test/test_nodes_docs.py'
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     DOC.write_text(render(DOC.read_text()))
-    print(f"wrote {DOC}")
+    print(f'wrote {DOC}')

@@ -31,10 +31,10 @@ class Listener:
     def __init__(self):
         self.ctx = Context()
         rclpy.init(context=self.ctx)
-        self.node = rclpy.create_node("test_traj_listener", context=self.ctx)
+        self.node = rclpy.create_node('test_traj_listener', context=self.ctx)
         self.refs = []
         self.paths = []
-        self.node.create_subscription(MultiDOFJointTrajectory, "/formation/reference",
+        self.node.create_subscription(MultiDOFJointTrajectory, '/formation/reference',
                                       lambda m: self.refs.append((time.monotonic(), m)),
                                       REFERENCE_QOS)
         self.ex = SingleThreadedExecutor(context=self.ctx)
@@ -43,7 +43,7 @@ class Listener:
 
     def subscribe_path(self):
         """A late joiner (after the path went out): transient local must still deliver it."""
-        self.node.create_subscription(Path, "/formation/desired_path", self.paths.append,
+        self.node.create_subscription(Path, '/formation/desired_path', self.paths.append,
                                       LATCHED_QOS)
 
     def close(self):
@@ -76,7 +76,7 @@ def traj():
     def make(*params):
         from formation_ros.nodes.trajectory import TrajectoryNode
 
-        overrides = [Parameter("use_sim_time", value=True)] + [
+        overrides = [Parameter('use_sim_time', value=True)] + [
             Parameter(k, value=v) for k, v in params]
         h = NodeUnderTest(lambda ctx: TrajectoryNode(context=ctx,
                                                      parameter_overrides=overrides))
@@ -86,10 +86,10 @@ def traj():
         def on_ref(m):
             h.got[0] += 1
             h.refs.append(m)
-        h.test.create_subscription(MultiDOFJointTrajectory, "/formation/reference", on_ref,
+        h.test.create_subscription(MultiDOFJointTrajectory, '/formation/reference', on_ref,
                                    REFERENCE_QOS)
-        h.count(h.node.ref_pub, "ref")
-        h.wait(lambda: h.node.ref_pub.get_subscription_count() >= 1, "discovery")
+        h.count(h.node.ref_pub, 'ref')
+        h.wait(lambda: h.node.ref_pub.get_subscription_count() >= 1, 'discovery')
         made.append(h)
         return h
 
@@ -102,7 +102,7 @@ def run_clock(h, t0_ns: int, t1_ns: int, step_ns: int = 10_000_000):
     """Step /clock from t0 to t1; after each instant, wait for what the node sent."""
     for t in range(t0_ns, t1_ns + 1, step_ns):
         h.tick(t)
-        h.wait(lambda: h.got[0] >= h.sent["ref"], "the references sent")
+        h.wait(lambda: h.got[0] >= h.sent['ref'], 'the references sent')
 
 
 def test_circle_stream_rate_content_and_late_joining_path(traj):
@@ -120,13 +120,13 @@ def test_circle_stream_rate_content_and_late_joining_path(traj):
         assert (x, y, vx, vy) == pytest.approx(c.sample(tfs), abs=1e-9)
         assert (ax, ay) == pytest.approx(c.acceleration(tfs), abs=1e-9)
     m = h.refs[-1]
-    assert m.header.frame_id == "world" and len(m.points) == 1
+    assert m.header.frame_id == 'world' and len(m.points) == 1
     # a late joiner (after the path went out): transient local must still deliver it
     paths = []
-    h.test.create_subscription(Path, "/formation/desired_path", paths.append, LATCHED_QOS)
-    h.wait(lambda: paths, "the latched path")
+    h.test.create_subscription(Path, '/formation/desired_path', paths.append, LATCHED_QOS)
+    h.wait(lambda: paths, 'the latched path')
     path = paths[0]
-    assert len(path.poses) == 400 and path.header.frame_id == "world"
+    assert len(path.poses) == 400 and path.header.frame_id == 'world'
     radii = [math.hypot(ps.pose.position.x, ps.pose.position.y) for ps in path.poses]
     assert min(radii) == pytest.approx(0.3) and max(radii) == pytest.approx(0.3)
 
@@ -140,36 +140,36 @@ def test_on_simulated_time_the_clock_message_itself_publishes_every_instant(traj
 
     h = traj()
     run_clock(h, 1 * NS, 1 * NS + 20_000_000)
-    n = h.sent["ref"]
+    n = h.sent['ref']
     clock = h.node.get_clock()
     clock.set_ros_time_override(Time(nanoseconds=1 * NS + 65_000_000))
-    assert h.sent["ref"] == n + 2                # 1.04 and 1.06, at once
+    assert h.sent['ref'] == n + 2                # 1.04 and 1.06, at once
     assert h.node._msg.header.stamp.nanosec == 60_000_000
     clock.set_ros_time_override(Time(nanoseconds=9 * NS + 5_000_000))
-    assert h.sent["ref"] == n + 3                # far ahead: 9.00 only
+    assert h.sent['ref'] == n + 3                # far ahead: 9.00 only
     assert (h.node._msg.header.stamp.sec, h.node._msg.header.stamp.nanosec) == (9, 0)
     h.node.repeats.publish()                   # held: the newest again, same stamp
-    assert h.sent["ref"] == n + 4 and h.node._msg.header.stamp.sec == 9
+    assert h.sent['ref'] == n + 4 and h.node._msg.header.stamp.sec == 9
 
 
 def test_without_autostart_it_holds_the_first_point_until_start(traj, tmp_path):
-    wp = tmp_path / "path.yaml"
-    wp.write_text("speed: 0.05\nwaypoints:\n  - [0.0, 0.0]\n  - [0.5, 0.0]\n  - [0.5, 0.5]\n")
-    h = traj(("trajectory", "waypoints"), ("waypoints_file", str(wp)), ("autostart", False),
-             ("start_delay", 0.3))
+    wp = tmp_path / 'path.yaml'
+    wp.write_text('speed: 0.05\nwaypoints:\n  - [0.0, 0.0]\n  - [0.5, 0.0]\n  - [0.5, 0.5]\n')
+    h = traj(('trajectory', 'waypoints'), ('waypoints_file', str(wp)), ('autostart', False),
+             ('start_delay', 0.3))
     run_clock(h, 1 * NS, 2 * NS)
     assert len(h.refs) >= 50
     for m in h.refs:
         _, x, y, vx, vy, ax, ay, tfs = point(m)
         assert (x, y, vx, vy, tfs) == (0.0, 0.0, 0.0, 0.0, 0.0)
-    cli = h.test.create_client(Trigger, "/trajectory/start")
-    h.wait(cli.service_is_ready, "the start service")
+    cli = h.test.create_client(Trigger, '/trajectory/start')
+    h.wait(cli.service_is_ready, 'the start service')
     fut = cli.call_async(Trigger.Request())
-    h.wait(fut.done, "the start reply")
+    h.wait(fut.done, 'the start reply')
     assert fut.result().success, fut.result().message
     fut2 = cli.call_async(Trigger.Request())
-    h.wait(fut2.done, "the second start reply")
-    assert not fut2.result().success and "already started" in fut2.result().message
+    h.wait(fut2.done, 'the second start reply')
+    assert not fut2.result().success and 'already started' in fut2.result().message
     # at rest for start_delay (simulated), then along the path at 0.05 m/s
     n = len(h.refs)
     run_clock(h, 2 * NS + 10_000_000, 4 * NS)
@@ -192,7 +192,7 @@ def test_on_held_simulated_time_a_late_subscriber_still_gets_the_reference(liste
 
     from formation_ros.contract import CLOCK_QOS
 
-    clock_pub = listener.node.create_publisher(Clock, "/clock", CLOCK_QOS)
+    clock_pub = listener.node.create_publisher(Clock, '/clock', CLOCK_QOS)
     held_ns = 20_000_000
 
     def publish_clock(ns):
@@ -200,7 +200,7 @@ def test_on_held_simulated_time_a_late_subscriber_still_gets_the_reference(liste
         m.clock.sec, m.clock.nanosec = divmod(ns, 1_000_000_000)
         clock_pub.publish(m)
 
-    p = NodeProcess(node_cmd("trajectory", "use_sim_time:=true"), tmp_path, "trajectory")
+    p = NodeProcess(node_cmd('trajectory', 'use_sim_time:=true'), tmp_path, 'trajectory')
     try:
         assert wait_for(lambda: clock_pub.get_subscription_count() >= 1, 25), p.output()
         # time starts and stays at one step (republished, as sim_clock does while held)
@@ -211,13 +211,13 @@ def test_on_held_simulated_time_a_late_subscriber_still_gets_the_reference(liste
         assert listener.refs, p.output()
         assert stamp_to_sec(listener.refs[0][1].header.stamp) == pytest.approx(0.02)
         late = []
-        listener.node.create_subscription(MultiDOFJointTrajectory, "/formation/reference",
+        listener.node.create_subscription(MultiDOFJointTrajectory, '/formation/reference',
                                           late.append, REFERENCE_QOS)
         deadline = time.monotonic() + 10
         while not late and time.monotonic() < deadline:
             publish_clock(held_ns)
             time.sleep(0.01)
-        assert late, "the late subscriber got no reference while time was held"
+        assert late, 'the late subscriber got no reference while time was held'
         assert all(stamp_to_sec(m.header.stamp) == pytest.approx(0.02) for m in late)
     finally:
         p.stop()

@@ -16,7 +16,7 @@ import os
 import signal
 import threading
 
-os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
 import pytest  # noqa: E402
 import rclpy  # noqa: E402
@@ -28,11 +28,11 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 
 from formation_ros.core.reference import Circle  # noqa: E402
-from formation_ros.nodes.common import RELIABLE_QOS  # noqa: E402
-from formation_ros.nodes.source_watch import ABSENT, GONE, SourcePresence  # noqa: E402
+from formation_ros.contract import RELIABLE_QOS  # noqa: E402
+from formation_ros.nodes.robot.source_watch import ABSENT, GONE, SourcePresence  # noqa: E402
 
 NS = 1_000_000_000
-ROBOT = "khepera0"
+ROBOT = 'khepera0'
 STEP_NS = 10_000_000            # 10 ms of simulated time per /clock tick, one mocap sample each
 
 
@@ -53,15 +53,15 @@ class Harness:
     def __init__(self) -> None:
         self.ctx = Context()
         rclpy.init(context=self.ctx)
-        self.node = n = rclpy.create_node("test_source_harness", context=self.ctx)
-        self.clock_pub = n.create_publisher(Clock, "/clock", 10)
-        self.pose_pub = n.create_publisher(PoseStamped, f"/vrpn_mocap/{ROBOT}/pose",
+        self.node = n = rclpy.create_node('test_source_harness', context=self.ctx)
+        self.clock_pub = n.create_publisher(Clock, '/clock', 10)
+        self.pose_pub = n.create_publisher(PoseStamped, f'/vrpn_mocap/{ROBOT}/pose',
                                            RELIABLE_QOS)
         self.lock = threading.Lock()
         self.cmds: list[tuple[float, float]] = []
         self.statuses: list[tuple[int, str]] = []
-        n.create_subscription(Twist, f"/{ROBOT}/cmd_vel", self._on_cmd, RELIABLE_QOS)
-        n.create_subscription(DiagnosticStatus, f"/{ROBOT}/status", self._on_status,
+        n.create_subscription(Twist, f'/{ROBOT}/cmd_vel', self._on_cmd, RELIABLE_QOS)
+        n.create_subscription(DiagnosticStatus, f'/{ROBOT}/status', self._on_status,
                               RELIABLE_QOS)
         self.t_ns = 0
         self.x, self.y, _, _ = Circle().sample(0.0)
@@ -94,7 +94,7 @@ class Harness:
         c.clock.sec, c.clock.nanosec = divmod(self.t_ns, NS)
         self.clock_pub.publish(c)
         p = PoseStamped()
-        p.header.frame_id = "world"
+        p.header.frame_id = 'world'
         p.header.stamp = c.clock
         p.pose.position.x, p.pose.position.y = self.x, self.y
         p.pose.orientation.w = 1.0
@@ -131,12 +131,12 @@ class Harness:
 
 
 def leader(tmp_path):
-    return NodeProcess(node_cmd("leader", "use_sim_time:=true", index=0), tmp_path, "leader")
+    return NodeProcess(node_cmd('leader', 'use_sim_time:=true', index=0), tmp_path, 'leader')
 
 
 def test_a_trajectory_node_that_exits_stops_the_running_leader(tmp_path):
     h = Harness()
-    traj = NodeProcess(node_cmd("trajectory", "use_sim_time:=true"), tmp_path, "trajectory")
+    traj = NodeProcess(node_cmd('trajectory', 'use_sim_time:=true'), tmp_path, 'trajectory')
     robot = leader(tmp_path)
     try:
         # measured: running after ~3 s of wall time (discovery); 90 s on a loaded machine
@@ -146,13 +146,13 @@ def test_a_trajectory_node_that_exits_stops_the_running_leader(tmp_path):
         assert traj.wait(30) == 0, traj.output()
         # simulated time now stands still (no more ticks): the wall-clock graph watch acts.
         # measured: within 0.5-1 s of wall time (its period 0.5 s plus discovery's notice)
-        assert wait_for(lambda: h.status_has(DiagnosticStatus.ERROR[0], "trajectory gone"),
+        assert wait_for(lambda: h.status_has(DiagnosticStatus.ERROR[0], 'trajectory gone'),
                         30, 0.02), robot.output()
         assert wait_for(h.last_cmd_zero, 10, 0.02), h.cmds[-5:]
         assert h.t_ns == t_held
         out = robot.output()
-        lines = [ln for ln in out.splitlines() if "trajectory gone" in ln]
-        assert len(lines) == 1 and "WARN" in lines[0] and "/formation/reference" in lines[0], out
+        lines = [ln for ln in out.splitlines() if 'trajectory gone' in ln]
+        assert len(lines) == 1 and 'WARN' in lines[0] and '/formation/reference' in lines[0], out
         assert robot.alive()
     finally:
         robot.stop()
@@ -165,29 +165,29 @@ def test_a_refused_trajectory_node_is_reported_by_the_leader(tmp_path):
     h = Harness()
     robot = leader(tmp_path)
     try:
-        for bad in ([], ["waypoints_file:=" + str(tmp_path / "missing.yaml")]):
-            traj = NodeProcess(node_cmd("trajectory", "use_sim_time:=true",
-                                        "trajectory:=waypoints", *bad), tmp_path, "trajectory")
+        for bad in ([], ['waypoints_file:=' + str(tmp_path / 'missing.yaml')]):
+            traj = NodeProcess(node_cmd('trajectory', 'use_sim_time:=true',
+                                        'trajectory:=waypoints', *bad), tmp_path, 'trajectory')
             assert traj.wait(60) == 2, traj.output()
             out = traj.output()
             traj.stop()
             assert "refused: parameter 'waypoints_file'" in out, out
-            assert ("needs a waypoints_file" if not bad else "does not exist") in out, out
+            assert ('needs a waypoints_file' if not bad else 'does not exist') in out, out
         # the leader has its pose and a clock, but no reference: it says so (measured:
         # 5.0-5.5 s of wall time after its start, SOURCE_GRACE; 60 s on a loaded machine)
-        assert h.step_until(lambda: h.status_has(DiagnosticStatus.WARN[0], "no trajectory"),
+        assert h.step_until(lambda: h.status_has(DiagnosticStatus.WARN[0], 'no trajectory'),
                             60), robot.output()
         assert wait_for(h.last_cmd_zero, 10, 0.02)
         assert not h.moving()
         out = robot.output()
-        lines = [ln for ln in out.splitlines() if "no trajectory" in ln]
-        assert len(lines) == 1 and "WARN" in lines[0] and "/formation/reference" in lines[0], out
+        lines = [ln for ln in out.splitlines() if 'no trajectory' in ln]
+        assert len(lines) == 1 and 'WARN' in lines[0] and '/formation/reference' in lines[0], out
         # a good trajectory node now: the leader says so and runs
-        traj = NodeProcess(node_cmd("trajectory", "use_sim_time:=true"), tmp_path, "trajectory")
+        traj = NodeProcess(node_cmd('trajectory', 'use_sim_time:=true'), tmp_path, 'trajectory')
         try:
             assert h.step_until(h.moving, 90), robot.output() + traj.output()
             # the wall-time look comes within its 0.5 s period of the match
-            assert wait_for(lambda: "the reference has a publisher now" in robot.output(),
+            assert wait_for(lambda: 'the reference has a publisher now' in robot.output(),
                             30, 0.05), robot.output()
         finally:
             traj.stop()

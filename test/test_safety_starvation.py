@@ -23,8 +23,8 @@ def _drive(clock, end, stopped=(), mocap_off=(), ref_off=(), queue=5):
     ``stopped``: (t0, t1) spans the node does not run; ``mocap_off``/``ref_off``: spans a
     source publishes nothing. ``queue``: samples of each topic kept while stopped (depth).
     """
-    own = PoseInput("own pose", TIMEOUT, guard=clock)
-    ref = Watchdog("reference", REF_TIMEOUT, clock)
+    own = PoseInput('own pose', TIMEOUT, guard=clock)
+    ref = Watchdog('reference', REF_TIMEOUT, clock)
     sup = Supervisor([own.watchdog, ref])
 
     def off(spans, t):
@@ -38,31 +38,31 @@ def _drive(clock, end, stopped=(), mocap_off=(), ref_off=(), queue=5):
     for k in range(n + 1):
         t = round(k * MOCAP, 6)
         if not off(mocap_off, t):
-            events.append((t, 1, "own", t))
+            events.append((t, 1, 'own', t))
         if k % 2 == 0:
             if not off(ref_off, t):
-                events.append((t, 1, "ref", t))
-            events.append((t, 2, "tick", t))
+                events.append((t, 1, 'ref', t))
+            events.append((t, 2, 'tick', t))
     events.sort()
-    backlog: dict[str, list[float]] = {"own": [], "ref": []}
+    backlog: dict[str, list[float]] = {'own': [], 'ref': []}
     states = []
     for t, _, kind, stamp in events:
         if not running(t):
-            if kind != "tick":
+            if kind != 'tick':
                 backlog[kind] = (backlog[kind] + [stamp])[-queue:]
             continue
         if any(backlog.values()):
             # the process resumed: its overdue tick runs first, then the queue
             sup.update(t)
             states.append((t, sup.health.state))
-            for s in backlog["own"]:
-                own.offer(t, s, 0.0, 0.0, "world")
-            for _ in backlog["ref"]:
+            for s in backlog['own']:
+                own.offer(t, s, 0.0, 0.0, 'world')
+            for _ in backlog['ref']:
                 ref.feed(t)
-            backlog = {"own": [], "ref": []}
-        if kind == "own":
-            own.offer(t, stamp, 0.0, 0.0, "world")
-        elif kind == "ref":
+            backlog = {'own': [], 'ref': []}
+        if kind == 'own':
+            own.offer(t, stamp, 0.0, 0.0, 'world')
+        elif kind == 'ref':
             ref.feed(t)
         else:
             sup.update(t)
@@ -84,7 +84,7 @@ def test_plain_watchdog_faults_a_starved_node_on_its_own_queue():
     assert _first_fault(states) == pytest.approx(1.3)
 
 
-@pytest.mark.parametrize("stop", [0.1, 0.3, 1.0, 5.0])
+@pytest.mark.parametrize('stop', [0.1, 0.3, 1.0, 5.0])
 def test_starved_node_with_a_backlog_is_not_stale(stop):
     clock = _clock()
     states, sup = _drive(clock, 2.0 + stop, stopped=[(1.0, 1.0 + stop)])
@@ -102,7 +102,7 @@ def test_queue_of_one_sample_is_enough():
     assert _first_fault(states) is None
 
 
-@pytest.mark.parametrize("clock", [None, _clock()], ids=["plain", "run clock"])
+@pytest.mark.parametrize('clock', [None, _clock()], ids=['plain', 'run clock'])
 def test_silent_source_is_stale_at_the_same_timeout_as_today(clock):
     states, sup = _drive(clock, 2.0, mocap_off=[(1.0, 1.5)])
     # last sample at 0.99 s: stale at the first tick more than 0.2 s later
@@ -117,7 +117,7 @@ def test_reference_silence_is_caught_at_its_own_timeout():
     assert _first_fault(states) == pytest.approx(1.24)     # last at 0.98 s, timeout 0.25 s
 
 
-@pytest.mark.parametrize("blackout_start", [1.3, 1.32, 1.1])
+@pytest.mark.parametrize('blackout_start', [1.3, 1.32, 1.1])
 def test_blackout_right_after_or_during_a_starvation_is_still_caught(blackout_start):
     # the node is stopped 1.0-1.3 s; the mocap goes silent at blackout_start for 0.3 s
     # and more: caught at most timeout + 2 periods after the node resumed
@@ -178,7 +178,7 @@ def _ticks(w, t0, t1):
 
 def test_grace_after_a_stop_is_its_length_at_most_the_timeout():
     g = StarvationGuard(0.04)
-    w = Watchdog("own pose", 0.2, g)
+    w = Watchdog('own pose', 0.2, g)
     w.feed(1.0)
     assert all(_ticks(w, 1.02, 1.14))
     # stopped 0.06 s (1.14-1.20): no sample comes; fresh until 0.06 s after the resume,
@@ -187,7 +187,7 @@ def test_grace_after_a_stop_is_its_length_at_most_the_timeout():
     w.fresh(1.26)                               # the grace ends here
     assert not w.fresh(1.28)
     # a long stop: the grace is the timeout
-    w2 = Watchdog("own pose", 0.2, StarvationGuard(0.04))
+    w2 = Watchdog('own pose', 0.2, StarvationGuard(0.04))
     w2.feed(1.0)
     _ticks(w2, 1.02, 1.10)
     assert w2.fresh(1.5) and all(_ticks(w2, 1.52, 1.68))
@@ -196,7 +196,7 @@ def test_grace_after_a_stop_is_its_length_at_most_the_timeout():
 
 def test_further_stops_extend_the_grace_only_up_to_a_timeout_after_the_first():
     g = StarvationGuard(0.04)
-    w = Watchdog("reference", 0.25, g)
+    w = Watchdog('reference', 0.25, g)
     w.feed(1.0)
     _ticks(w, 1.02, 1.10)
     t = 1.10
@@ -213,7 +213,7 @@ def test_further_stops_extend_the_grace_only_up_to_a_timeout_after_the_first():
 
 def test_watchdog_with_a_guard_is_not_blinded_by_a_backward_clock():
     g = StarvationGuard(0.04)
-    w = Watchdog("reference", 0.2, g)
+    w = Watchdog('reference', 0.2, g)
     for k in range(11):
         w.feed(100.0 + 0.02 * k)
     assert w.fresh(50.0)                           # an NTP step back
@@ -224,7 +224,7 @@ def test_watchdog_with_a_guard_is_not_blinded_by_a_backward_clock():
 
 def test_sample_taken_in_during_the_grace_is_fresh_and_ages_on_the_node_clock():
     g = StarvationGuard(0.04)
-    w = Watchdog("own pose", 0.2, g)
+    w = Watchdog('own pose', 0.2, g)
     w.feed(1.0)
     assert all(_ticks(w, 1.02, 1.14))
     assert w.fresh(1.5)                            # stopped 0.36 s
@@ -235,7 +235,7 @@ def test_sample_taken_in_during_the_grace_is_fresh_and_ages_on_the_node_clock():
 
 def test_an_input_already_stale_before_a_stop_stays_stale_in_the_grace():
     g = StarvationGuard(0.04)
-    w = Watchdog("own pose", 0.2, g)
+    w = Watchdog('own pose', 0.2, g)
     w.feed(1.0)
     _ticks(w, 1.02, 1.20)
     assert not w.fresh(1.22)

@@ -8,7 +8,7 @@ import re
 import sys
 import time
 
-os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
 import pytest  # noqa: E402
 
@@ -109,13 +109,13 @@ def test_header_stamp_from_serialized_messages():
     for cls in (PoseStamped, MultiDOFJointTrajectory):
         m = cls()
         m.header.stamp.sec, m.header.stamp.nanosec = 12, 345_678_901
-        m.header.frame_id = "world"
+        m.header.frame_id = 'world'
         assert header_stamp_ns(serialize_message(m)) == 12 * NS + 345_678_901
-    assert header_stamp_ns(b"\x00\x01") is None
+    assert header_stamp_ns(b'\x00\x01') is None
 
 
 def test_behind_waits_only_for_live_streams():
-    a, b, c = PaceStream("/a"), PaceStream("/b"), PaceStream("/never")
+    a, b, c = PaceStream('/a'), PaceStream('/b'), PaceStream('/never')
     a.stamp_ns, a.wall_ns = 1_000_000_000, 100
     b.stamp_ns, b.wall_ns = 930_000_000, 100
     streams = [a, b, c]
@@ -130,7 +130,7 @@ def test_behind_waits_only_for_live_streams():
 def test_let_go_names_every_stream_that_behind_stopped_waiting_for():
     """What :func:`behind` drops for being quiet is what lock step let go of; a stream
     that keeps up, or is quiet but not behind, is not."""
-    a, b, c = PaceStream("/a"), PaceStream("/b"), PaceStream("/never")
+    a, b, c = PaceStream('/a'), PaceStream('/b'), PaceStream('/never')
     a.stamp_ns, a.wall_ns = 1_000_000_000, 100
     b.stamp_ns, b.wall_ns = 930_000_000, 100
     streams = [a, b, c]
@@ -148,23 +148,23 @@ def test_let_go_names_every_stream_that_behind_stopped_waiting_for():
 
 
 def test_pace_topic_list_is_checked():
-    assert pace_list(["", "geometry_msgs/msg/PoseStamped:/a/desired_pose"]) == [
-        "geometry_msgs/msg/PoseStamped:/a/desired_pose"]
-    for bad in (["PoseStamped:/a"], ["geometry_msgs/msg/PoseStamped"],
-                ["geometry_msgs/msg/PoseStamped:a"]):
+    assert pace_list(['', 'geometry_msgs/msg/PoseStamped:/a/desired_pose']) == [
+        'geometry_msgs/msg/PoseStamped:/a/desired_pose']
+    for bad in (['PoseStamped:/a'], ['geometry_msgs/msg/PoseStamped'],
+                ['geometry_msgs/msg/PoseStamped:a']):
         with pytest.raises(ValueError):
             pace_list(bad)
 
 
 # ---------------------------------------------------------------- over DDS
 def start_clock(*ros_args):
-    env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    return subprocess.Popen([sys.executable, "-m", "formation_ros.nodes.sim_clock", "--ros-args",
+    env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get('PYTHONPATH', ''))
+    return subprocess.Popen([sys.executable, '-m', 'formation_ros.nodes.sim_clock', '--ros-args',
                              *ros_args], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def rclpy_module():
     import rclpy
     rclpy.init()
@@ -183,9 +183,9 @@ def ros(rclpy_module):
 
 
 class ClockWatch:
-    alive: list["ClockWatch"] = []
+    alive: list['ClockWatch'] = []
 
-    def __init__(self, rclpy, name="clock_watch"):
+    def __init__(self, rclpy, name='clock_watch'):
         from rclpy.node import Node
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         from rosgraph_msgs.msg import Clock
@@ -194,7 +194,7 @@ class ClockWatch:
         ClockWatch.alive.append(self)
         self.samples: list[tuple[int, int]] = []
         self.node.create_subscription(
-            Clock, "/clock",
+            Clock, '/clock',
             lambda m: self.samples.append((time.monotonic_ns(), m.clock.sec * NS + m.clock.nanosec)),
             QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
 
@@ -204,7 +204,7 @@ class ClockWatch:
             self.rclpy.spin_once(self.node, timeout_sec=0.01)
             if pred():
                 return
-        raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        raise AssertionError(f'timed out after {timeout} s waiting for {what}')
 
     def spin_for(self, seconds):
         end = time.monotonic() + seconds
@@ -229,23 +229,23 @@ def test_wall_clock_the_clock_runs_at_speed_on_a_step_grid(ros):
     machine stalls and bunches: never faster than asked, and the time it did not run is
     the slips it reports."""
     w = ClockWatch(ros)
-    p = start_clock("-p", "speed:=5.0", "-p", "min_subscribers:=1")
+    p = start_clock('-p', 'speed:=5.0', '-p', 'min_subscribers:=1')
     try:
-        w.spin_until(lambda: any(t > 0 for _, t in w.samples), 60, "the clock to start")
+        w.spin_until(lambda: any(t > 0 for _, t in w.samples), 60, 'the clock to start')
         t_first = time.monotonic()
-        w.spin_until(lambda: time.monotonic() - t_first > 2.0, 10, "2 s")
+        w.spin_until(lambda: time.monotonic() - t_first > 2.0, 10, '2 s')
     finally:
         rc, err = stop(p)
-    assert rc == 0 and "Traceback" not in err, err
+    assert rc == 0 and 'Traceback' not in err, err
     run = [(a, b) for a, b in w.samples if b > 0]
-    assert all(b % 5_000_000 == 0 for _, b in run), "steps of speed/max_rate = 5 ms"
-    assert all(b2 >= b1 for (_, b1), (_, b2) in zip(run, run[1:])), "never backwards"
+    assert all(b % 5_000_000 == 0 for _, b in run), 'steps of speed/max_rate = 5 ms'
+    assert all(b2 >= b1 for (_, b1), (_, b2) in zip(run, run[1:])), 'never backwards'
     assert len(run) > 200
     steps = [b2 - b1 for (_, b1), (_, b2) in zip(run, run[1:])]
-    assert sum(d == 5_000_000 for d in steps) >= 0.95 * len(steps), "no jumps"
-    assert "running at 5x real time" in err
-    m = re.search(r"stopped at ([\d.]+) s simulated: \d+ messages, ([\d.]+)x real time "
-                  r"achieved \(5x asked\), (\d+) slip\(s\) losing ([\d.]+) s simulated", err)
+    assert sum(d == 5_000_000 for d in steps) >= 0.95 * len(steps), 'no jumps'
+    assert 'running at 5x real time' in err
+    m = re.search(r'stopped at ([\d.]+) s simulated: \d+ messages, ([\d.]+)x real time '
+                  r'achieved \(5x asked\), (\d+) slip\(s\) losing ([\d.]+) s simulated', err)
     assert m, err
     sim, achieved, slips, lost = (float(g) for g in m.groups())
     wall = sim / achieved
@@ -259,39 +259,39 @@ def test_wall_clock_the_clock_runs_at_speed_on_a_step_grid(ros):
 def test_clock_holds_for_subscribers_and_while_paused(ros):
     from rclpy.parameter import Parameter
     from rclpy.parameter_client import AsyncParameterClient
-    w = ClockWatch(ros, "clock_watch2")
-    p = start_clock("-p", "speed:=2.0", "-p", "min_subscribers:=1", "-p", "paused:=true",
-                    "-p", "start:=10.0")
+    w = ClockWatch(ros, 'clock_watch2')
+    p = start_clock('-p', 'speed:=2.0', '-p', 'min_subscribers:=1', '-p', 'paused:=true',
+                    '-p', 'start:=10.0')
     try:
-        w.spin_until(lambda: len(w.samples) >= 5, 60, "held clock messages")
+        w.spin_until(lambda: len(w.samples) >= 5, 60, 'held clock messages')
         w.spin_for(0.5)
-        assert {t for _, t in w.samples} == {10 * NS}, "held at start while paused"
-        client = AsyncParameterClient(w.node, "sim_clock")
+        assert {t for _, t in w.samples} == {10 * NS}, 'held at start while paused'
+        client = AsyncParameterClient(w.node, 'sim_clock')
         assert client.wait_for_services(timeout_sec=30.0)
-        fut = client.set_parameters([Parameter("paused", value=False)])
-        w.spin_until(fut.done, 30, "set paused:=false")
+        fut = client.set_parameters([Parameter('paused', value=False)])
+        w.spin_until(fut.done, 30, 'set paused:=false')
         assert fut.result().results[0].successful
-        w.spin_until(lambda: w.samples[-1][1] > 11 * NS, 30, "the clock to advance")
-        fut = client.set_parameters([Parameter("paused", value=True)])
-        w.spin_until(fut.done, 30, "set paused:=true")
+        w.spin_until(lambda: w.samples[-1][1] > 11 * NS, 30, 'the clock to advance')
+        fut = client.set_parameters([Parameter('paused', value=True)])
+        w.spin_until(fut.done, 30, 'set paused:=true')
         w.spin_for(0.2)
         held = w.samples[-1][1]
         w.spin_for(0.5)
         assert w.samples[-1][1] == held
     finally:
         rc, err = stop(p)
-    assert rc == 0 and "Traceback" not in err, err
+    assert rc == 0 and 'Traceback' not in err, err
 
 
 def test_clock_waits_for_enough_subscribers(ros):
-    w = ClockWatch(ros, "clock_watch3")
-    p = start_clock("-p", "speed:=2.0", "-p", "min_subscribers:=2")
+    w = ClockWatch(ros, 'clock_watch3')
+    p = start_clock('-p', 'speed:=2.0', '-p', 'min_subscribers:=2')
     try:
-        w.spin_until(lambda: len(w.samples) >= 5, 60, "held clock messages")
+        w.spin_until(lambda: len(w.samples) >= 5, 60, 'held clock messages')
         w.spin_for(0.5)
         assert {t for _, t in w.samples} == {0}
-        w2 = ClockWatch(ros, "clock_watch4")   # the second subscriber releases it
-        w.spin_until(lambda: w.samples[-1][1] > NS // 2, 60, "the clock to start")
+        w2 = ClockWatch(ros, 'clock_watch4')   # the second subscriber releases it
+        w.spin_until(lambda: w.samples[-1][1] > NS // 2, 60, 'the clock to start')
         assert w2.node  # kept alive until here
     finally:
         rc, err = stop(p)
@@ -299,60 +299,60 @@ def test_clock_waits_for_enough_subscribers(ros):
 
 
 def test_clock_refuses_use_sim_time_and_bad_speed():
-    for args, word in ((["-p", "use_sim_time:=true"], "use_sim_time"),
-                       (["-p", "speed:=0.0"], "speed")):
+    for args, word in ((['-p', 'use_sim_time:=true'], 'use_sim_time'),
+                       (['-p', 'speed:=0.0'], 'speed')):
         p = start_clock(*args)
         out, err = p.communicate(timeout=60)
-        assert p.returncode == 2 and word in err and "Traceback" not in err, err
+        assert p.returncode == 2 and word in err and 'Traceback' not in err, err
 
 
 def test_clock_holds_for_a_lagging_pace_stream(ros):
     """The clock may not run more than max_lag ahead of a stream that publishes; it waits
     for it, and stops waiting once the stream has been quiet for silent_after."""
     from geometry_msgs.msg import PoseStamped
-    w = ClockWatch(ros, "clock_watch5")
-    pub = w.node.create_publisher(PoseStamped, "/paced/pose", 10)
-    p = start_clock("-p", "speed:=2.0", "-p", "step:=0.01", "-p", "min_subscribers:=1",
-                    "-p", "max_lag:=0.1", "-p", "silent_after:=1.5",
-                    "-p", "pace_topics:=['geometry_msgs/msg/PoseStamped:/paced/pose']")
+    w = ClockWatch(ros, 'clock_watch5')
+    pub = w.node.create_publisher(PoseStamped, '/paced/pose', 10)
+    p = start_clock('-p', 'speed:=2.0', '-p', 'step:=0.01', '-p', 'min_subscribers:=1',
+                    '-p', 'max_lag:=0.1', '-p', 'silent_after:=1.5',
+                    '-p', "pace_topics:=['geometry_msgs/msg/PoseStamped:/paced/pose']")
     try:
         w.spin_until(lambda: pub.get_subscription_count() >= 1, 60, "the clock's pace subscription")
         msg = PoseStamped()
         msg.header.stamp.sec = 0
         pub.publish(msg)                       # the stream is at t = 0
-        w.spin_until(lambda: w.samples and w.samples[-1][1] >= 100_000_000, 60, "t = 0.1 s")
+        w.spin_until(lambda: w.samples and w.samples[-1][1] >= 100_000_000, 60, 't = 0.1 s')
         w.spin_for(0.3)
         held = w.samples[-1][1]
         w.spin_for(0.5)                        # 1 s of simulated time if it did not wait
-        assert w.samples[-1][1] == held, "held"
+        assert w.samples[-1][1] == held, 'held'
         # the first step more than max_lag ahead (0.11 s), or where the clock was when
         # the stream's first stamp reached it
         assert 110_000_000 <= held < 400_000_000
         msg.header.stamp.nanosec = 500_000_000
         pub.publish(msg)                       # the stream catches up to 0.5 s
-        w.spin_until(lambda: w.samples[-1][1] >= 610_000_000, 30, "release to t = 0.61 s")
+        w.spin_until(lambda: w.samples[-1][1] >= 610_000_000, 30, 'release to t = 0.61 s')
         w.spin_for(0.3)
         assert w.samples[-1][1] == 610_000_000
         # quiet for longer than silent_after: no longer waited for
-        w.spin_until(lambda: w.samples[-1][1] > 1_000_000_000, 30, "the quiet stream to be let go")
+        w.spin_until(lambda: w.samples[-1][1] > 1_000_000_000, 30, 'the quiet stream to be let go')
     finally:
         rc, err = stop(p)
-    assert rc == 0 and "Traceback" not in err, err
-    assert "held" in err
-    assert "(behind at a hold: /paced/pose " in err, err     # which stream held it
+    assert rc == 0 and 'Traceback' not in err, err
+    assert 'held' in err
+    assert '(behind at a hold: /paced/pose ' in err, err     # which stream held it
 
 
 def test_a_pace_stream_can_have_its_own_lag():
     from formation_ros.nodes.pace import pace_item
-    assert pace_item("std_msgs/msg/Header:/convoy_monitor/progress:0.5") == (
-        "std_msgs/msg/Header", "/convoy_monitor/progress", 0.5)
-    assert pace_item("geometry_msgs/msg/PoseStamped:/a/desired_pose") == (
-        "geometry_msgs/msg/PoseStamped", "/a/desired_pose", None)
-    for bad in ("std_msgs/msg/Header:/p:0", "std_msgs/msg/Header:/p:-1",
-                "std_msgs/msg/Header:/p:soon", "std_msgs/msg/Header:/p:nan"):
+    assert pace_item('std_msgs/msg/Header:/convoy_monitor/progress:0.5') == (
+        'std_msgs/msg/Header', '/convoy_monitor/progress', 0.5)
+    assert pace_item('geometry_msgs/msg/PoseStamped:/a/desired_pose') == (
+        'geometry_msgs/msg/PoseStamped', '/a/desired_pose', None)
+    for bad in ('std_msgs/msg/Header:/p:0', 'std_msgs/msg/Header:/p:-1',
+                'std_msgs/msg/Header:/p:soon', 'std_msgs/msg/Header:/p:nan'):
         with pytest.raises(ValueError):
             pace_list([bad])
-    near, far = PaceStream("/robot"), PaceStream("/monitor", lag_ns=500_000_000)
+    near, far = PaceStream('/robot'), PaceStream('/monitor', lag_ns=500_000_000)
     near.stamp_ns = far.stamp_ns = 1_000_000_000
     near.wall_ns = far.wall_ns = 100
     # 100 ms ahead of both: too far for the 60 ms of the clock's max_lag, not for 500 ms
@@ -367,10 +367,10 @@ def test_pace_types_start_with_a_header_or_are_one():
     from std_msgs.msg import Header
 
     from formation_ros.nodes.pace import starts_with_header
-    assert starts_with_header("geometry_msgs/msg/PoseStamped", PoseStamped)
-    assert starts_with_header("std_msgs/msg/Header", Header)
-    assert not starts_with_header("diagnostic_msgs/msg/DiagnosticStatus", DiagnosticStatus)
-    h = Header(frame_id="x")
+    assert starts_with_header('geometry_msgs/msg/PoseStamped', PoseStamped)
+    assert starts_with_header('std_msgs/msg/Header', Header)
+    assert not starts_with_header('diagnostic_msgs/msg/DiagnosticStatus', DiagnosticStatus)
+    h = Header(frame_id='x')
     h.stamp.sec, h.stamp.nanosec = 7, 250
     assert header_stamp_ns(serialize_message(h)) == 7 * NS + 250
 
@@ -387,7 +387,7 @@ def test_a_repeated_stamp_does_not_keep_a_pace_stream_alive():
         h.stamp.sec, h.stamp.nanosec = divmod(ns, NS)
         return serialize_message(h)
 
-    s = PaceStream("/robot")
+    s = PaceStream('/robot')
     s.on_raw(raw(20_000_000))
     first = s.wall_ns
     assert s.stamp_ns == 20_000_000 and first > 0

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "bench"))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / 'bench'))
 import bench_soak  # noqa: E402
 
 pytestmark = [pytest.mark.slow, pytest.mark.dds]
@@ -23,26 +23,26 @@ RATE = 50.0                      # the trajectory's publish_rate [Hz, simulated]
 @pytest.mark.timeout(400)
 def test_short_soak_memory_buffers_attitude(tmp_path: Path) -> None:
     r = bench_soak.soak(40.0, 8.0, history_duration=HISTORY_S, workdir=tmp_path)
-    assert r["convoy_exit"] == 0 and r["formed"], r
-    names = {"leader", "follower_1", "follower_2", "khepera_sim_0", "khepera_sim_1",
-             "khepera_sim_2", "trajectory", "sim_clock"}
-    assert names <= set(r["processes"]), sorted(r["processes"])
-    for name, p in r["processes"].items():
-        assert p["samples"] >= 5, (name, p)
+    assert r['convoy_exit'] == 0 and r['formed'], r
+    names = {'leader', 'follower_1', 'follower_2', 'khepera_sim_0', 'khepera_sim_1',
+             'khepera_sim_2', 'trajectory', 'sim_clock'}
+    assert names <= set(r['processes']), sorted(r['processes'])
+    for name, p in r['processes'].items():
+        assert p['samples'] >= 5, (name, p)
         # a leak of even 1 KiB per control step would be ~2 MiB over this run
-        assert p["last_kib"] - p["first_kib"] < 2 * 1024, (name, p)
-    for robot in ("khepera0", "khepera1", "khepera2"):
-        h = r["history"][robot]
-        rate = h["rate_hz"]          # reference messages received per simulated second
+        assert p['last_kib'] - p['first_kib'] < 2 * 1024, (name, p)
+    for robot in ('khepera0', 'khepera1', 'khepera2'):
+        h = r['history'][robot]
+        rate = h['rate_hz']          # reference messages received per simulated second
         assert 0.5 * RATE <= rate <= 1.05 * RATE, (robot, h)
         # filled up to history_duration and trimmed (it fell at least once), never much
         # above 1.1 x history_duration of samples (the paced clock makes the rate vary a
         # little); the run received ~6x as many
-        assert 0.9 * HISTORY_S * rate <= h["max"] <= 1.25 * 1.1 * HISTORY_S * rate, (robot, h)
-        series = [n for _, n in h["series_sim_s_samples"]]
+        assert 0.9 * HISTORY_S * rate <= h['max'] <= 1.25 * 1.1 * HISTORY_S * rate, (robot, h)
+        series = [n for _, n in h['series_sim_s_samples']]
         assert any(b < a for a, b in zip(series, series[1:])), (robot, series)
-        q = r["quaternions"][robot]
-        assert q["n"] >= 5, (robot, q)
-        assert q["max_norm_dev"] < 1e-9, (robot, q)
-        assert q["max_abs_xy"] == 0.0, (robot, q)
-        assert q["attitude_error_last_rad"] < 0.1, (robot, q)
+        q = r['quaternions'][robot]
+        assert q['n'] >= 5, (robot, q)
+        assert q['max_norm_dev'] < 1e-9, (robot, q)
+        assert q['max_abs_xy'] == 0.0, (robot, q)
+        assert q['attitude_error_last_rad'] < 0.1, (robot, q)

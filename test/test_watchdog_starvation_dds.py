@@ -41,9 +41,9 @@ class TimedWorld(World):
         self.diag_times: deque = deque(maxlen=1000)
         super().__init__(*args, **kwargs)
         n = self.node
-        n.create_subscription(DiagnosticStatus, f"/{self.name}/status", self._on_status,
+        n.create_subscription(DiagnosticStatus, f'/{self.name}/status', self._on_status,
                               RELIABLE_QOS)
-        n.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, RELIABLE_QOS)
+        n.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, RELIABLE_QOS)
 
     def _tick(self) -> None:
         mono = time.monotonic()
@@ -69,16 +69,16 @@ class TimedWorld(World):
 
     def largest_gap(self, t0: float, t1: float) -> float:
         ts = [t for t in list(self.tick_times) if t0 <= t <= t1]
-        return max((b - a for a, b in zip(ts, ts[1:])), default=float("inf"))
+        return max((b - a for a, b in zip(ts, ts[1:])), default=float('inf'))
 
 
 @pytest.fixture
 def follower(tmp_path):
     w = TimedWorld(index=1, lag=3.5)
-    p = NodeProcess(node_cmd("follower", "safety_distance:=0.0", index=1), tmp_path,
-                    "follower1")
+    p = NodeProcess(node_cmd('follower', 'safety_distance:=0.0', index=1), tmp_path,
+                    'follower1')
     try:
-        assert w.wait_running(25), f"node never ran:\n{p.output()}"
+        assert w.wait_running(25), f'node never ran:\n{p.output()}'
         # past the start-up (reliable topics can pause while their matching completes):
         # 1 s of steps, with no fault, before anything is stopped
         for _ in range(10):
@@ -87,7 +87,7 @@ def follower(tmp_path):
             if not _faults_since(w, t_ok - 0.5):
                 break
         else:
-            pytest.fail(f"the node never ran 1 s without a fault:\n{p.output()}")
+            pytest.fail(f'the node never ran 1 s without a fault:\n{p.output()}')
         # what the tests judge starts here: a start-up under load can have a fault of its
         # own (an own pose 0.22 s old before the first step, once beside a busy loop)
         p.clean_from = len(p.output())
@@ -100,8 +100,8 @@ def follower(tmp_path):
         w.close()
 
 
-def _faults_since(w: World, mono: float, until: float = float("inf")) -> list[str]:
-    return [m for t, _, m in list(w.statuses) if mono <= t <= until and m.startswith("fault")]
+def _faults_since(w: World, mono: float, until: float = float('inf')) -> list[str]:
+    return [m for t, _, m in list(w.statuses) if mono <= t <= until and m.startswith('fault')]
 
 
 def _commands_after(w: World, mono: float, n: int) -> bool:
@@ -135,14 +135,14 @@ def test_sigstop_of_the_node_is_not_an_input_blackout(follower):
     # the node saw its stops as such, and no watchdog fired
     t_diag = time.monotonic()
     d = w.fresh_diag(after=t_diag, timeout=5)
-    assert int(d["starvations"]) >= attempts, d
-    assert float(d["starved_s"]) >= attempts * (STOP_S - 0.05), d
+    assert int(d['starvations']) >= attempts, d
+    assert float(d['starved_s']) >= attempts * (STOP_S - 0.05), d
     if attempts == 3:                            # every cycle counted: not one stale input
-        assert "stale" not in p.output()[p.clean_from:], p.output()[-3000:]
+        assert 'stale' not in p.output()[p.clean_from:], p.output()[-3000:]
         b = p.base_diag
-        for key in ("own_pose", "predecessor_pose", "reference", "delay_chain"):
-            assert d[f"{key}.stale_count"] == b[f"{key}.stale_count"], (key, b, d)
-        assert d["faults"] == b["faults"], (b, d)
+        for key in ('own_pose', 'predecessor_pose', 'reference', 'delay_chain'):
+            assert d[f'{key}.stale_count'] == b[f'{key}.stale_count'], (key, b, d)
+        assert d['faults'] == b['faults'], (b, d)
 
 
 def test_a_real_0_3_s_mocap_blackout_is_still_caught(follower):
@@ -160,7 +160,7 @@ def test_a_real_0_3_s_mocap_blackout_is_still_caught(follower):
     w.own_on = True
     t_back = time.monotonic()
     assert wait_for(lambda: _faults_since(w, t_b), 5), p.output()[-3000:]
-    assert any("own pose stale" in m for m in _faults_since(w, t_b)), _faults_since(w, t_b)
+    assert any('own pose stale' in m for m in _faults_since(w, t_b)), _faults_since(w, t_b)
     z = w.first_zero_after(t_b)
     assert z is not None and t_last <= t_b
     # stopped at the pose timeout after the last sample: measured 0.201-0.235 s (16 runs,
@@ -168,5 +168,5 @@ def test_a_real_0_3_s_mocap_blackout_is_still_caught(follower):
     assert POSE_TIMEOUT - 0.005 <= z - t_last <= POSE_TIMEOUT + 0.15, (z - t_last, z - t_b)
     # and it resumes once the mocap is back
     assert wait_for(lambda: _commands_after(w, t_back, 10), 10), p.output()[-3000:]
-    assert sum("fault: own pose stale" in ln
+    assert sum('fault: own pose stale' in ln
                for ln in p.output()[p.clean_from:].splitlines()) == 1

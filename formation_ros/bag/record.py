@@ -146,7 +146,7 @@ class Recorder:
     def _start_progress(self, topic: str) -> None:
         from std_msgs.msg import Header
 
-        from ..nodes.common import repeat_while_held
+        from formation_ros.nodes.runtime import repeat_while_held
         self._paced = {t: -1 for t in step_topics(self.robots)}
         self._progress = Header()
         self._progress_ns = -1

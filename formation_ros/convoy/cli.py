@@ -5,8 +5,8 @@ nodes, ``n + 1`` ``khepera_sim`` robots and (unless ``--wall-clock``) the ``sim_
 that drives ``/clock`` at ``--speed`` × real time, every node with ``use_sim_time:=true``.
 It waits for discovery with a deadline, starts the clock, prints one progress line per
 second (simulated time, each robot's ‖x̃‖ and delay τ, the closest pair), and at the end
-the paper's RMS table, scored by :mod:`formation_ros.core.metrics` on series built by
-:func:`formation_ros.tools.series.build_series`: the same code as the offline simulation
+the paper's RMS table, scored by :mod:`formation_ros.analysis.metrics` on series built by
+:func:`formation_ros.analysis.series.build_series`: the same code as the offline simulation
 and the bag report.
 
 The children and how they are stopped: :mod:`.processes`. Exit status: 0 when the convoy

@@ -58,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
 
-    from formation_ros.nodes.common import name_list
+    from formation_ros.nodes.params import name_list
     from formation_ros.nodes.estop import EstopCommander, wait_text
 
     try:

@@ -15,11 +15,11 @@ SIM_PARAMS = {'stream': STREAM}
 ROBOT_PARAMS = {'attitude_observer': 'robust', 'speed_law': 'aligned'}
 """leader / follower: the robust estimator on the commanded ω (the simulated robot does what
 it is told, and its 10 Hz odometry lags the controller's steps: docs/heading.md), ν scaled by
-the heading's alignment; watchdogs as by default (0.2 s, the pose timeout ``core.sim`` holds
+the heading's alignment; watchdogs as by default (0.2 s, the pose timeout ``sim.single`` holds
 a robot at under a stream model)."""
 OFFLINE = {'stream': STREAM, 'attitude_observer': 'robust', 'measured_omega': False,
            'speed_law': 'aligned'}
-"""``core.sim.SimConfig`` fields of the same set-up offline."""
+"""``sim.single.SimConfig`` fields of the same set-up offline."""
 
 
 def pace_lag(control_period: float, clock_step: float) -> float:

@@ -14,7 +14,7 @@ import numpy as np
 from formation_ros import contract
 from formation_ros.contract import robot_label, robot_topic
 from formation_ros.convert import quaternion_yaw, sec_to_stamp, stamp_to_sec
-from formation_ros.tools.series import build_series
+from formation_ros.analysis.series import build_series
 
 # the scored topics of a robot, by index into Monitor.topic_t
 MOCAP, DESIRED, ESTIMATED, DELAY, TRACKING_ERROR = range(5)
@@ -74,7 +74,7 @@ class Monitor:
     def _start_progress(self) -> None:
         from std_msgs.msg import Header
 
-        from formation_ros.nodes.common import repeat_while_held
+        from formation_ros.nodes.runtime import repeat_while_held
 
         self._progress = Header()
         self.progress_pub = self.node.create_publisher(Header, contract.PROGRESS_TOPIC,
@@ -220,7 +220,7 @@ class Monitor:
         return min(d) if d else math.nan
 
     def series(self, t_from: float, t_to: float, orientation_is_true: bool = True):
-        """Every robot's :class:`~formation_ros.core.metrics.RobotSeries` over
+        """Every robot's :class:`~formation_ros.analysis.metrics.RobotSeries` over
         ``[t_from, t_to]`` (time from ``t_from``; both ends included, up to
         :data:`STAMP_TOLERANCE`); without a true orientation its heading columns are NaN."""
         t_range = (t_from - STAMP_TOLERANCE, t_to + STAMP_TOLERANCE)

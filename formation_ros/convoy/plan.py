@@ -25,7 +25,7 @@ from formation_ros import contract
 # robot_node_name: nodes/robot_host.py imports it from here too, until it takes the contract's
 from formation_ros.contract import ROBOT_EXES, robot_exe, robot_node_name
 from formation_ros.core.reference import make_trajectory
-from formation_ros.core.sim import default_layout
+from formation_ros.sim.single import default_layout
 
 from . import dds
 from . import lab as lab_streams
@@ -180,7 +180,7 @@ def convoy_plan(*, params_file: str | None = None, trajectory: str | None = None
                 host: bool = False) -> ConvoyPlan:
     """The convoy's nodes: ``sim_clock`` (if ``clock``), ``trajectory``, ``leader``,
     ``follower_<j>`` and, with ``sim``, ``khepera_sim_<j>`` placed by
-    :func:`~formation_ros.core.sim.default_layout` (``spacing``, ``seed``).
+    :func:`~formation_ros.sim.single.default_layout` (``spacing``, ``seed``).
 
     ``params_file``: None = the package's ``config/convoy.yaml``. ``robots``: a list, a
     count (the file's first names, else ``khepera<j>``) or None = the file's list (else

@@ -13,7 +13,7 @@ from .plan import Plan
 def offline_prediction(plan: Plan, a):
     """The core's offline simulation of ``plan`` with the runner's arguments ``a`` (initial
     postures, gains, mocap rate and noise, seed): what the DDS run should reproduce."""
-    from formation_ros.core.sim import SimConfig, simulate
+    from formation_ros.sim.single import SimConfig, simulate
 
     m = plan.merged
     names = {f.name for f in fields(Gains)}

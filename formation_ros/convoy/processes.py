@@ -20,18 +20,44 @@ from typing import Sequence
 
 from formation_ros.contract import ROBOT_EXES
 
-from .plan import NodeSpec
+from . import dds, domains
+from .plan import PACKAGE_ROOT, NodeSpec
 
 #: console script -> the module fallback (``python -m <module> [argv...]``)
 EXECUTABLES = {
-    'trajectory': ('formation_ros.nodes.trajectory_node', []),
-    **{exe: ('formation_ros.nodes.robot_node', [exe]) for exe in ROBOT_EXES},
+    'trajectory': ('formation_ros.nodes.trajectory', []),
+    **{exe: ('formation_ros.nodes.robot.node', [exe]) for exe in ROBOT_EXES},
     'robot_host': ('formation_ros.nodes.robot_host', []),
     'khepera_sim': ('formation_ros.nodes.khepera_sim', []),
     'sim_clock': ('formation_ros.nodes.sim_clock', []),
 }
 #: the order children are stopped in, by :attr:`NodeSpec.group`
 STOP_ORDER = ('node', 'sim', 'clock')
+
+
+def convoy_env(participants: int):
+    """The children's environment, with this process's set to match (it is the monitor):
+    ``(env, domain lease or None, DDS profile or None)``."""
+    env = dict(os.environ)
+    env['PYTHONPATH'] = os.pathsep.join(
+        [str(PACKAGE_ROOT)] + [p for p in env.get('PYTHONPATH', '').split(os.pathsep) if p])
+    # Two simulated convoys in one DDS domain would drive each other's robots (and share
+    # /clock): unless ROS_DOMAIN_ID says which, reserve a free one in 1..100.
+    lease = None
+    if 'ROS_DOMAIN_ID' not in os.environ:
+        lease = domains.reserve()
+        os.environ['ROS_DOMAIN_ID'] = str(lease.domain)
+    env['ROS_DOMAIN_ID'] = os.environ['ROS_DOMAIN_ID']
+    # A simulated convoy stays on this host unless asked otherwise: with Jazzy's default
+    # (SUBNET) its cmd_vel topics would reach real robots on the lab network.
+    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    # past 32 participants LOCALHOST discovery needs the package's profile (convoy/dds.py)
+    profile = dds.localhost_profile_env(env, participants=participants)
+    dds.localhost_profile_env(os.environ, participants=participants)
+    env.setdefault('PYTHONUNBUFFERED', '1')
+    env.setdefault('RCUTILS_COLORIZED_OUTPUT', '0')
+    return env, lease, profile
 
 
 def find_executable(name: str) -> list[str]:

@@ -8,7 +8,7 @@ import time
 
 import numpy as np
 
-from formation_ros.core.metrics import format_table, score
+from formation_ros.analysis.metrics import format_table, score
 
 from . import dds, domains, verdict
 from .plan import robot_nodes
@@ -86,7 +86,7 @@ def _offline_comparison(run) -> None:
     a = run.a
     try:
         off = score(offline_prediction(run.plan, a).robots, threshold=a.form_threshold)
-        run.say('offline simulation of the same set-up (core.sim, no DDS): distance '
+        run.say('offline simulation of the same set-up (sim.single, no DDS): distance '
                 + ' '.join(f'{r.rms_distance:.4f}' for r in off.robots) + ', orientation '
                 + ' '.join(f'{r.rms_orientation:.4f}' for r in off.robots)
                 + ', observation ' + ' '.join(f'{r.rms_observation:.4f}' for r in off.robots))

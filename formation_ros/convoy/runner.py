@@ -12,10 +12,10 @@ from pathlib import Path
 
 from formation_ros import contract
 
-from . import dds, discovery, domains, results
+from . import discovery, results
 from .monitor import Monitor
-from .plan import PACKAGE_ROOT, make_plan
-from .processes import Processes, child_argv
+from .plan import make_plan
+from .processes import Processes, child_argv, convoy_env
 from .results import EXIT_FAIL, EXIT_OK
 
 END_MARGIN = 0.2     # simulated seconds run past --duration so every stream covers the end
@@ -46,27 +46,9 @@ class Runner:
         self.log_dir = Path(a.log_dir) if a.log_dir else Path(tempfile.mkdtemp(prefix='convoy-'))
         self.log_dir.mkdir(parents=True, exist_ok=True)
         self.plan = make_plan(a, self.log_dir)
-        env = dict(os.environ)
-        env['PYTHONPATH'] = os.pathsep.join(
-            [str(PACKAGE_ROOT)] + [p for p in env.get('PYTHONPATH', '').split(os.pathsep) if p])
-        # Two simulated convoys in one DDS domain would drive each other's robots (and
-        # share /clock): unless ROS_DOMAIN_ID says which, reserve a free one in 1..100.
-        self.domain_given = 'ROS_DOMAIN_ID' in os.environ
-        self.domain_lease = None
-        if not self.domain_given:
-            self.domain_lease = domains.reserve()
-            os.environ['ROS_DOMAIN_ID'] = str(self.domain_lease.domain)
-        env['ROS_DOMAIN_ID'] = os.environ['ROS_DOMAIN_ID']
-        # A simulated convoy stays on this host unless asked otherwise: with Jazzy's default
-        # (SUBNET) its cmd_vel topics would reach real robots on the lab network.
-        env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-        os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')  # this monitor
-        # past 32 participants LOCALHOST discovery needs the package's profile (convoy/dds.py)
         self.participants = len(self.plan.children) + 1      # the children and this runner
-        self.dds_profile = dds.localhost_profile_env(env, participants=self.participants)
-        dds.localhost_profile_env(os.environ, participants=self.participants)
-        env.setdefault('PYTHONUNBUFFERED', '1')
-        env.setdefault('RCUTILS_COLORIZED_OUTPUT', '0')
+        self.domain_given = 'ROS_DOMAIN_ID' in os.environ
+        env, self.domain_lease, self.dds_profile = convoy_env(self.participants)
         self.procs = Processes(self.log_dir, env)
         self.failures: list[str] = []
         self.recorder = None
@@ -178,7 +160,7 @@ class Runner:
         from rclpy.parameter import Parameter
         from rclpy.signals import SignalHandlerOptions
 
-        from formation_ros.nodes.common import make_executor
+        from formation_ros.nodes.runtime import make_executor
 
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
         self.rclpy = rclpy
@@ -231,8 +213,8 @@ class Runner:
 
     def _close_ros(self, node, ex, code: int) -> None:
         """The monitor's DDS teardown, last of all (the figures are out), bounded like every
-        node's (nodes.common.TeardownGuard): this process exits with ``code`` regardless."""
-        from formation_ros.nodes.common import TEARDOWN_TIMEOUT, TeardownGuard
+        node's (nodes.runtime.TeardownGuard): this process exits with ``code`` regardless."""
+        from formation_ros.nodes.runtime import TEARDOWN_TIMEOUT, TeardownGuard
 
         guard = TeardownGuard(TEARDOWN_TIMEOUT, code)
         try:

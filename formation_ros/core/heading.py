@@ -20,13 +20,12 @@ API (stable; the nodes and ``report`` build on it):
   measured ω is valid.
 - ``advance(t) -> float``: propagate to ``t`` and return ``θ̂`` in (−π, π].
 - ``pause()``: the robot is held; keep θ̂, drop the open chord.
-- Outputs: ``heading`` (θ̂), ``c, s`` (``Θ̂``, kept on SO(2)), ``observable`` (True while a
-  translation chord has confirmed θ̂ within ``config.observable_window`` s and σ_θ is
-  small), ``sigma`` (σ_θ), ``scale`` (estimated true/measured ω), ``lever_arm`` (pivot in the
-  robot frame), ``rejected`` (counts by reason), ``updates`` (chords used).
+- Outputs: ``heading`` (θ̂), ``c, s`` (``Θ̂`` on SO(2)), ``observable`` (a chord confirmed θ̂
+  within ``config.observable_window`` s and σ_θ is small), ``sigma`` (σ_θ), ``scale``
+  (true/measured ω), ``lever_arm`` (pivot in the robot frame), ``rejected``, ``updates``.
 
-The filter is a small EKF on ``[θ, b, d_x, d_y]`` (heading, ω scale, lever arm), updated
-from position chords, not from velocities.
+A small EKF on ``[θ, b, d_x, d_y]`` (heading, ω scale, lever arm), updated from position
+chords, not from velocities.
 """
 from __future__ import annotations
 
@@ -45,8 +44,7 @@ class RobustConfig:
 
     chord: float = 0.03             # m: a translation chord at least this long
     rot_chord: float = 0.3          # rad: a rotation chord turns at least this much
-    # rad: σ_θ below which rotation chords, ω scale and lever arm are updated (before, a
-    # wrong θ̂ linearises them wrongly)
+    # rad: σ_θ below which rotation chords, ω scale and lever arm are updated (a wrong θ̂ misleads)
     rot_sigma: float = 0.15
     chord_turn: float = 0.5         # rad: a translation chord turns at most this much
     lever_max: float = 0.3          # m: |d| is kept below this (bigger than any tracked robot)
@@ -262,8 +260,7 @@ class HeadingEstimator:
                     self._replay()
             self._new_anchor(t, x, y)
         elif still and abs(turn) >= cfg.rot_chord:
-            # a turn in place tells the lever arm's direction only relative to θ: no use
-            # (and a wrong linearisation) until a translation has fixed θ
+            # a turn in place tells the lever arm only relative to θ: no use until θ is fixed
             if self.sigma < cfg.rot_sigma:
                 self._update(dpx, dpy, self._omega_int, self._cmd_int, 0.0, t - t1)
             elif len(self.held_rot) < 8:

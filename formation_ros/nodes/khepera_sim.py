@@ -26,7 +26,7 @@ Timing (all from the node clock, so ``use_sim_time`` works):
 
 ``stream``: ``ideal`` (default) is all of the above. ``lab`` (or another preset of
 ``core.streams``) runs the robot, its mocap channel and its odometry on that stream model,
-as ``formation_sim`` / ``core.sim`` do offline (:mod:`.sim_stream`): captures at the model's
+as ``formation_sim`` / ``sim.single`` do offline (:mod:`.sim_stream`): captures at the model's
 rate, the rigid body's pivot (lever arm) with its noise and single-sample glitches, published
 in the model's bursts and gaps, stamped with the capture time or (unstamped model, as
 mocap_optitrack) the receive time; and ``nav_msgs/Odometry`` on ``odom_topic`` at the model's

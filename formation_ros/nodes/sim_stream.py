@@ -1,7 +1,7 @@
 """``khepera_sim`` under a stream model (``stream:=lab``): the robot, its mocap channel and its
-odometry from ``core.streams``, the model ``core.sim`` runs offline.
+odometry from ``core.streams``, the model ``sim.single`` runs offline.
 
-The seeds are drawn as ``core.sim.simulate`` draws them for robot ``index`` (one stream of
+The seeds are drawn as ``sim.single.simulate`` draws them for robot ``index`` (one stream of
 random numbers per robot from ``seed * 7919 + 3 * index + 1``: the robot's slip, then the
 mocap channel's seed, then the odometry's), and each capture instant samples the odometry,
 captures the frame and delivers what has arrived in the same order, so a DDS run and

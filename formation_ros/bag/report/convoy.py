@@ -1,7 +1,7 @@
 """``report`` on a convoy run (ours: ``/N/desired_pose`` and friends present): its RMS table.
 
 Each robot's series is taken at its control ticks (the ``desired_pose`` stamps) and scored by
-``core.metrics.score``: distance ``‖x̃‖``, orientation ``θ_d − θ``, observation ``θ − θ̂``
+``analysis.metrics.score``: distance ``‖x̃‖``, orientation ``θ_d − θ``, observation ``θ − θ̂``
 (θ from the cameras), and the minimum inter-robot distance. No equation is here: this
 module reads and aligns; the math is the core's.
 """
@@ -71,8 +71,8 @@ def _seconds(t_ns: np.ndarray, base_ns: int) -> np.ndarray:
 
 def convoy_series(bag: Bag, robots: Sequence[str] | None = None, duration: float | None = None,
                   ) -> tuple[list[Any], list[str], int]:
-    """Each robot's ``core.metrics.RobotSeries`` at its control ticks, built by
-    :func:`formation_ros.tools.series.build_series` — the function and the inputs the live
+    """Each robot's ``analysis.metrics.RobotSeries`` at its control ticks, built by
+    :func:`formation_ros.analysis.series.build_series` — the function and the inputs the live
     ``convoy`` runner scores with, so a recorded run reports the table the run printed:
 
     * ticks: ``/N/desired_pose`` stamps (x_d(t − τ_j), θ_d);
@@ -85,7 +85,7 @@ def convoy_series(bag: Bag, robots: Sequence[str] | None = None, duration: float
 
     Returns (series, robot names, origin in ns).
     """
-    from formation_ros.tools.series import build_series
+    from formation_ros.analysis.series import build_series
 
     names = list(robots) if robots else find_robots(bag)
     if not names:
@@ -139,7 +139,7 @@ def write_convoy_csv(series: Sequence[Any], names: Sequence[str], path: Path) ->
 def convoy_report(bag: Bag, robots: Sequence[str] | None, duration: float | None, threshold: float,
                   paper: str | None, out: Path | None) -> str:
     """The text ``report`` prints for a convoy run; figures and CSV into ``out`` if given."""
-    from formation_ros.core.metrics import format_table, score
+    from formation_ros.analysis.metrics import format_table, score
 
     from .figures import write_convoy_figures
 

@@ -7,7 +7,7 @@ Imu, TwistStamped, Twist):
    constant offset ``receive − stamp`` measured over the topic (``core.clocks``) and printed;
    one that cannot be aligned, or a turn rate that does not overlap the poses, is an error;
 2. the rigid body's yaw offset and the pivot's lever arm, from the recorded yaw, by
-   ``core.recorded.fit_body``; no fast straight motion: unobservable, not scored;
+   ``analysis.recorded.fit_body``; no fast straight motion: unobservable, not scored;
 3. the estimators, started at the first reliable chord, each scored against ``ψ − φ``,
    weighted by time, over the whole run and from ``t0 + t_from``.
 
@@ -25,7 +25,7 @@ import numpy as np
 
 from formation_ros import contract
 from formation_ros.contract import IMU, MEASURED_RATE_TYPES, ODOMETRY, POSE_TYPES, RATE_TYPES
-from formation_ros.core import recorded
+from formation_ros.analysis import recorded
 from formation_ros.core.clocks import ClockError, ClockFit, fit_offset
 
 from ..decode import Timed, read_topic

@@ -13,14 +13,10 @@ due and every input is fresh, the command is computed and published in the same 
 until its inputs are there. A timer at the control rate runs the watchdogs and keeps
 publishing zero while the robot is waiting or in fault.
 
-Safety (the decisions live in :mod:`formation_ros.core.safety`): every pose is gated (frame,
-NaN/Inf, backward/duplicate stamps, impossible jumps) and counted; watchdogs on the own
-pose, the predecessor's pose, the reference and the delay chain; the convoy e-stop
-(latched); an upstream fault (the predecessor's status is ERROR) stops a follower at once,
-so a fault travels down the convoy in one message hop per robot; the proximity guard and
-saturation are the agent's. A fault sends zero at once, keeps sending zero every control
-period, logs one warning, and pauses the agent (observers and β restart, θ̂ and s kept),
-so the robot resumes without a jump when the inputs come back.
+Safety (decided in :mod:`formation_ros.core.safety`; docs/nodes.md): gated and counted
+poses, watchdogs on every input, the latched e-stop, an upstream fault that stops a follower
+at once. A fault sends zero at once and every period after, logs one warning and pauses the
+agent, so the robot resumes without a jump when the inputs come back.
 
 Time: the node clock (``use_sim_time`` works) for watchdogs, control steps and the
 reference lookup; the mocap header stamps for the velocity observer and the pose gate.
@@ -146,8 +142,7 @@ class RobotNode(Wiring, Health, Node):
             return sample
         reason = inp.gate.last_reason
         if reason == DUPLICATE:
-            # a sample again with the same stamp (a held simulator, some mocap drivers):
-            # harmless, counted in /diagnostics only
+            # the same stamp again (a held simulator, some mocap drivers): counted only
             return None
         if (inp.name, reason) not in self._logged_rejections:
             self._logged_rejections.add((inp.name, reason))
@@ -298,8 +293,7 @@ class RobotNode(Wiring, Health, Node):
         t = stamp_to_sec(msg.header.stamp)
         hist = self.history
         if hist.span and t == hist.span[1]:
-            # the newest sample again: the trajectory repeats it while simulated time is
-            # held, for a robot whose subscription matched after it went out
+            # the newest sample again (repeated while simulated time is held, for late readers)
             self.counts['reference_repeated'] += 1
             return
         if dog.last is not None and not dog.fresh(now) and hist.span and t <= hist.span[1]:

@@ -1,6 +1,0 @@
-"""Moved to :mod:`formation_ros.analysis.recorded` (this alias goes with the redesign's last commit)."""
-import sys
-
-from formation_ros.analysis import recorded as _moved
-
-sys.modules[__name__] = _moved

@@ -1,6 +1,0 @@
-"""Moved to :mod:`formation_ros.sim.timeline` (this alias goes with the redesign's last commit)."""
-import sys
-
-from formation_ros.sim import timeline as _moved
-
-sys.modules[__name__] = _moved
