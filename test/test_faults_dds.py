@@ -232,8 +232,13 @@ def _dropout_still_converges(c, o):
     c.wait_formed()
     t0 = time.monotonic()
     assert wait_for(lambda: time.monotonic() > t0 + 3.0, 10.0)
+    # formed as the runner judges it: RMS |x~| over the window under 1 cm (the largest
+    # |x~| is 0.2-0.9 mm beside a busy loop, but one step made late by a loaded full suite
+    # spiked it to 3.9 cm: a wall-clock fact, not the controller's)
     for r in ROBOTS:
-        assert o.max_err(r, t0) < 0.02, (r, o.max_err(r, t0))
+        e = [v for _, v in o.since(o.err[r], t0)]
+        rms = math.sqrt(sum(v * v for v in e) / len(e)) if e else math.inf
+        assert len(e) > 50 and rms < 0.01, (r, rms, len(e))
         assert o.moving(r, time.monotonic() - 0.5)
     assert o.min_distance(t0) > SAFETY
     # the drops really happened (the simulators count them)
