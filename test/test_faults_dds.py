@@ -215,7 +215,7 @@ def convoy(tmp_path):
 # test_nodes_robot; here the bounds are what a loaded machine meets (a second, not tens of
 # milliseconds), and what is checked is who stops, who does not, and that all re-form.
 
-REACT_S = 1.0        # wall seconds a loaded machine may take to show a node's reaction
+REACT_S = 2.0        # wall seconds a loaded machine may take to show a node's reaction (1.05 s seen in a loaded full suite)
 
 
 def test_wall_clock_faults_in_a_row_on_one_convoy_under_20_percent_dropout(convoy):
