@@ -40,6 +40,9 @@ computation) and a bare pose publisher per simulator, typed at the target size, 
 serialized (raw) messages searched for the largest passing size. What it cannot pass,
 no rclpy node with one pose topic and one command topic per robot can.
 """
+# Longer than 400 lines: its three modes, the floor runs and the size search share one
+# process-group harness and one report; issue 15 rewrites it (the robot_host mode, lateness
+# at 5 and 10 ms) and splits the harness from the modes then.
 from __future__ import annotations
 
 import argparse
