@@ -396,14 +396,17 @@ def test_a_child_nobody_discovers_is_shown_and_restarted_once(tmp_path):
     rc = run.finish(timeout=300)
     text = run.text()
     assert rc == 0, text
-    assert "['khepera_sim_1'] not discovered after" in text and 'restarting them once' in text
+    warning = next((ln for ln in text.splitlines() if 'not discovered after' in ln), '')
+    # on a loaded machine a child still starting can be unseen then too and is restarted
+    # with it (beside a busy loop one .ci/run failed the check for khepera_sim_1 alone)
+    assert "'khepera_sim_1'" in warning and 'restarting them once' in warning, text
     assert 'khepera_sim_1: process' in text and 'running' in text
     assert 'hang-once: sleeping instead of starting' in text
     assert 'khepera_sim_1: publishers seen here of its topics: /vrpn_mocap/khepera1/pose 0' \
         in text
     assert 'khepera_sim_1 restarted' in text
     result = json.loads(run.json.read_text())
-    assert result['restarted'] == ['khepera_sim_1']
+    assert 'khepera_sim_1' in result['restarted'], result['restarted']
     assert result['exit_codes']['khepera_sim_1'] == 0
     assert (tmp_path / 'logs' / 'khepera_sim_1.1.log').exists()
 

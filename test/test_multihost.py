@@ -12,7 +12,9 @@ multi-host test shares its runner wrapper, recorders and environment.)
 from __future__ import annotations
 
 import json
+import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -77,18 +79,19 @@ def host_env(domain: int, udp_only: dict = UDP_ONLY, **extra: str) -> dict:
 class Convoy:
     """The runner on host A, its output read line by line (``went`` is set at "go")."""
 
-    def __init__(self, h, tmp_path, env, *args, wrap: dict | None = None):
+    def __init__(self, h, tmp_path, env, *args, wrap: dict | None = None, quiet: bool = True):
         self.json = tmp_path / 'result.json'
         self.series, self.tmp, self.args = tmp_path / 'series.npz', tmp_path, list(args)
         prefixes = []
         for child, host in PLACES.items():
             prefixes += ['--prefix', f'{child}=' + ' '.join(h.prefix(host)
                                                             + (wrap or {}).get(child, []))]
-        argv = h.prefix('a') + [sys.executable, '-m', 'formation_ros.convoy.cli', '--quiet',
-                                '--json', str(self.json), '--log-dir', str(tmp_path / 'logs'),
+        argv = h.prefix('a') + [sys.executable, '-m', 'formation_ros.convoy.cli',
+                                *(['--quiet'] if quiet else []), '--json', str(self.json), '--log-dir', str(tmp_path / 'logs'),
                                 '--save-series', str(self.series),
                                 *prefixes, *args]
         self.lines: list[str] = []
+        self.errors: list[tuple[float, list[float]]] = []   # (arrival, each |x~| [m]) a second
         self.went = threading.Event()
         self.t_go = None
         self.proc = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE,
@@ -100,9 +103,24 @@ class Convoy:
     def _read(self):
         for line in self.proc.stdout:
             self.lines.append(line)
+            m = re.search(r'\|x~\| cm: ([-\d. ]+)\|', line)   # the progress line, quiet=False
+            if m:
+                self.errors.append((time.monotonic(), [float(x) / 100 if x != '-' else math.inf
+                                                       for x in m.group(1).split()]))
             if ': go (' in line and self.t_go is None:
                 self.t_go = time.monotonic()
                 self.went.set()
+
+    def formed_at(self, after: float, deadline: float) -> float | None:
+        """When (monotonic) the runner's progress lines have shown every robot's |x~| under
+        1 cm twice in a row, not before ``after``; None at ``deadline``."""
+        while time.monotonic() < deadline:
+            e = [t for (t, x), (_, y) in zip(self.errors, self.errors[1:])
+                 if max(x + y) < 0.01 and t >= after]
+            if e and time.monotonic() >= after:
+                return max(after, time.monotonic())
+            time.sleep(0.05)
+        return None
 
     def finish(self, timeout: float) -> int:
         try:
@@ -285,18 +303,20 @@ def test_wifi_dropout_of_a_follower_host_and_loss_of_the_leader_host(hosts, doma
     # to 0.156 m until 4.9 s, on one host and offline alike); a short stop timeout for the
     # leader cut off on B; the run is stopped (SIGTERM) 2 s after B is gone
     c = Convoy(h, tmp_path, env, '--wall-clock', '--duration', '60', '--stop-timeout', '3',
-               wrap={'follower_2': ['env', f'{CLOCK_OFFSET_ENV}=0.05']})
+               wrap={'follower_2': ['env', f'{CLOCK_OFFSET_ENV}=0.05']}, quiet=False)
     try:
         assert c.went.wait(120), c.text()
-        time.sleep(max(0.0, c.t_go + 7.5 - time.monotonic()))
-        t_c = time.monotonic()
+        # from 7.5 s on, once formed (wall clock: a loaded machine converges later; one
+        # run beside a busy loop still had follower 2 at 3 cm at 7.5 s)
+        t_c = c.formed_at(c.t_go + 7.5, c.t_go + 40.0)
+        assert t_c is not None, ('not formed by 40 s', c.text())
         h.link('c', False)
         down_wall = time.time()              # on the wall clock, as the mocap stamps
         time.sleep(max(0.0, t_c + 0.5 - time.monotonic()))
         up_wall = time.time()
         h.link('c', True)
         t_c_up = time.monotonic()
-        time.sleep(max(0.0, c.t_go + 9.5 - time.monotonic()))
+        time.sleep(max(0.0, t_c + 2.0 - time.monotonic()))
         t_b = time.monotonic()
         h.link('b', False)
         t_end = t_b + 2.0
