@@ -19,7 +19,6 @@ import time
 import traceback
 from collections import deque
 from pathlib import Path
-from typing import Callable
 
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
@@ -36,6 +35,7 @@ from formation_ros.core.robot import KHEPERA_III, SimRobot  # noqa: E402
 from formation_ros.contract import REFERENCE_QOS, RELIABLE_QOS  # noqa: E402
 
 from _lockstep import reference_msg  # noqa: E402,I100
+from _wait import wait_for  # noqa: E402,F401 (re-exported for the node tests)
 
 REPO = Path(__file__).resolve().parent.parent
 ROBOTS = ('khepera0', 'khepera1', 'khepera2')
@@ -60,16 +60,6 @@ def spin_in_thread(ctx, executor) -> threading.Thread:
     th.errors = errors
     th.start()
     return th
-
-
-def wait_for(pred: Callable[[], bool], timeout: float, step: float = 0.005) -> bool:
-    """Poll ``pred`` until true or ``timeout`` s pass (a deadline, not a fixed sleep)."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(step)
-    return pred()
 
 
 def node_cmd(role: str, *params: str, index: int | None = None) -> list[str]:

@@ -18,6 +18,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 import _synth as synth  # noqa: E402
+from _wait import wait_for  # noqa: E402
 from formation_ros.bag.errors import BagError  # noqa: E402
 from formation_ros.bag.open import open_bag  # noqa: E402
 from formation_ros.bag.playback import Item, loop_period_ns, make_plan, parse_remaps, timeline  # noqa: E402
@@ -134,12 +135,13 @@ class Listener:
         from rosgraph_msgs.msg import Clock
 
         names = [*self.topics, *(['/clock'] if self.want_clock else [])]
-        deadline = time.monotonic() + timeout
-        while any(self.node.count_publishers(t) == 0 for t in names):
-            assert time.monotonic() < deadline, f'no replay publisher on {names} after {timeout} s'
+
+        def published() -> bool:
             if proc is not None and proc.poll() is not None:
                 raise AssertionError(f'replay exited with {proc.returncode}: {proc.stderr.read()}')
-            time.sleep(0.02)
+            return all(self.node.count_publishers(t) for t in names)
+
+        assert wait_for(published, timeout, 0.02), f'no replay publisher on {names} after {timeout} s'
         qos = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
         for topic, typ in self.topics.items():
             cls = {'pose': PoseStamped, 'twist': Twist}[typ]

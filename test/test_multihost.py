@@ -26,6 +26,7 @@ import pytest
 
 import _netns
 import _offline_exact
+from _wait import wait_for
 from _netns import UDP_ONLY, die_with_parent, hosts  # noqa: F401  (the fixture)
 
 from formation_ros.nodes.robot.clock_offset import ENV as CLOCK_OFFSET_ENV
@@ -114,13 +115,12 @@ class Convoy:
     def formed_at(self, after: float, deadline: float) -> float | None:
         """When (monotonic) the runner's progress lines have shown every robot's |x~| under
         1 cm twice in a row, not before ``after``; None at ``deadline``."""
-        while time.monotonic() < deadline:
-            e = [t for (t, x), (_, y) in zip(self.errors, self.errors[1:])
-                 if max(x + y) < 0.01 and t >= after]
-            if e and time.monotonic() >= after:
-                return max(after, time.monotonic())
-            time.sleep(0.05)
-        return None
+        def formed() -> bool:
+            pairs = zip(self.errors, self.errors[1:])
+            return time.monotonic() >= after and any(
+                t >= after and max(x + y) < 0.01 for (t, x), (_, y) in pairs)
+
+        return time.monotonic() if wait_for(formed, deadline - time.monotonic(), 0.05) else None
 
     def finish(self, timeout: float) -> int:
         try:

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
-import struct
 import sys
 from typing import Any, Sequence
 
@@ -26,6 +25,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from formation_ros import contract
 from formation_ros.contract import DEFAULT_ROBOTS, TopicSpec, convoy_topics, step_topics
 from formation_ros.convert import NS
+from formation_ros.nodes.cdr import header_stamp_ns
 
 from .cli import split_ros_args
 from .errors import BagError
@@ -156,11 +156,9 @@ class Recorder:
         repeat_while_held(self.node, self._repeat_progress)
 
     def _advance(self, topic: str, raw: bytes) -> None:
-        """A step topic's message written: its header stamp (the first field after the
-        4-byte CDR encapsulation) may move the progress on."""
-        sec, nanosec = struct.unpack_from('<iI' if raw[1] & 1 else '>iI', raw, 4)
-        st = sec * NS + nanosec
-        if st <= self._paced[topic]:
+        """A step topic's message written: its header stamp may move the progress on."""
+        st = header_stamp_ns(raw)
+        if st is None or st <= self._paced[topic]:
             return
         self._paced[topic] = st
         low = min(self._paced.values())
