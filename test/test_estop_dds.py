@@ -132,8 +132,11 @@ class Bench:
         # on a node the spin thread does not spin: destroying a publisher destroys its QoS
         # event handlers, which that thread's wait set would otherwise hold (the race
         # killed the thread under load, and every later status went unseen)
+        # both nodes that listen (the trajectory and the leader) matched, not just one: a
+        # volatile sample reaches only readers that have matched this writer too (in one
+        # full suite no node heard a sample sent once the first reader had matched)
         pub = self.cli_node.create_publisher(Bool, '/formation/estop', RELIABLE_QOS)
-        assert wait_for(lambda: pub.get_subscription_count() >= 1, ACK_S)
+        assert wait_for(lambda: pub.get_subscription_count() >= 2, ACK_S)
         pub.publish(Bool(data=data))
         t = time.monotonic()
         time.sleep(0.1)
