@@ -334,6 +334,8 @@ def _leader_killed_followers_stop_within_their_timeout_and_keep_apart(c, o):
     assert o.min_distance(t_k) > SAFETY, o.min_distance(t_k)
     assert o.still(ROBOTS[0], t_k + 0.5 + REACT_S, time.monotonic())
     after = log_lines(c.procs['follower1'], t_k_wall, t_k_wall + DELAY_TIMEOUT + REACT_S)
-    assert any('fault: delay chain stale' in ln for ln in after), after
+    # (a loaded run can find its own pose stale at the same moment: 'fault: own pose stale,
+    # delay chain stale')
+    assert any('fault:' in ln and 'delay chain stale' in ln for ln in after), after
     after = log_lines(c.procs['follower2b'], t_k_wall, t_k_wall + DELAY_TIMEOUT + REACT_S)
     assert any('khepera1 in fault' in ln for ln in after), after
