@@ -332,7 +332,11 @@ def _leader_killed_followers_stop_within_their_timeout_and_keep_apart(c, o):
     # the leader's robot goes on with its last command until its driver's 0.5 s timeout,
     # the followers stop: nobody comes closer than the safety distance
     assert o.min_distance(t_k) > SAFETY, o.min_distance(t_k)
-    assert o.still(ROBOTS[0], t_k + 0.5 + REACT_S, time.monotonic())
+    # at rest from its driver's timeout on: judged on 20 samples at least (a loaded run had
+    # fewer than 6 in the 0.25 s left of the wait above, and failed on the count alone)
+    t_rest = t_k + 0.5 + REACT_S
+    assert wait_for(lambda: len(o.since(o.pos[ROBOTS[0]], t_rest)) >= 20, 10.0)
+    assert o.still(ROBOTS[0], t_rest, time.monotonic())
     after = log_lines(c.procs['follower1'], t_k_wall, t_k_wall + DELAY_TIMEOUT + REACT_S)
     # (a loaded run can find its own pose stale at the same moment: 'fault: own pose stale,
     # delay chain stale')

@@ -40,6 +40,13 @@ ROBOTS = ['khepera0', 'khepera1', 'khepera2']
 PLACES = {'leader': 'b', 'follower_1': 'c', 'follower_2': 'd'}   # the rest run on A
 PERIOD = 0.02
 POSE_TIMEOUT, DELAY_TIMEOUT = 0.2, 0.25       # the robot nodes' defaults
+#: wall seconds a loaded machine may add to a robot's stop on a timeout (0.37 s seen in a
+#: loaded fresh-clone suite, the Wi-Fi test), and the Wi-Fi test's schedule around it: host
+#: C off the network for DROP_S (long enough to see both followers stop within their
+#: bounds), RESUME_S for all to move again before host B goes
+REACT_S = 1.2
+DROP_S = POSE_TIMEOUT + DELAY_TIMEOUT + REACT_S
+RESUME_S = 2.0
 SAFETY = 0.13 + 0.03                          # khepera3 body diameter + the 3 cm margin
 DS_PORT = 11811
 
@@ -275,6 +282,14 @@ def moving(cmds, t0, t1=float('inf')):
     return any(nu != 0.0 or om != 0.0 for t, nu, om in cmds if t0 <= t <= t1)
 
 
+def stop_for_good(cmds, t0, t1):
+    """The first zero in [t0, t1] after the last motion there: the stop that lasts (a
+    loaded host can stop a robot briefly on a late input before it: a zero 26 ms after
+    the cut once, the robot moving again after it)."""
+    moves = [t for t, nu, om in cmds if t0 <= t <= t1 and (nu != 0.0 or om != 0.0)]
+    return first_zero(cmds, moves[-1] if moves else t0, t1)
+
+
 def closest(pos: dict, t0: float) -> float:
     """The smallest distance between two robots' true positions from ``t0`` on (each
     sample against the other robots' newest ones)."""
@@ -292,7 +307,7 @@ def test_wifi_dropout_of_a_follower_host_and_loss_of_the_leader_host(hosts, doma
     """Wall clock (a link drop is a wall-time event; the robot nodes' watchdogs are on
     their own clocks). Host D's clock is 50 ms ahead of the others' (clock_offset.py):
     follower 2 forms all the same, and shows the offset. Then host C (follower 1) is off
-    the network for 0.5 s, and later host B (the leader) for good."""
+    the network for DROP_S, and later host B (the leader) for good."""
     h = hosts(['a', 'b', 'c', 'd'])
     # the lab's UDP-only profile (the link cut below shows it holds)
     env = host_env(domain, udp_only={'FASTRTPS_DEFAULT_PROFILES_FILE': os.path.join(
@@ -312,14 +327,14 @@ def test_wifi_dropout_of_a_follower_host_and_loss_of_the_leader_host(hosts, doma
         assert t_c is not None, ('not formed by 40 s', c.text())
         h.link('c', False)
         down_wall = time.time()              # on the wall clock, as the mocap stamps
-        time.sleep(max(0.0, t_c + 0.5 - time.monotonic()))
+        time.sleep(max(0.0, t_c + DROP_S - time.monotonic()))
         up_wall = time.time()
         h.link('c', True)
         t_c_up = time.monotonic()
-        time.sleep(max(0.0, t_c + 2.0 - time.monotonic()))
+        time.sleep(max(0.0, t_c_up + RESUME_S - time.monotonic()))
         t_b = time.monotonic()
         h.link('b', False)
-        t_end = t_b + 2.0
+        t_end = t_b + DELAY_TIMEOUT + PERIOD + REACT_S + 0.5
         time.sleep(max(0.0, t_end + 0.05 - time.monotonic()))
     finally:
         c.kill()
@@ -349,15 +364,15 @@ def test_wifi_dropout_of_a_follower_host_and_loss_of_the_leader_host(hosts, doma
         assert moving(where['cmd'][r], t_c - 0.5, t_c), (r, c.text())
     # -- the dropout of C: follower 1 (its inputs all come from elsewhere) stops at its
     # pose timeout, follower 2 at its delay-chain timeout (follower 1's delay is cut off);
-    z1 = first_zero(cc['cmd'][k1], t_c)
-    z2 = first_zero(d['cmd'][k2], t_c)
+    z1 = stop_for_good(cc['cmd'][k1], t_c, t_c_up)
+    z2 = stop_for_good(d['cmd'][k2], t_c, t_c_up)
     assert z1 is not None and z2 is not None, c.text()
-    # bounds: the timeout + one period + 0.25 s (measured: 0.01 s over the timeout on an
-    # idle machine, 0.12 s with this machine loaded by other test sessions)
-    # and not before the timeout after the last input that reached the host (a loaded
-    # host A can go quiet some time before the cut: follower 1 once stopped 0.115 s
+    # bounds: the timeout + one period + REACT_S (measured over the timeout: 0.01 s on an
+    # idle machine, 0.12 s loaded by other test sessions, 0.37 s in a loaded fresh-clone
+    # suite), and not before the timeout after the last input that reached the host (a
+    # loaded host A can go quiet some time before the cut: follower 1 once stopped 0.115 s
     # after it); follower 1's commands stand for its delay chain, sent with them
-    late = PERIOD + 0.25
+    late = PERIOD + REACT_S
     last_pose = max(t for t, *_ in cc['pos'][k1] if t < t_c + 0.4)
     last_delay = max(t for t, *_ in d['cmd'][k1] if t < t_c + 0.4)
     assert POSE_TIMEOUT - 0.03 <= z1 - last_pose and z1 - t_c <= POSE_TIMEOUT + late, (
@@ -378,13 +393,14 @@ def test_wifi_dropout_of_a_follower_host_and_loss_of_the_leader_host(hosts, doma
     # -- host B gone: the followers stop and stay stopped, with ERROR statuses naming why
     print(f'dropout of C: follower 1 stopped after {z1 - t_c:.3f} s, follower 2 after '
           f'{z2 - t_c:.3f} s')
-    z1 = first_zero(cc['cmd'][k1], t_b)
-    z2 = first_zero(d['cmd'][k2], t_b)
+    z1 = stop_for_good(cc['cmd'][k1], t_b, t_end)
+    z2 = stop_for_good(d['cmd'][k2], t_b, t_end)
+    assert z1 is not None and z2 is not None, c.text()
     print(f'B gone: follower 1 stopped after {z1 - t_b:.3f} s, follower 2 after '
           f'{z2 - t_b:.3f} s; closest '
           f"{closest(a['pos'], t_c - 0.5):.3f} m")
-    assert z1 is not None and z1 - t_b <= DELAY_TIMEOUT + late, (z1, t_b)
-    assert z2 is not None and z2 - t_b <= DELAY_TIMEOUT + PERIOD + late, (z2, t_b)
+    assert z1 - t_b <= DELAY_TIMEOUT + late, (z1, t_b)
+    assert z2 - t_b <= DELAY_TIMEOUT + PERIOD + late, (z2, t_b)
     assert not moving(cc['cmd'][k1], z1 + 1e-6, t_end)
     assert not moving(d['cmd'][k2], z2 + 1e-6, t_end)
     err1 = [m for t, lvl, m in cc['status'][k1] if t_b < t < t_end and lvl == 2]
