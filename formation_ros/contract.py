@@ -46,6 +46,10 @@ DESIRED_POSE_TOPIC = '/{name}/desired_pose'
 TRACKING_ERROR_TOPIC = '/{name}/tracking_error'
 STATUS_TOPIC = '/{name}/status'
 ODOM_TOPIC = '/{name}/odom'
+#: ``khepera_sim`` in lock step (``std_msgs/Header``, reliable): the simulated instant from
+#: which the robot's newest command acts; the sim clock paces on it, so that no clock tick
+#: reaches a simulator before the command of the step before it
+CMD_TAKEN_TOPIC = '/{name}/cmd_taken'
 """A robot's measured turn rate (``nav_msgs/Odometry``, header on the robot's clock): what
 ``khepera_sim`` publishes under a lab stream and the robot nodes read with ``omega_topic``."""
 

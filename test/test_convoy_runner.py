@@ -67,8 +67,11 @@ def test_plan_processes_parameters_and_seeded_postures(tmp_path):
     clock = plan.children[0].params
     assert clock['speed'] == 3.0 and clock['paused'] is True and clock['step'] == 0.02
     assert clock['min_subscribers'] == len(plan.children)   # every node and the monitor
-    # every robot's desired pose, the reference, and the monitor with its own lag
-    assert len(clock['pace_topics']) == 6
+    # every robot's desired pose, its simulator's acknowledgement of each command, the
+    # reference, and the monitor with its own lag
+    assert len(clock['pace_topics']) == 10
+    assert clock['pace_topics'][4:8] == [f'std_msgs/msg/Header:/khepera{j}/cmd_taken:/khepera{j}/desired_pose'
+                                         for j in range(4)]
     assert clock['pace_topics'][-1] == f'std_msgs/msg/Header:{contract.PROGRESS_TOPIC}:0.06'
     assert plan.paces_monitor()
     assert not plan_for(tmp_path, '--robots', '4', '--no-pace').paces_monitor()
@@ -437,4 +440,5 @@ def test_a_monitor_slower_than_the_convoy_holds_the_clock_and_misses_nothing(tmp
         for k in ('rms_distance', 'rms_orientation', 'rms_observation'):
             assert row[k] == pytest.approx(off[k], rel=0.01), (k, row, off)
     clock_log = (tmp_path / 'logs' / 'sim_clock.log').read_text()
-    assert 'waiting for 5 pace stream(s)' in clock_log, clock_log
+    # 3 robots' steps, their simulators' acknowledgements, the reference and the monitor
+    assert 'waiting for 8 pace stream(s)' in clock_log, clock_log

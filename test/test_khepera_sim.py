@@ -24,6 +24,7 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+from std_msgs.msg import Header  # noqa: E402
 
 from _lockstep import ClockDriver  # noqa: E402,I100
 
@@ -213,6 +214,10 @@ def test_lock_step_a_command_that_comes_after_the_next_tick_acts_at_its_step(har
     command that arrives after the clock has moved on acts from that instant, as offline;
     a clock two periods past (no command coming) releases it."""
     h = harness(lock_step_period=0.02)
+    taken = []      # the acknowledgements the convoy's clock paces on: each command's instant
+    h.test.create_subscription(Header, f'/{h.sim.robot_name}/cmd_taken',
+                               lambda m: taken.append(m.stamp.sec * NS + m.stamp.nanosec), 10)
+    wait_for(lambda: h.sim.taken_pub.get_subscription_count() >= 1, what='cmd_taken discovery')
     h.set_clock(1 * NS)
     h.command(0.1, 0.0)                              # step at 1.00
     h.set_clock(1 * NS + 20_000_000)                 # the next step's sample, 1.02
@@ -225,6 +230,9 @@ def test_lock_step_a_command_that_comes_after_the_next_tick_acts_at_its_step(har
     assert xs[1 * NS + 40_000_000] == pytest.approx(0.1 * 0.02 + 0.2 * 0.02, abs=1e-12)
     assert xs[1 * NS + 30_000_000] == pytest.approx(0.1 * 0.02 + 0.2 * 0.01, abs=1e-12)
     assert h.sim.counters['late_commands'] == 1
+    # each acknowledged with the instant it acts from, the late one too
+    wait_for(lambda: len(taken) == 2, what='two acknowledgements')
+    assert taken == [1 * NS, 1 * NS + 20_000_000]
     # no command for 1.04: past 1.04 + 2 periods the robot runs on with the last one
     h.set_clock(1 * NS + 90_000_000)
     assert h.sim.counters['hold_releases'] == 1

@@ -64,3 +64,35 @@ def test_every_control_instant_must_have_a_step() -> None:
         'b has no step at t=0.200 s and at 2 later instant(s)']
     assert lock_step_verdict.missing_steps(['a'], [full[:-1]], 1.0, 0.02) == [
         'a has no step at t=1.000 s']
+
+
+def _series(name: str, n: int, period: float = 0.02):
+    from formation_ros.analysis.metrics import RobotSeries
+    t = np.arange(n) * period
+    cols = {c: np.sin(t * (k + 1)) for k, c in enumerate(
+        ('x', 'y', 'theta', 'ref_x', 'ref_y', 'theta_d', 'theta_hat', 'nu', 'omega', 'tau'))}
+    return RobotSeries(name, t, **cols)
+
+
+def test_a_step_that_leaves_the_offline_run_is_named_with_its_instant_and_cause() -> None:
+    """Lock step promises each step is the offline one: the first that is not is named,
+    and whether the robot was elsewhere (the simulator) or the step computed otherwise."""
+    off = [_series('leader', 50), _series('follower 1', 50), _series('follower 2', 50)]
+    same = [_series('leader', 50), _series('follower 1', 50), _series('follower 2', 50)]
+    assert lock_step_verdict.departures(same, off, 0.02) == []
+    # the monitor's ν, ω (unstamped Twists, matched by arrival) are not a step's output
+    same[0].nu[3] += 1.0
+    assert lock_step_verdict.departures(same, off, 0.02) == []
+    moved, stepped = [_series(n, 50) for n in ('leader', 'follower 1', 'follower 2')], None
+    moved[2].x[30:] += 1e-6
+    moved[1].theta_hat[41] += 1e-3
+    got = lock_step_verdict.departures(moved, off, 0.02)
+    assert got == [
+        'follower 1 left the offline run at t=0.820 s (its step alone (theta_hat 0.001 '
+        'apart) first: position 0 m apart; 1 of 50 steps differ)',
+        'follower 2 left the offline run at t=0.600 s (its position first: position 1e-06 m '
+        'apart; 20 of 50 steps differ)'], got
+    # below the tolerance (1e-9) is equal: the figures agree to 4e-16 in a held run
+    stepped = [_series(n, 50) for n in ('leader', 'follower 1', 'follower 2')]
+    stepped[0].tau[:] += 1e-12
+    assert lock_step_verdict.departures(stepped, off, 0.02) == []

@@ -50,7 +50,11 @@ def test_a_robot_that_stalls_fails_the_run_naming_it_and_the_instant(tmp_path):
     assert rc == 1, text
     assert 'convoy: FAILED: lock step broke' in text, text
     broken = json.loads(run.json.read_text())['lock_step_broken']
-    first = re.match(r'khepera1 stalled at t=([0-9.]+) s: the clock ran on without '
-                     r'/khepera1/desired_pose', broken[0])
-    assert first and 0.0 <= float(first.group(1)) < 10.0, broken
+    # the first robot named is the one stopped (the monitor's progress stops with it, and
+    # the robot behind it may stall next: its lock step waits on the stopped one)
+    first = [m for m in map(re.compile(r'khepera1 stalled at t=([0-9.]+) s: the clock ran on '
+                                       r'without /khepera1/desired_pose').match, broken) if m]
+    assert first and 0.0 <= float(first[0].group(1)) < 10.0, broken
+    named = [b for b in broken if not b.startswith('/convoy_monitor/progress')]
+    assert named[0].startswith('khepera1 stalled'), broken
     print("the runner's verdict:", '; '.join(broken))

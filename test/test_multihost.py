@@ -350,7 +350,8 @@ def test_wifi_dropout_of_a_follower_host_and_loss_of_the_leader_host(hosts, doma
     # under 1 mm; single samples of 2.6 cm seen before)
     err = sorted(e for t, e in d['err'][k2] if t_c - 1.0 <= t <= t_c)
     formed = err[len(err) // 2] if err else float('inf')
-    assert len(err) > 25 and formed < 0.01, (formed, len(err))
+    # (about 50 samples; 24 reached this observer at a load average of 25)
+    assert len(err) >= 10 and formed < 0.01, (formed, len(err))
     # its age is the 50 ms plus the transport latency, the others' that latency alone
     # (measured: 0.002-0.02 s on a loaded machine); the least of each node's 1 Hz reports,
     # since one report can carry a scheduling delay near the offset (0.043 s seen)

@@ -147,11 +147,40 @@ def test_let_go_names_every_stream_that_behind_stopped_waiting_for():
             assert sorted(map(id, held + gone)) == sorted(map(id, late)), (wall, sim)
 
 
+def test_a_following_stream_must_reach_its_followed_streams_newest_stamp_only():
+    """A simulator's acknowledgements follow its robot's steps: the clock waits for the
+    command of the robot's newest step, and for nothing from a robot that does not step
+    (one in fault sends zeros at no fixed instants)."""
+    robot = PaceStream('/r/desired_pose')
+    taken = PaceStream('/r/cmd_taken', follows=robot)
+    streams = [robot, taken]
+    robot.stamp_ns, robot.wall_ns = 1_000_000_000, 100
+    # never acknowledged but owed: waited for from the first step (wait_for_first), then
+    # let go of
+    assert behind(streams, 1_000_000_000, 1_000_000, 500, 200, 100, 1000) == [taken]
+    assert let_go(streams, 1_000_000_000, 1_000_000, 500, 1200, 100, 1000) == [taken]
+    taken.stamp_ns, taken.wall_ns = 980_000_000, 150
+    assert behind(streams, 1_000_000_000, 1_000_000, 500, 200) == [taken]    # the step of 1.00
+    taken.stamp_ns = 1_000_000_000
+    assert behind(streams, 1_000_000_000, 1_000_000, 500, 200) == []
+    # the robot stops stepping at 1.00 while the clock runs on (let go of): its simulator
+    # owes no acknowledgement of anything later, whenever its zeros come
+    assert behind(streams, 5_000_000_000, 1_000_000, 500, 200) == [robot]
+    assert behind(streams, 5_000_000_000, 1_000_000, 500, 900) == []
+    assert let_go(streams, 5_000_000_000, 1_000_000, 500, 900) == [robot]
+    # nothing owed before the robot's first step
+    robot.stamp_ns = taken.stamp_ns = None
+    assert behind(streams, 1_000_000_000, 1_000_000, 500, 200, 100, 1000) == [robot]
+
+
 def test_pace_topic_list_is_checked():
     assert pace_list(['', 'geometry_msgs/msg/PoseStamped:/a/desired_pose']) == [
         'geometry_msgs/msg/PoseStamped:/a/desired_pose']
+    assert pace_list(['geometry_msgs/msg/PoseStamped:/a', 'std_msgs/msg/Header:/b:/a']) == [
+        'geometry_msgs/msg/PoseStamped:/a', 'std_msgs/msg/Header:/b:/a']
     for bad in (['PoseStamped:/a'], ['geometry_msgs/msg/PoseStamped'],
-                ['geometry_msgs/msg/PoseStamped:a']):
+                ['geometry_msgs/msg/PoseStamped:a'], ['std_msgs/msg/Header:/b:/a'],
+                ['std_msgs/msg/Header:/b:/b']):
         with pytest.raises(ValueError):
             pace_list(bad)
 

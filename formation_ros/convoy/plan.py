@@ -239,12 +239,14 @@ def convoy_plan(*, params_file: str | None = None, trajectory: str | None = None
                 p.update(lab_streams.SIM_PARAMS)
             nodes.append(NodeSpec(f'khepera_sim_{j}', 'khepera_sim', p, group='sim'))
     opts = sim_options or {}
+    taken: list[str] = []       # the robots whose simulator acknowledges each command
     if clock is not None and clock.pace and not (lab or clock.latency or clock.dropout
                                                  or opts.get('latency') or opts.get('dropout')):
         # lock step: each command takes effect at its step's instant, as offline
         for n in nodes:
             if n.exe == 'khepera_sim':
                 n.params['lock_step_period'] = float(merged.get('control_period', 0.02))
+                taken.append(names[n.params['index']])
     clock_subscribers = len(nodes)          # a /clock subscription per node, hosted or not
     if host:
         robot_specs = [n for n in nodes if n.exe in ROBOT_EXES]
@@ -253,12 +255,14 @@ def convoy_plan(*, params_file: str | None = None, trajectory: str | None = None
             'indices': [n.params['index'] for n in robot_specs], **robot_lab}))
     if clock is not None:
         nodes.insert(0, _clock_node(clock, names, merged,
-                                    clock_subscribers + clock.extra_subscribers, lab))
+                                    clock_subscribers + clock.extra_subscribers, lab, taken))
     return ConvoyPlan(names, traj, base, shared, nodes, initial, merged, observers)
 
 
 def _clock_node(c: ClockOptions, robots: list[str], merged: dict, subscribers: int,
-                lab: bool = False) -> NodeSpec:
+                lab: bool = False, taken: Sequence[str] = ()) -> NodeSpec:
+    """The clock, paced in lock step on every robot's step (its desired pose) and on
+    each simulator's acknowledgement of the command (``taken``)."""
     period = float(merged.get('control_period', 0.02))
     step = float(c.step if c.step is not None else period)
     p: dict[str, Any] = {'use_sim_time': False, 'speed': float(c.speed), 'paused': bool(c.paused),
@@ -266,7 +270,10 @@ def _clock_node(c: ClockOptions, robots: list[str], merged: dict, subscribers: i
     if c.pace:
         p['pace_topics'] = ([f'{contract.POSE_STAMPED}:'
                              f'{contract.robot_topic(contract.DESIRED_POSE_TOPIC, r)}'
-                             for r in robots] + [REFERENCE_PACE] + list(c.extra_pace))
+                             for r in robots]
+                            + [f'{contract.HEADER}:{contract.robot_topic(contract.CMD_TAKEN_TOPIC, r)}'
+                               f':{contract.robot_topic(contract.DESIRED_POSE_TOPIC, r)}'
+                               for r in taken] + [REFERENCE_PACE] + list(c.extra_pace))
         p['wait_for_first'] = True      # every robot starts together
         if c.pace_lag is not None:
             p['max_lag'] = c.pace_lag

@@ -82,17 +82,21 @@ def _metrics_rows(robots) -> list[dict]:
              'rms_observation': r.rms_observation} for r in robots]
 
 
-def _offline_comparison(run) -> None:
+def _offline_comparison(run):
+    """Print the offline figures of the same set-up; its series (None if unavailable)."""
     a = run.a
     try:
-        off = score(offline_prediction(run.plan, a).robots, threshold=a.form_threshold)
+        series = offline_prediction(run.plan, a).robots
+        off = score(series, threshold=a.form_threshold)
         run.say('offline simulation of the same set-up (sim.single, no DDS): distance '
                 + ' '.join(f'{r.rms_distance:.4f}' for r in off.robots) + ', orientation '
                 + ' '.join(f'{r.rms_orientation:.4f}' for r in off.robots)
                 + ', observation ' + ' '.join(f'{r.rms_observation:.4f}' for r in off.robots))
         run.result['offline'] = _metrics_rows(off.robots)
+        return series
     except Exception as e:  # noqa: BLE001 - a comparison only; never fail the run on it
         run.say(f'(no offline comparison: {e})')
+        return None
 
 
 def _node_counts(run, mon) -> None:
@@ -108,7 +112,7 @@ def _node_counts(run, mon) -> None:
                                      for n, st, acc in own}
 
 
-def _lock_step(run, t0: float, robots, period: float) -> list[str]:
+def _lock_step(run, mon, t0: float, robots, period: float, offline) -> list[str]:
     """Say whether the clock ever let go of a pace stream; in lock step (every robot steps
     at every instant: not with dropouts, nor on lab streams, whose delivery gaps silence a
     robot for seconds) what broke it."""
@@ -122,6 +126,24 @@ def _lock_step(run, t0: float, robots, period: float) -> list[str]:
     if plan.paces_monitor() and not (a.lab or a.dropout):
         broken = (verdict.stalls(let_go, plan.robots, t0)
                   + verdict.missing_steps(plan.robots, [r.t for r in robots], a.duration, period))
+        if offline is not None and not (a.noise or a.latency):
+            # (the offline model has no latency, and draws the noise of all robots from one
+            # generator; otherwise each step is the offline one)
+            left = verdict.departures(robots, offline, period)
+            run.result['offline_departures'] = left
+            run.say('steps against offline: ' + ('; '.join(left) or 'every one equal'))
+            if left and not (a.set or a.params_file):
+                broken += left      # the offline model is this run's own: drift is a defect
+            elif left:
+                run.say('(not failed for it: --set / --params-file may set what the offline '
+                        'model does not)')
+        counts = mon.node_counts
+        forced = {n: k.get('lockstep_forced') for n, k in counts.items()
+                  if k.get('lockstep_forced', '0') != '0'}
+        if forced:      # (the nodes' last 1 Hz report: a lower bound)
+            run.say('held steps run without every input of their instant: ' + ', '.join(
+                f"{n} {c} (the first at {counts[n].get('lockstep_first_forced')} s)"
+                for n, c in forced.items()))
         run.result['lock_step_broken'] = broken
     return broken
 
@@ -162,14 +184,14 @@ def finish(run, mon, interrupted: bool) -> int:
             f"{sim_run / wall_run:.2f}x real time; formed = every robot's final RMS "
             f'||x~|| < {a.form_threshold:g} m):')
     run.say(format_table(m, paper))
-    _offline_comparison(run)
+    offline = _offline_comparison(run)
     period = float(plan.merged.get('control_period', 0.02))
     rates = [s.t.size / a.duration for s in robots]
     run.say('control steps per second: ' + ' '.join(f'{x:.1f}' for x in rates)
             + f' (nominal {1.0 / period:g})')
     _node_counts(run, mon)
     formed = all(r.final_distance < a.form_threshold for r in m.robots)
-    broken = _lock_step(run, t0, robots, period) if plan.sim_time else []
+    broken = _lock_step(run, mon, t0, robots, period, offline) if plan.sim_time else []
     run.say('faults seen (status ERROR): ' + ', '.join(
         f'{plan.robots[j]} {k}' for j, k in enumerate(mon.faults)))
     _cpu(run)

@@ -70,3 +70,43 @@ def missing_steps(robots: Sequence[str], times: Sequence[np.ndarray], duration: 
             more = f' and at {lack.size - 1} later instant(s)' if lack.size > 1 else ''
             out.append(f'{name} has no step at t={lack[0] * period:.3f} s{more}')
     return out
+
+
+#: what a step computes (desired point, heading estimate, delay), beside the measured
+#: position; the monitor's ν, ω come from unstamped Twists and are not compared
+STEP_COLUMNS = ('ref_x', 'ref_y', 'theta_hat', 'tau')
+
+
+def departures(dds, offline, period: float, tol: float = 1e-9) -> list[str]:
+    """For each robot whose steps leave the offline run's: the first control instant where
+    its measured position or what its step computed (:data:`STEP_COLUMNS`) differs by
+    more than ``tol``, and by how much. ``dds``, ``offline``: RobotSeries lists, times in
+    seconds into the run. In lock step there is none (every input of every step is the
+    offline one). Which differs first tells the cause: the position (the simulated robot
+    moved otherwise: a command that took effect at another instant) or the step alone
+    (the node stepped on other inputs)."""
+    out = []
+    for d, o in zip(dds, offline):
+        kd = np.round(np.asarray(d.t, dtype=float) / period).astype(np.int64)
+        ko = np.round(np.asarray(o.t, dtype=float) / period).astype(np.int64)
+        common, id_, io = np.intersect1d(kd, ko, return_indices=True)
+        if not common.size:
+            continue
+        dpos = np.hypot(d.x[id_] - o.x[io], d.y[id_] - o.y[io])
+        dstep = np.zeros(common.size)
+        worst = [''] * common.size
+        for c in STEP_COLUMNS:
+            diff = np.abs(getattr(d, c)[id_] - getattr(o, c)[io])
+            diff = np.where(np.isnan(diff), 0.0, diff)
+            more = diff > dstep
+            dstep = np.where(more, diff, dstep)
+            worst = [c if m else w for m, w in zip(more, worst)]
+        bad = np.flatnonzero((dpos > tol) | (dstep > tol))
+        if bad.size:
+            i = bad[0]
+            what = ('its position' if dpos[i] > tol else f'its step alone ({worst[i]} '
+                    f'{dstep[i]:.3g} apart)')
+            out.append(f'{d.name} left the offline run at t={common[i] * period:.3f} s '
+                       f'({what} first: position {dpos[i]:.3g} m apart; {bad.size} of '
+                       f'{common.size} steps differ)')
+    return out

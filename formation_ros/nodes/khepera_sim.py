@@ -23,6 +23,8 @@ Timing (all from the node clock, so ``use_sim_time`` works):
   most one control period on; the next command takes effect at that instant, the robot's
   next step, even if the clock has moved on before it arrived (DDS does not order the
   command against the next /clock tick). Released once the clock is two periods past.
+  ``cmd_taken_topic`` acknowledges each command with the instant it acts from: the clock
+  paces on it, so no tick reaches the simulator before the command of the step before it.
 
 ``stream``: ``ideal`` (default) is all of the above. ``lab`` (or another preset of
 ``core.streams``) runs the robot, its mocap channel and its odometry on that stream model,
@@ -41,6 +43,7 @@ import sys
 from collections import deque
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from std_msgs.msg import Header
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
@@ -110,6 +113,9 @@ def sim_params() -> list[Param]:
               one_of(*sorted(STREAMS)), read_only=True),
         Param('odom_topic', contract.ODOM_TOPIC, 'odometry topic under a stream model (ideal: none); '
               '{name} = robots[index]', read_only=True),
+        Param('cmd_taken_topic', contract.CMD_TAKEN_TOPIC, 'lock step: each command '
+              'acknowledged with the instant it acts from; {name} = robots[index]',
+              read_only=True),
     ]
 
 
@@ -169,6 +175,9 @@ class KheperaSim(Node):
         self.odom_topic = contract.robot_topic(p['odom_topic'], name) if self.stream else ''
         self.odom_pub = (self.create_publisher(Odometry, self.odom_topic, contract.RELIABLE_QOS)
                          if self.stream else None)
+        self.taken_pub = (self.create_publisher(
+            Header, contract.robot_topic(p['cmd_taken_topic'], name), contract.RELIABLE_QOS)
+            if self.hold_ns else None)
         self.sub = self.create_subscription(TwistStamped if self.stamped else Twist,
                                             self.cmd_topic, self._on_cmd,
                                             contract.RELIABLE_QOS)
@@ -330,6 +339,7 @@ class KheperaSim(Node):
             self.counters['ignored_commands'] += 1
             self.get_logger().warning(f'ignoring a non-finite command ({nu}, {omega})',
                                       throttle_duration_sec=1.0)
+            self._taken(self.t_state)
             return
         # at the instant the robot is at: now, or where lock step waits for this command
         at = self.t_state
@@ -341,9 +351,15 @@ class KheperaSim(Node):
             if at < now:            # it came after the clock had moved on
                 self.counters['late_commands'] += 1
                 self.advance_to(now)
+        self._taken(at)
         if self.stopped_stale:
             self.stopped_stale = False
             self.get_logger().info('commands resumed')
+
+    def _taken(self, at: int) -> None:
+        """Lock step: the command is in, acting from ``at`` [ns]; the clock may go on."""
+        if self.taken_pub is not None:
+            self.taken_pub.publish(Header(stamp=Time(nanoseconds=at).to_msg()))
 
     def _publish_diagnostics(self) -> None:
         st = DiagnosticStatus()

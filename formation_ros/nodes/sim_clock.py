@@ -167,7 +167,8 @@ def clock_params() -> list[Param]:
               'subscriptions match', int_at_least(0), lo=0, hi=100000, read_only=True),
         Param('pace_topics', [''], "'pkg/msg/Type:/topic' streams with a std_msgs/Header "
               'first; the clock does not run more than max_lag ahead of any of them '
-              "('pkg/msg/Type:/topic:LAG': LAG simulated seconds for this one)",
+              "('pkg/msg/Type:/topic:LAG': LAG simulated seconds for this one; "
+              "'pkg/msg/Type:/topic:/other': not behind pace topic /other's newest stamp)",
               pace_list, read_only=True),
         Param('max_lag', 0.06, 'simulated seconds the clock may run ahead of a pace stream',
               positive_number, lo=1e-3, hi=60.0),
@@ -215,11 +216,16 @@ class SimClock(Node):
             if not starts_with_header(typ, cls):
                 raise ParameterError(f"parameter 'pace_topics': {typ} does not start with a "
                                      'std_msgs/Header')
-            st = PaceStream(topic, self.wake, None if lag is None else int(round(lag * NS)))
+            st = PaceStream(topic, self.wake,
+                            int(round(lag * NS)) if isinstance(lag, float) else None)
+            st.follows = lag        # (a topic for now: resolved below)
             self.streams.append(st)
             # reliable (the publishers are), raw: only the stamp is read
             st.sub = self.create_subscription(cls, topic, st.on_raw, contract.RELIABLE_QOS,
                                               raw=True)
+        by_topic = {st.topic: st for st in self.streams}
+        for st in self.streams:
+            st.follows = by_topic[st.follows] if isinstance(st.follows, str) else None
         self.wait_for_first = bool(v['wait_for_first'])
         self.first_wait_ns = int(v['first_timeout'] * NS)
         self.started_wall: int | None = None   # wall time the clock first ran

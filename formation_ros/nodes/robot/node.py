@@ -13,10 +13,9 @@ due and every input is fresh, the command is computed and published in the same 
 until its inputs are there. A timer at the control rate runs the watchdogs and keeps
 publishing zero while the robot is waiting or in fault.
 
-Safety (decided in :mod:`formation_ros.core.safety`; docs/nodes.md): gated and counted
-poses, watchdogs on every input, the latched e-stop, an upstream fault that stops a follower
-at once. A fault sends zero at once and every period after, logs one warning and pauses the
-agent, so the robot resumes without a jump when the inputs come back.
+Safety (:mod:`formation_ros.core.safety`; docs/nodes.md): gated poses, watchdogs on every
+input, the latched e-stop, an upstream fault stops a follower at once. A fault sends zero at
+once and every period after, logs one warning and pauses the agent (no jump on resuming).
 
 Time: the node clock (``use_sim_time`` works) for watchdogs, control steps and the
 reference lookup; the mocap header stamps for the velocity observer and the pose gate.
@@ -69,9 +68,8 @@ class RobotNode(Wiring, Health, Node):
             raise ParameterError("parameter 'index': not given; run a follower with "
                                  f'-p index:=j, 1 <= j < {len(robots)} (robots={robots})')
         if role == FOLLOWER and not 1 <= index < len(robots):
-            raise ParameterError(
-                f"parameter 'index': a follower needs 1 <= index < {len(robots)} "
-                f'(len(robots), robots={robots}), got {index}')
+            raise ParameterError(f"parameter 'index': a follower needs 1 <= index < "
+                                 f'{len(robots)} (len(robots), robots={robots}), got {index}')
         self.index = index
         self.robots = robots
         self.name_ = name = robots[index]
@@ -87,7 +85,8 @@ class RobotNode(Wiring, Health, Node):
         self._sim_time = bool(self.get_parameter('use_sim_time').value)
         self._make_inputs(cp, robots, index)
         self.lock = LockStep(self._sim_time, self.history, self.pred,
-                             lambda t, stamp, clock_t: self._step(t, stamp, clock_t), self._now)
+                             lambda t, stamp, clock_t: self._step(t, stamp, clock_t), self._now,
+                             self.others)
         self._make_publishers(cp, name)
         self._make_subscriptions(cp, robots, index, name)
 
@@ -274,6 +273,7 @@ class RobotNode(Wiring, Health, Node):
             else:
                 slot[0] = inp.x
                 slot[1] = inp.y
+            self.lock.retry()
 
     def _on_reference(self, msg: MultiDOFJointTrajectory) -> None:
         now = self._now()

@@ -52,6 +52,10 @@ def diagnostic_values(node, now: float) -> dict[str, str]:
         v[f'{key}.age'] = f'{w.age(now):.3f}'
         v[f'{key}.stale_count'] = str(w.stale_count)
     v['own_pose.stamp_age'] = f'{node._last_own_age:.4f}'
+    lock = node.lock
+    v['lockstep_forced'] = str(lock.forced)     # held steps run without their inputs
+    if lock.first_forced is not None:
+        v['lockstep_first_forced'] = f'{lock.first_forced:.3f}'
     if node.starving is not None:
         v['starvations'] = str(node.starving.starvations)
         v['starved_s'] = f'{node.starving.starved:.3f}'
