@@ -216,6 +216,8 @@ def convoy(tmp_path):
 # milliseconds), and what is checked is who stops, who does not, and that all re-form.
 
 REACT_S = 2.0        # wall seconds a loaded machine may take to show a node's reaction (1.05 s seen in a loaded full suite)
+#: robot 1's mocap blackout: a stop as late as the bound allows still leaves 1 s to see it at rest
+BLACKOUT_S = POSE_TIMEOUT + REACT_S + 1.0
 
 
 def test_wall_clock_faults_in_a_row_on_one_convoy_under_20_percent_dropout(convoy):
@@ -252,7 +254,7 @@ def _dropout_still_converges(c, o):
 def _blackout_stops_that_robot_and_those_behind_then_all_resume(c, o):
     t_b, t_b_wall = time.monotonic(), time.time()
     o.blackout = True
-    assert wait_for(lambda: time.monotonic() > t_b + 2.5, 4.0)
+    assert wait_for(lambda: time.monotonic() > t_b + BLACKOUT_S, BLACKOUT_S + 1.5)
     o.blackout = False
     t_back = time.monotonic()
     # khepera1 (blacked out) and khepera2 (behind it) stop, and stay stopped
@@ -270,7 +272,7 @@ def _blackout_stops_that_robot_and_those_behind_then_all_resume(c, o):
         assert wait_for(lambda r=r: o.moving(r, t_back), 10), (r, c.dump())
     c.wait_formed()
     assert o.min_distance(t_b) > 0.13
-    lines = log_lines(c.procs['follower1'], t_b_wall - 0.05, t_b_wall + 2.5 + REACT_S)
+    lines = log_lines(c.procs['follower1'], t_b_wall - 0.05, t_b_wall + BLACKOUT_S + REACT_S)
     assert any('fault: own pose stale' in ln for ln in lines), lines
 
 
