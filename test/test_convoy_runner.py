@@ -20,7 +20,7 @@ from _sim_support import free_domain  # noqa: E402
 
 from formation_ros import contract  # noqa: E402
 from formation_ros.convoy import discovery  # noqa: E402
-from formation_ros.convoy.cli import parse_args  # noqa: E402
+from formation_ros.convoy.cli import main as cli_main, parse_args  # noqa: E402
 from formation_ros.convoy.plan import make_plan  # noqa: E402
 from formation_ros.convoy.processes import child_argv, find_executable, ros_value  # noqa: E402
 from formation_ros.convoy.runner import Runner  # noqa: E402
@@ -102,12 +102,14 @@ def test_plan_for_lemniscate_and_wall_clock(tmp_path):
                                   ['--dropout', '1.0'], ['--wall-clock', '--speed', '2'],
                                   ['--set', 'k_a=3'], ['--params-file', '/nonexistent.yaml'],
                                   ['--prefix', 'leader'], ['--restart-unseen', '-1']])
-def test_bad_arguments_exit_2(argv):
-    p = subprocess.run([sys.executable, '-m', 'formation_ros.convoy', *argv],
-                       env=dict(os.environ, PYTHONPATH=ROOT), capture_output=True, text=True,
-                       timeout=60)
-    assert p.returncode == 2, p.stderr
-    assert 'usage:' in p.stderr
+def test_bad_arguments_exit_2(argv, capsys):
+    """Refused in this process, by the runner's own ``main`` (argparse exits 2 before
+    anything starts); test_prefix_for_an_unknown_child_is_refused runs one as a process."""
+    with pytest.raises(SystemExit) as e:
+        cli_main(argv)
+    err = capsys.readouterr().err
+    assert e.value.code == 2, err
+    assert 'usage:' in err
 
 
 # ---------------------------------------------------------------- with processes
@@ -188,41 +190,46 @@ def wait_gone(pids, timeout=30.0):
 ONE = {'sim_clock', 'trajectory', 'leader', 'khepera_sim_0'}
 
 
-@pytest.mark.parametrize('sig, code', [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
-def test_signal_stops_every_child(tmp_path, sig, code):
-    run = Run(tmp_path, '--robots', '1', '--duration', '600', '--quiet')
+def test_sigint_sigterm_and_sigkill_each_stop_every_child(tmp_path):
+    """Three one-robot convoys side by side (their start-ups overlap): SIGINT and SIGTERM
+    make the runner stop each child cleanly and exit 130 and 143; a SIGKILLed runner,
+    with no chance to clean up, leaves no orphan either (PDEATHSIG)."""
+    cases = {'SIGINT': (signal.SIGINT, 130), 'SIGTERM': (signal.SIGTERM, 143),
+             'SIGKILL': (signal.SIGKILL, None)}
+    runs = {}
+    kids: dict[str, dict[int, str]] = {}
     try:
-        run.wait_running()
-        kids = run.children()
-        assert set(kids.values()) == ONE, kids
-        run.p.send_signal(sig)
-        rc = run.finish()
+        for name in cases:
+            (tmp_path / name).mkdir()
+            runs[name] = Run(tmp_path / name, '--robots', '1', '--duration', '600', '--quiet')
+        for name, run in runs.items():
+            run.wait_running()
+            kids[name] = run.children()
+            assert set(kids[name].values()) == ONE, (name, kids[name])
+        for name, run in runs.items():
+            run.p.send_signal(cases[name][0])
+        codes = {name: run.finish() for name, run in runs.items()}
+        left = {name: wait_gone(k, 30.0 if name == 'SIGKILL' else 5.0)
+                for name, k in kids.items()}
     finally:
-        if run.p.poll() is None:
-            os.killpg(run.p.pid, signal.SIGKILL)
-    assert rc == code, run.text()
-    assert wait_gone(kids, 5.0) == [], 'children left behind'
-    result = json.loads(run.json.read_text())
-    # each child exited by itself, cleanly, on the runner's SIGINT (no SIGKILL needed)
-    assert result['exit_codes'] == {n: 0 for n in ONE}, result['exit_codes']
-    assert 'Traceback' not in run.text()
-
-
-def test_children_die_with_a_killed_runner(tmp_path):
-    run = Run(tmp_path, '--robots', '1', '--duration', '600', '--quiet')
-    kids: dict[int, str] = {}
-    try:
-        run.wait_running()
-        kids = run.children()
-        assert set(kids.values()) == ONE
-        os.kill(run.p.pid, signal.SIGKILL)       # no chance to clean up: PDEATHSIG does
-        run.finish()
-        left = wait_gone(kids, 30.0)
-    finally:
-        for pid in list(kids) + list(run.children()):   # orphans, if the test fails
+        for name, run in runs.items():
+            if run.p.poll() is None:
+                os.killpg(run.p.pid, signal.SIGKILL)
+        # orphans of the killed runner, if the test fails
+        for pid in list(kids.get('SIGKILL', {})) + list(runs['SIGKILL'].children()
+                                                        if 'SIGKILL' in runs else []):
             if alive(pid):
                 os.kill(pid, signal.SIGKILL)
-    assert left == [], f'orphans: {[kids[p] for p in left]}'
+    for name, (sig, code) in cases.items():
+        assert left[name] == [], f'{name}: left behind: {[kids[name][p] for p in left[name]]}'
+        if code is None:
+            continue
+        run = runs[name]
+        assert codes[name] == code, (name, run.text())
+        result = json.loads(run.json.read_text())
+        # each child exited by itself, cleanly, on the runner's SIGINT (no SIGKILL needed)
+        assert result['exit_codes'] == {n: 0 for n in ONE}, (name, result['exit_codes'])
+        assert 'Traceback' not in run.text(), (name, run.text())
 
 
 def test_a_crashed_child_fails_the_run_and_the_rest_is_stopped(tmp_path):
@@ -246,7 +253,7 @@ def test_a_crashed_child_fails_the_run_and_the_rest_is_stopped(tmp_path):
 
 
 @pytest.mark.slow
-def test_record_writes_every_convoy_topic_to_a_bag_and_a_run_that_does_not_form_fails(tmp_path):
+def test_record_writes_every_convoy_topic_to_a_bag_and_a_run_that_does_not_form_fails(tmp_path, capsys):
     """One 3 s run: too short to form (follower 2 needs ~6 s) at any threshold, and at
     1e-6 m not even the leader forms, so the run fails; the bag is written all the same."""
     bag = tmp_path / 'bag'
@@ -274,10 +281,9 @@ def test_record_writes_every_convoy_topic_to_a_bag_and_a_run_that_does_not_form_
         c = bag_counts(b)
     assert c.worst_lag <= 0.02 + 1e-9, c.lag
     # a bag is never overwritten: refused before anything starts
-    again = subprocess.run([sys.executable, '-m', 'formation_ros.convoy', '--record',
-                            str(bag)], env=dict(os.environ, PYTHONPATH=ROOT),
-                           capture_output=True, text=True, timeout=60)
-    assert again.returncode == 2 and 'exists already' in again.stderr
+    with pytest.raises(SystemExit) as again:
+        cli_main(['--record', str(bag)])
+    assert again.value.code == 2 and 'exists already' in capsys.readouterr().err
 
 
 @pytest.mark.slow
