@@ -13,7 +13,7 @@ from formation_ros.sim.single import SimConfig, simulate
                                  SimConfig(trajectory='lemniscate', followers=3, duration=30.0,
                                            gains=Gains(delay_a=5.0), latency=0.03, mocap_rate=100.0)])
 def test_batch_matches_single_runs(cfg):
-    runs = 5
+    runs = 3        # three different initial postures in one batch (5 took 3.4 s each case)
     init = batch_initial(cfg, runs, seed=11)
     b = simulate_batch(cfg, runs, initial=init)
     for r in range(runs):
