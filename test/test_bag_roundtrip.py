@@ -19,7 +19,9 @@ pytestmark = [pytest.mark.slow, pytest.mark.dds]
 
 REPO = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
-DURATION = 20.0
+# simulated seconds: every robot has formed by ~6 s (follower 2), so the table has each
+# one's convergence time; 12 s give ~1200 mocap samples per robot (20 s took 19 s of set-up)
+DURATION = 12.0
 ROBOTS = ['khepera0', 'khepera1', 'khepera2']
 M0 = '/vrpn_mocap/khepera0/pose'
 

@@ -26,7 +26,8 @@ def wait_for_log(log, text: str, timeout: float = 60.0) -> None:
 
 
 def test_a_robot_that_stalls_fails_the_run_naming_it_and_the_instant(tmp_path):
-    run = Run(tmp_path, '--duration', '10', '--speed', '4', '--quiet')
+    # two robots (6 processes, not 8): the stalled follower and the leader ahead of it
+    run = Run(tmp_path, '--robots', '2', '--duration', '10', '--speed', '4', '--quiet')
     victim = None
     try:
         run.wait_running()
