@@ -117,8 +117,9 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list) -> None:
 
     - A module whose tests share a module-scoped fixture (one convoy run, one bag) stays on
       one worker (``--dist loadgroup``), so that fixture runs once, not once per worker.
-    - The longest work first (a group counts with the sum of its tests, :data:`SECONDS`):
-      a long convoy started last would leave one worker running it alone at the end.
+    - Tests marked ``slow`` first, the longest of them first (a group counts with the sum
+      of its tests, :data:`SECONDS`): a long convoy started last would leave one worker
+      running it alone at the end. The rest follow in their order.
       pytest.ini turns off xdist's own reordering (``--no-loadscope-reorder``, which puts
       the groups with the most tests first), so xdist hands out the units in this order.
     Both are no-ops for a one-process run (``-n 0``), apart from the order.
@@ -135,13 +136,21 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list) -> None:
             group[item.nodeid] = item.module.__name__
     total: dict[str, float] = {}
     first: dict[str, int] = {}
+    slow: dict[str, bool] = {}
     for i, item in enumerate(items):
         g = group[item.nodeid]
         total[g] = total.get(g, 0.0) + _seconds(item)
         first.setdefault(g, i)
+        slow[g] = slow.get(g, False) or item.get_closest_marker('slow') is not None
     order = {item.nodeid: i for i, item in enumerate(items)}
-    items.sort(key=lambda it: (-total[group[it.nodeid]], first[group[it.nodeid]],
-                               order[it.nodeid]))
+
+    def key(it):
+        g = group[it.nodeid]
+        # the rest keep their order after the slow ones: CPU-bound tests (batch runs, bag
+        # cuts) pulled to the front beside the first convoys starved those (two full runs
+        # under load: the round trip's lock step let go after 3 s wall of quiet)
+        return (not slow[g], -total[g] if slow[g] else 0.0, first[g], order[it.nodeid])
+    items.sort(key=key)
 
 
 def pytest_xdist_auto_num_workers(config: pytest.Config) -> int:
