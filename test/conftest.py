@@ -147,8 +147,8 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list) -> None:
     def key(it):
         g = group[it.nodeid]
         # the rest keep their order after the slow ones: CPU-bound tests (batch runs, bag
-        # cuts) pulled to the front beside the first convoys starved those (two full runs
-        # under load: the round trip's lock step let go after 3 s wall of quiet)
+        # cuts) pulled to the front beside the first convoys likely starved them (2 of 2
+        # full runs under load: the round trip's lock step let go after 3 s wall of quiet)
         return (not slow[g], -total[g] if slow[g] else 0.0, first[g], order[it.nodeid])
     items.sort(key=key)
 
