@@ -5,7 +5,7 @@ import time
 from array import array
 from pathlib import Path
 
-from formation_ros.convert import NS
+from formation_ros.nodes.cdr import header_stamp_ns
 
 
 class TickMeter:
@@ -38,8 +38,7 @@ class TickMeter:
             inner(msg)
             if counts['steps'] != before:
                 t = time_ns()
-                s = msg.header.stamp
-                ts = s.sec * NS + s.nanosec
+                ts = header_stamp_ns(msg)      # the pose comes serialized (raw=True)
                 st_a(ts)
                 la_a(t - ts)
                 wa_a(t0 - ts)

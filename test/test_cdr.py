@@ -66,3 +66,106 @@ def test_a_truncated_pose_is_refused():
         cdr.pose_stamped(raw[:-8])
     with pytest.raises(ValueError):
         cdr.pose_stamped(raw[:14])
+
+
+# ------------------------------------------------------------------ the writers
+_ODD = [0.0, -0.0, 1.5, -0.25, math.nan, -math.nan, math.inf, -math.inf, 1e308, -1e308,
+        5e-324, -5e-324, 2.2250738585072014e-308, 1 / 3, 12345678.9]
+
+
+def _same_bytes(ours: bytes, theirs: bytes, pads: list[int]) -> None:
+    """Bit for bit but in the alignment padding, which rclpy leaves uninitialised (seen:
+    '1bc1' after a TwistStamped's frame_id) and the writers zero."""
+    assert len(ours) == len(theirs)
+    assert len(pads) < 16 and all(ours[k] == 0 for k in pads)
+    mask = set(pads)
+    diff = [k for k in range(len(ours)) if k not in mask and ours[k] != theirs[k]]
+    assert not diff, (diff, ours.hex(), theirs.hex())
+
+
+def _bits(x: float) -> bytes:
+    import struct
+    return struct.pack('<d', x)
+
+
+@pytest.mark.parametrize('nu', _ODD)
+@pytest.mark.parametrize('omega', [0.0, -0.0, math.nan, -1e-300, 3.0])
+def test_twist_as_rclpy_serializes_it(nu, omega):
+    from geometry_msgs.msg import Twist
+
+    m = Twist()
+    m.linear.x, m.angular.z = nu, omega
+    ours = cdr.TwistWriter().encode(7, 8, nu, omega)
+    _same_bytes(ours, serialization.serialize_message(m), cdr.twist_layout()[2])
+    back = serialization.deserialize_message(ours, Twist)
+    assert _bits(back.linear.x) == _bits(nu) and _bits(back.angular.z) == _bits(omega)
+
+
+@pytest.mark.parametrize('frame', ['base_link', '', 'a', 'abcd', 'frame_of_len_12'])
+@pytest.mark.parametrize('sec, nanosec', [(0, 0), (-1, 999_999_999), (2**31 - 1, 1),
+                                          (-2**31, 0), (1_797_921_170, 224_846_566)])
+def test_twist_stamped_as_rclpy_serializes_it(frame, sec, nanosec):
+    from geometry_msgs.msg import TwistStamped
+
+    w = cdr.TwistWriter(stamped=True, frame_id=frame)
+    pads = cdr.twist_stamped_layout(frame)[2]
+    for nu, omega in zip(_ODD, reversed(_ODD)):
+        m = TwistStamped()
+        m.header.frame_id = frame
+        m.header.stamp.sec, m.header.stamp.nanosec = sec, nanosec
+        m.twist.linear.x, m.twist.angular.z = nu, omega
+        ours = w.encode(sec, nanosec, nu, omega)
+        _same_bytes(ours, serialization.serialize_message(m), pads)
+        back = serialization.deserialize_message(ours, TwistStamped)
+        assert (back.header.stamp.sec, back.header.stamp.nanosec) == (sec, nanosec)
+        assert back.header.frame_id == frame
+        assert _bits(back.twist.linear.x) == _bits(nu)
+        assert _bits(back.twist.angular.z) == _bits(omega)
+
+
+def test_the_delay_chain_as_rclpy_serializes_it():
+    from sensor_msgs.msg import JointState
+
+    w = cdr.DelayWriter()
+    pads = cdr.joint_state_layout('', ['tau', 's'])[2]
+    for k, (sec, nanosec) in enumerate([(0, 0), (-1, 999_999_999), (2**31 - 1, 5), (12, 3)]):
+        vals = [_ODD[(k + i) % len(_ODD)] for i in range(4)]
+        m = JointState(name=['tau', 's'], position=vals[:2], velocity=vals[2:])
+        m.header.stamp.sec, m.header.stamp.nanosec = sec, nanosec
+        ours = w.encode(sec, nanosec, *vals)
+        _same_bytes(ours, serialization.serialize_message(m), pads)
+        back = serialization.deserialize_message(ours, JointState)
+        assert list(back.name) == ['tau', 's'] and list(back.effort) == []
+        assert [_bits(x) for x in [*back.position, *back.velocity]] == [_bits(x) for x in vals]
+        assert cdr.header_stamp_ns(ours) == sec * NS + nanosec
+
+
+@pytest.mark.parametrize('names', [[], ['a'], ['tau', 's'], ['joint_1', 'j2', 'abc']])
+def test_joint_state_layouts_of_other_names_have_rclpy_length_and_fields(names):
+    """rclpy aligns even an empty double sequence to 8 (its message is 44 bytes with no
+    joints, not 36): the layout does the same, so the lengths agree."""
+    import struct
+
+    from sensor_msgs.msg import JointState
+
+    s, consts, pads = cdr.joint_state_layout('map', names)
+    vals = [float(i) + 0.5 for i in range(2 * len(names))]
+    parts = iter(consts)
+    args = [next(parts), 3, 4, next(parts)]
+    if names:
+        args += [*vals[:len(names)], next(parts), *vals[len(names):], next(parts)]
+    ours = s.pack(*args)
+    m = JointState(name=names, position=vals[:len(names)], velocity=vals[len(names):])
+    m.header.frame_id = 'map'
+    m.header.stamp.sec, m.header.stamp.nanosec = 3, 4
+    _same_bytes(ours, serialization.serialize_message(m), pads)
+    assert struct.calcsize(s.format) == len(ours)
+
+
+def test_a_stamp_out_of_range_is_refused_not_wrapped():
+    import struct
+
+    with pytest.raises(struct.error):
+        cdr.TwistWriter(stamped=True).encode(2**31, 0, 0.0, 0.0)
+    with pytest.raises(struct.error):
+        cdr.DelayWriter().encode(0, -1, 0.0, 0.0, 0.0, 0.0)

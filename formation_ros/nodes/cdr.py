@@ -1,9 +1,11 @@
-"""The few fixed CDR layouts the nodes read without deserializing a message.
+"""The few fixed CDR layouts the nodes read without deserializing a message, and the
+ones they write without building one (the command, the delay chain).
 
 A serialized ROS 2 message (``raw=True`` subscriptions, bags) is 4 bytes of encapsulation
 (byte 1 odd: little endian) followed by the fields in order, each aligned to its size
 relative to the end of the encapsulation. Tested against rclpy's own serialization
-(``test/test_cdr.py``).
+(``test/test_cdr.py``): the writers give rclpy's bytes except in the alignment padding,
+which rclpy leaves uninitialised and these zero.
 """
 from __future__ import annotations
 
@@ -46,3 +48,150 @@ def pose_stamped(raw: bytes) -> tuple[int, int, str, tuple[float, ...]]:
     except (struct.error, UnicodeDecodeError) as err:
         raise ValueError(f'not a serialized PoseStamped: {err}') from None
     return sec, nanosec, frame, pose
+
+
+# ------------------------------------------------------------------ writing
+#: little-endian plain CDR, as rclpy (Fast DDS) writes it
+_LE = b'\x00\x01\x00\x00'
+
+
+class _Layout:
+    """A message's CDR layout with its constant fields filled in: a ``struct`` format in
+    which every run of constant bytes (string lengths and contents, sequence counts,
+    alignment padding) is one ``s`` field and every variable field its own code. ``pads``
+    lists the padding byte offsets (rclpy leaves those bytes uninitialised)."""
+
+    def __init__(self):
+        self.fmt = ['<']
+        self.consts: list[bytes] = []
+        self._run = bytearray(_LE)
+        self.at = len(_LE)
+        self.pads: list[int] = []
+        # rclpy's buffer is as long as its size estimate, which aligns even an empty
+        # sequence's (absent) elements: the estimate's offset, for the tail (done())
+        self._est = self.at
+
+    def align(self, size: int) -> None:
+        self._est += -(self._est - _ORIGIN) % size
+        self._pad(-(self.at - _ORIGIN) % size)
+
+    def _pad(self, pad: int) -> None:
+        self.pads += range(self.at, self.at + pad)
+        self._run += bytes(pad)
+        self.at += pad
+
+    def empty_sequence(self, size: int) -> None:
+        """The count 0 of a sequence of ``size``-byte elements: rclpy writes no padding
+        after it, but its size estimate (so the buffer's length) aligns to ``size``."""
+        self.u32(0)
+        self._est += -(self._est - _ORIGIN) % size
+
+    def u32(self, value: int) -> None:
+        self.align(4)
+        self._run += struct.pack('<I', value)
+        self.at += 4
+        self._est += 4
+
+    def string(self, s: str) -> None:
+        b = s.encode() + b'\x00'
+        self.u32(len(b))
+        self._run += b
+        self.at += len(b)
+        self._est += len(b)
+
+    def var(self, code: str, count: int = 1) -> None:
+        size = struct.calcsize('<' + code)
+        self.align(size)
+        self._flush()
+        self.fmt.append(f'{count}{code}' if count > 1 else code)
+        self.at += size * count
+        self._est += size * count
+
+    def _flush(self) -> None:
+        if self._run:
+            self.fmt.append(f'{len(self._run)}s')
+            self.consts.append(bytes(self._run))
+            self._run = bytearray()
+
+    def done(self) -> struct.Struct:
+        self._pad(self._est - self.at)       # the tail up to rclpy's length
+        self._flush()
+        s = struct.Struct(''.join(self.fmt))
+        assert s.size == self.at, (s.size, self.at)
+        return s
+
+
+#: a layout's ``struct``, its constant runs in order, its padding offsets
+_Laid = tuple[struct.Struct, list[bytes], list[int]]
+
+
+def twist_layout() -> _Laid:
+    """``geometry_msgs/Twist``: linear x, y, z, angular x, y, z."""
+    lay = _Layout()
+    lay.var('d', 6)
+    return lay.done(), lay.consts, lay.pads
+
+
+def twist_stamped_layout(frame_id: str) -> _Laid:
+    """``geometry_msgs/TwistStamped`` with a fixed ``frame_id``: stamp sec, nanosec, the
+    six doubles of the twist."""
+    lay = _Layout()
+    lay.var('i')
+    lay.var('I')
+    lay.string(frame_id)
+    lay.var('d', 6)
+    return lay.done(), lay.consts, lay.pads
+
+
+def joint_state_layout(frame_id: str, names: list[str]) -> _Laid:
+    """``sensor_msgs/JointState`` with fixed ``frame_id`` and ``names``, one position and
+    one velocity per name, no effort: stamp sec, nanosec, positions, velocities."""
+    lay = _Layout()
+    lay.var('i')
+    lay.var('I')
+    lay.string(frame_id)
+    lay.u32(len(names))
+    for n in names:
+        lay.string(n)
+    for _ in range(2):
+        if names:
+            lay.u32(len(names))
+            lay.var('d', len(names))
+        else:
+            lay.empty_sequence(8)
+    lay.empty_sequence(8)          # effort
+    return lay.done(), lay.consts, lay.pads
+
+
+class TwistWriter:
+    """Serialized ``Twist`` (``stamped`` False) or ``TwistStamped`` (with ``frame_id``)
+    for ``Publisher.publish(bytes)``: the bytes rclpy would write for the same message
+    (padding zeroed), without building a message object. ``encode(sec, nanosec, nu,
+    omega)``: linear.x = nu, angular.z = omega, the other components 0 (a plain Twist
+    ignores the stamp)."""
+
+    def __init__(self, stamped: bool = False, frame_id: str = ''):
+        self.stamped = stamped
+        if stamped:
+            s, (c0, c1), _ = twist_stamped_layout(frame_id)
+            pack = s.pack
+            self.encode = lambda sec, nanosec, nu, omega: pack(
+                c0, sec, nanosec, c1, nu, 0.0, 0.0, 0.0, 0.0, omega)
+        else:
+            s, (c0,), _ = twist_layout()
+            pack = s.pack
+            self.encode = lambda sec, nanosec, nu, omega: pack(c0, nu, 0.0, 0.0, 0.0, 0.0, omega)
+
+
+class DelayWriter:
+    """The serialized delay-chain ``JointState``: names ``tau``, ``s``, positions
+    ``(tau, s)``, velocities ``(tau_dot, s_dot)``, empty ``frame_id``, no effort.
+    ``encode(sec, nanosec, tau, s, tau_dot, s_dot)``."""
+
+    NAMES = ['tau', 's']
+
+    def __init__(self):
+        s, (c0, c1, c2, c3), _ = joint_state_layout('', self.NAMES)
+        pack = s.pack
+        self.encode = lambda sec, nanosec, tau, s_, tau_dot, s_dot: pack(
+            c0, sec, nanosec, c1, tau, s_, c2, tau_dot, s_dot, c3)

@@ -27,7 +27,6 @@ import math
 import sys
 
 from diagnostic_msgs.msg import DiagnosticStatus
-from builtin_interfaces.msg import Time
 from rclpy.duration import Duration
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -178,11 +177,11 @@ class RobotNode(Wiring, Health, Node):
             return self.own.t
         return now
 
-    def _step_stamp(self) -> Time | None:
-        """The message form of :meth:`_step_time`: the own sample's stamp on simulated
-        time, None on wall time (the step then stamps the node clock)."""
+    def _step_stamp(self) -> tuple[int, int] | None:
+        """The stamp form ``(sec, nanosec)`` of :meth:`_step_time`: the own sample's stamp
+        on simulated time, None on wall time (the step then stamps the node clock)."""
         if self._sim_time and self.agent.has_position:
-            return Time(sec=self._own_stamp[0], nanosec=self._own_stamp[1])
+            return self._own_stamp[0], self._own_stamp[1]
         return None
 
     def _maybe_start(self, now: float) -> None:
@@ -200,7 +199,7 @@ class RobotNode(Wiring, Health, Node):
 
     def _step(self, t: float, stamp, clock_t: float) -> None:
         """The one control step: at step time ``t`` (:meth:`_step_time`; ``stamp`` its
-        message form, or None), the inputs judged on the node clock's ``clock_t``."""
+        ``(sec, nanosec)``, or None), the inputs judged on the node clock's ``clock_t``."""
         if self.state != RUNNING or not self.sup.ok(clock_t):
             self._judge(clock_t)
             if self.state != RUNNING:
@@ -211,16 +210,14 @@ class RobotNode(Wiring, Health, Node):
         except (FormationError, LookupError) as e:
             self._on_control_error(e)
             return
-        tw = self._twist
-        tw.linear.x = out.nu
-        tw.angular.z = out.omega
         if self.stamped:
             if stamp is None:
-                stamp = self._clock.now().to_msg()
-            self._cmd.header.stamp = stamp
-        self.cmd_pub.publish(self._cmd)
+                stamp = self._clock.now().seconds_nanoseconds()
+            self.cmd_pub.publish(self._encode_cmd(stamp[0], stamp[1], out.nu, out.omega))
+        else:
+            self.cmd_pub.publish(self._encode_cmd(0, 0, out.nu, out.omega))
         if stamp is None:
-            stamp = self._clock.now().to_msg()
+            stamp = self._clock.now().seconds_nanoseconds()
         # after the command: the delay chain, then telemetry, stamped with the step's time
         self.outputs.publish(stamp, out, self.agent.px, self.agent.py)
         self.counts['steps'] += 1
@@ -328,12 +325,8 @@ class RobotNode(Wiring, Health, Node):
         self._after_pred_input(now)
 
     def publish_zero(self) -> None:
-        tw = self._twist
-        tw.linear.x = 0.0
-        tw.angular.z = 0.0
-        if self.stamped:
-            self._cmd.header.stamp = self._clock.now().to_msg()
-        self.cmd_pub.publish(self._cmd)
+        sec, nanosec = self._clock.now().seconds_nanoseconds() if self.stamped else (0, 0)
+        self.cmd_pub.publish(self._encode_cmd(sec, nanosec, 0.0, 0.0))
         self.counts['zero_commands'] += 1
 
     # ------------------------------------------------------------------ status

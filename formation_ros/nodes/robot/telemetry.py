@@ -2,7 +2,8 @@
 estimated pose, desired pose and tracking error at ``telemetry_rate``, each only to a
 topic someone subscribes to (a subscription count costs far less than a publish).
 
-The messages are preallocated; a step only writes their fields.
+The delay chain goes out serialized (``nodes.cdr``); the other messages are preallocated
+and a step only writes their fields.
 """
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ from sensor_msgs.msg import JointState
 
 from ... import contract
 from ...convert import set_yaw
+from ..cdr import DelayWriter
 
 
 class StepOutputs:
@@ -22,7 +24,8 @@ class StepOutputs:
                  control_period: float):
         qos = contract.RELIABLE_QOS
         topic = contract.robot_topic
-        self.delay = JointState(name=['tau', 's'], position=[0.0, 0.0], velocity=[0.0, 0.0])
+        self._encode_delay = DelayWriter().encode
+        self.delay = b''         # the newest delay chain message, serialized
         self.delay_pub = node.create_publisher(JointState, topic(contract.DELAY_TOPIC, name), qos)
         self.est = PoseStamped()
         self.des = PoseStamped()
@@ -41,18 +44,17 @@ class StepOutputs:
         self._k = self.every - 1
         self.steps = 0
 
-    def publish(self, stamp, out, px: float, py: float) -> None:
-        """Step ``out`` of the core agent (at position ``px, py``), stamped ``stamp``."""
+    def publish(self, stamp: tuple[int, int], out, px: float, py: float) -> None:
+        """Step ``out`` of the core agent (at position ``px, py``), stamped ``stamp``
+        ``(sec, nanosec)``."""
         d = out.delay
-        dm = self.delay
-        dm.header.stamp = stamp
-        dm.position[0] = d.tau
-        dm.position[1] = d.s
-        dm.velocity[0] = d.tau_dot
-        dm.velocity[1] = d.s_dot
+        sec, nanosec = stamp
+        self.delay = dm = self._encode_delay(sec, nanosec, d.tau, d.s, d.tau_dot, d.s_dot)
         self.delay_pub.publish(dm)
         err = self.err
-        err.header.stamp = stamp
+        es = err.header.stamp
+        es.sec = sec
+        es.nanosec = nanosec
         err.vector.x = out.err_x
         err.vector.y = out.err_y
         err.vector.z = math.hypot(out.err_x, out.err_y)
@@ -62,14 +64,14 @@ class StepOutputs:
             return
         self._k = 0
         est = self.est
-        est.header.stamp = stamp
+        est.header.stamp.sec, est.header.stamp.nanosec = sec, nanosec
         est.pose.position.x = px
         est.pose.position.y = py
         set_yaw(est.pose.orientation, out.theta_hat)
         if self.est_pub.get_subscription_count():
             self.est_pub.publish(est)
         des = self.des
-        des.header.stamp = stamp
+        des.header.stamp.sec, des.header.stamp.nanosec = sec, nanosec
         des.pose.position.x = out.ref_x
         des.pose.position.y = out.ref_y
         set_yaw(des.pose.orientation, out.theta_d)

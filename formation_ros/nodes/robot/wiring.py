@@ -14,6 +14,7 @@ from ... import contract
 from ...core.agent import Gains, RobotAgent
 from ...core.delay import DelayInfo
 from ...core.safety import PoseInput, StarvationGuard, Supervisor, Watchdog
+from .. import cdr
 from ..estop import EstopRelay
 from ..params import ParameterSet
 from .config import AGENT_NAMES, GAIN_NAMES
@@ -62,18 +63,14 @@ class Wiring:
         self._last_own_age = math.nan
 
     def _make_publishers(self, cp: ParameterSet, name: str) -> None:
-        """The command, the per-step outputs, the status and diagnostics; messages are
-        preallocated, the hot path only writes their fields."""
+        """The command, the per-step outputs, the status and diagnostics; the command and
+        delay chain are serialized directly, the other messages preallocated."""
         self.stamped = cp['cmd_vel_stamped']
         cmd_topic = contract.robot_topic(cp['cmd_vel_topic'], name)
-        if self.stamped:
-            self._cmd = TwistStamped()
-            self._cmd.header.frame_id = 'base_link'
-            self._twist = self._cmd.twist
-        else:
-            self._cmd = Twist()
-            self._twist = self._cmd
-        self.cmd_pub = self.create_publisher(type(self._cmd), cmd_topic, contract.RELIABLE_QOS)
+        # the command goes out serialized (nodes.cdr): no message object per step
+        self._encode_cmd = cdr.TwistWriter(self.stamped, 'base_link').encode
+        self.cmd_pub = self.create_publisher(TwistStamped if self.stamped else Twist, cmd_topic,
+                                             contract.RELIABLE_QOS)
         self.outputs = out = StepOutputs(self, name, self.world_frame, cp['telemetry_rate'],
                                          self.control_period)
         # the names outside code reads (the bench harness, tests)
