@@ -109,6 +109,7 @@ class HostConfig:
     param_services: bool = True
     executor: str = 'single'              # single | events
     meter: bool = False
+    robot_host: bool = False              # robot nodes as the robot_host executable makes them
 
 
 class Host:
@@ -161,11 +162,24 @@ class Host:
                     f'khepera_sim_{j}', parameter_overrides=overrides(
                         base, {'index': j, 'x': float(x), 'y': float(y), 'theta': float(th),
                                'seed': int(cfg.seed)}, cfg.sim_params), **kw))
+            self.host_node = None
+            if cfg.robot_host and cfg.robot_indices:
+                # formation_ros.nodes.robot_host's classes: guarded robots, one shared
+                # control-rate timer on the robot_host node
+                from formation_ros.nodes.robot_host import HostedRobot, RobotHostNode
+                self.host_node = RobotHostNode(parameter_overrides=overrides(
+                    {'robots': list(robots), 'indices': list(cfg.robot_indices),
+                     'use_sim_time': bool(cfg.common.get('use_sim_time', False))}), **kw)
             for j in cfg.robot_indices:
                 role = LEADER if j == 0 else FOLLOWER
                 name = robot_node_name(j)
-                node = RobotNode(role, name, parameter_overrides=overrides(
-                    base, {'index': j}, cfg.robot_params), **kw)
+                po = overrides(base, {'index': j}, cfg.robot_params)
+                if self.host_node is not None:
+                    node = HostedRobot(role, name, parameter_overrides=po,
+                                       ticks=self.host_node.ticks, **kw)
+                    self.host_node.hosted.append(node)
+                else:
+                    node = RobotNode(role, name, parameter_overrides=po, **kw)
                 self.robot_nodes.append(node)
                 if cfg.meter:
                     self.meters[robots[j]] = TickMeter(node)
@@ -173,7 +187,7 @@ class Host:
             self.destroy()
             raise
         self.nodes = ([self.trajectory_node] if self.trajectory_node else []) + \
-            self.sim_nodes + self.robot_nodes
+            self.sim_nodes + self.robot_nodes + ([self.host_node] if self.host_node else [])
         self.executor = make_executor(cfg.executor)
         for nd in self.nodes:
             self.executor.add_node(nd)
@@ -235,7 +249,8 @@ class Host:
             except Exception:  # noqa: BLE001
                 pass
         for node in self.robot_nodes + self.sim_nodes + (
-                [self.trajectory_node] if self.trajectory_node else []):
+                [self.trajectory_node] if self.trajectory_node else []) + (
+                [self.host_node] if getattr(self, 'host_node', None) else []):
             try:
                 node.destroy_node()
             except Exception:  # noqa: BLE001 - the context may be gone already
@@ -351,7 +366,8 @@ def config_from_args(a: argparse.Namespace, workdir: Path) -> HostConfig:
                       trajectory=a.with_trajectory, params_file=a.params_file or
                       default_params_file(), common=common, robot_params=robot_p,
                       sim_params=sim_p, traj_params=traj, seed=a.seed,
-                      param_services=services, executor=a.executor, meter=bool(a.meter))
+                      param_services=services, executor=a.executor, meter=bool(a.meter),
+                      robot_host=a.robot_host)
 
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
@@ -388,6 +404,9 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     ap.add_argument('--no-param-services', action='store_true',
                     help='no parameter or type-description services on the nodes')
     ap.add_argument('--executor', choices=('single', 'events'), default='single')
+    ap.add_argument('--robot-host', action='store_true', help='the robot nodes as the '
+                    'robot_host executable makes them (its HostedRobot and RobotHostNode: one '
+                    'control-rate timer for all)')
     ap.add_argument('--meter', default=None, metavar='FILE.npz',
                     help="record each command's lateness and |x~| to FILE at exit")
     a = ap.parse_args(argv)
