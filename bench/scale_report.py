@@ -10,12 +10,17 @@ MODE_LABEL = {"single": "all in one process (nodes and simulators)",
               "split": "robot nodes (host.py) in one process, simulators in another",
               "robot_host": "`robot_host` (all robot nodes) in one process, simulators in another",
               "multi": "one process per node"}
-FLOOR_LABEL = {"single": "one process", "split": "two processes (relays | pose publishers)",
+FLOOR_LABEL = {"single": "one process", "split": "two processes (relays; pose publishers)",
                "multi": "one process per relay and per pose publisher"}
 
 
 def _num(x, spec: str) -> str:
     return format(x, spec) if isinstance(x, (int, float)) and math.isfinite(x) else "–"
+
+
+def _median_load(runs: list[dict]) -> str:
+    loads = sorted(x["loadavg_before"] for x in runs)
+    return f"{loads[len(loads) // 2]:.1f}" if loads else "–"
 
 
 def _ratio(a, b) -> float:
@@ -108,6 +113,11 @@ def markdown(results: dict, floors: dict, tg: dict, baseline: list[dict], wall: 
                  f"{_num(c['floor_cpu_robot'], '.2f')} | {_num(c['cpu_ratio'], '.1f')} | "
                  f"{_num(c['cpu_all'], '.2f')} | {_num(c['floor_cpu_all'], '.2f')} | "
                  f"{_num(c['cpu_all_ratio'], '.1f')} |")
+    L += ["", "The load is not the same for the nodes and their floor, even in one run (other "
+          "engineers' suites come and go): median 1-minute load average before the runs of "
+          "each search, nodes | floor: " + "; ".join(
+              f"{mode} {_median_load(r['runs'])} | {_median_load(floors[r['floor']]['raw_runs'])}"
+              for mode, r in results.items()) + "."]
     L += ["", "Targets (issue 15), each judged as a ratio within this run:", ""]
     for j in tg["judged"]:
         L.append(f"- {j['target']}: {_num(j['value'], '.2f')} — "
@@ -181,7 +191,10 @@ def _why(results: dict, floors: dict, tg: dict) -> list[str]:
                 f"N = {c['floor_n']}." if c["nodes_n"] and c["floor_n"] else
                 "no passing run of the nodes and of the floor to compare.")]
             continue
-        why = "no size passed" if not r["largest"] else f"N = {r['largest']} passed"
+        searched = [x["n"] for x in r["runs"] if x["pass_lateness"]]
+        why = (f"N = {r['largest']} passed" if r["largest"] else
+               f"N = {max(searched)} passed the search's lateness but no confirmation run "
+               "passed" if searched else "no size passed")
         if above:
             x = above[0]
             why += (f"; N = {x['n']} failed with {x['late_pct']:.2f} % of commands later than "

@@ -3,7 +3,8 @@
 The host runs as a subprocess (its own rclpy context, SingleThreadedExecutor, the stock
 settings); this test watches the robots' topics from its own context: the convoy forms
 (every robot's ‖x̃‖ < 1 cm, held), then SIGINT makes every robot node send a zero command
-before the process exits 0.
+before the process exits 0. Again with ``--robot-host`` (the robot nodes as the
+``robot_host`` executable makes them, bench_scale's robot_host mode).
 """
 from __future__ import annotations
 
@@ -30,13 +31,15 @@ FORM_M = 0.01
 HOLD_S = 2.0
 
 
-def test_three_robots_and_sims_in_one_process_form_and_stop_on_sigint(tmp_path: Path) -> None:
+@pytest.mark.parametrize('extra', [[], ['--robot-host']], ids=['robot_nodes', 'robot_host'])
+def test_three_robots_and_sims_in_one_process_form_and_stop_on_sigint(
+        tmp_path: Path, extra: list[str]) -> None:
     env = dict(os.environ)
     env['PYTHONPATH'] = str(REPO) + os.pathsep + env.get('PYTHONPATH', '')
     env['PYTHONUNBUFFERED'] = '1'
     out = open(tmp_path / 'host.out', 'w')
     proc = subprocess.Popen([sys.executable, str(REPO / 'bench' / 'host.py'), '--robots', '3',
-                             '--with-sim'], stdout=out, stderr=subprocess.STDOUT, env=env,
+                             '--with-sim', *extra], stdout=out, stderr=subprocess.STDOUT, env=env,
                             start_new_session=True)
     ctx = Context()
     rclpy.init(context=ctx)
