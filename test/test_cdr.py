@@ -75,8 +75,13 @@ _ODD = [0.0, -0.0, 1.5, -0.25, math.nan, -math.nan, math.inf, -math.inf, 1e308, 
 
 def _same_bytes(ours: bytes, theirs: bytes, pads: list[int]) -> None:
     """Bit for bit but in the alignment padding, which rclpy leaves uninitialised (seen:
-    '1bc1' after a TwistStamped's frame_id) and the writers zero."""
-    assert len(ours) == len(theirs)
+    '1bc1' after a TwistStamped's frame_id) and the writers zero. ``serialize_message``'s
+    buffer may run on past the data to its size estimate, which aligns the absent elements
+    of each empty double sequence (4 bytes for the delay chain's empty effort, 8 for a
+    JointState with no joints); the writers end where the data does, as DDS carries it
+    and rosbags reads it (rosbags refuses the longer form: 'CDR message size mismatch')."""
+    assert 0 <= len(theirs) - len(ours) <= 12, (len(ours), len(theirs))
+    theirs = theirs[:len(ours)]
     assert len(pads) < 16 and all(ours[k] == 0 for k in pads)
     mask = set(pads)
     diff = [k for k in range(len(ours)) if k not in mask and ours[k] != theirs[k]]
@@ -142,8 +147,8 @@ def test_the_delay_chain_as_rclpy_serializes_it():
 
 @pytest.mark.parametrize('names', [[], ['a'], ['tau', 's'], ['joint_1', 'j2', 'abc']])
 def test_joint_state_layouts_of_other_names_have_rclpy_length_and_fields(names):
-    """rclpy aligns even an empty double sequence to 8 (its message is 44 bytes with no
-    joints, not 36): the layout does the same, so the lengths agree."""
+    """The delay chain's JointState (any names, no effort) is rclpy's bytes, and it reads
+    back with rclpy and with rosbags (the bag tools) alike."""
     import struct
 
     from sensor_msgs.msg import JointState
@@ -160,6 +165,13 @@ def test_joint_state_layouts_of_other_names_have_rclpy_length_and_fields(names):
     m.header.stamp.sec, m.header.stamp.nanosec = 3, 4
     _same_bytes(ours, serialization.serialize_message(m), pads)
     assert struct.calcsize(s.format) == len(ours)
+    back = serialization.deserialize_message(ours, JointState)
+    assert (list(back.name), list(back.position), list(back.velocity)) == (
+        names, vals[:len(names)], vals[len(names):])
+    from rosbags.typesys import Stores, get_typestore
+    bag = get_typestore(Stores.ROS2_JAZZY).deserialize_cdr(ours, 'sensor_msgs/msg/JointState')
+    assert (list(bag.name), list(bag.position), list(bag.velocity)) == (
+        names, vals[:len(names)], vals[len(names):])
 
 
 def test_a_stamp_out_of_range_is_refused_not_wrapped():

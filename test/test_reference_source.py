@@ -15,6 +15,7 @@ from __future__ import annotations
 import os
 import signal
 import threading
+import time
 
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
@@ -101,13 +102,26 @@ class Harness:
         self.pose_pub.publish(p)
 
     def step_until(self, pred, timeout: float) -> bool:
-        """Step simulated time (10 ms a tick, paced by the leader's answers: at most one
-        tick per new command or per 5 ms of wall time) until ``pred``; a deadline that
-        is only the outer bound."""
+        """Step simulated time (10 ms a tick) until ``pred``, in lock step with the leader:
+        once it has commanded at all, a tick only after a command since the tick before
+        the last (it commands every control period, 2 ticks), so a loaded leader slows
+        the clock instead of seeing its pose go stale (a tick every 5 ms of wall time
+        regardless let a loaded leader find its pose 2.41 s old); before that, one tick
+        per 5 ms; and one per 0.1 s at least (a timer that waits on the clock cannot
+        hold it for ever: 2 s of wall for its 0.2 s pose timeout). ``timeout``: the
+        outer bound."""
+        marks = [0, 0]              # commands received at the last two ticks
+        last = [time.monotonic()]
+
         def go() -> bool:
             if pred():
                 return True
-            self.tick()
+            with self.lock:
+                n = len(self.cmds)
+            if n == 0 or n > marks[0] or time.monotonic() - last[0] > 0.1:
+                self.tick()
+                marks[:] = [marks[1], n]
+                last[0] = time.monotonic()
             return False
         return wait_for(go, timeout, 0.005)
 

@@ -67,12 +67,8 @@ class _Layout:
         self._run = bytearray(_LE)
         self.at = len(_LE)
         self.pads: list[int] = []
-        # rclpy's buffer is as long as its size estimate, which aligns even an empty
-        # sequence's (absent) elements: the estimate's offset, for the tail (done())
-        self._est = self.at
 
     def align(self, size: int) -> None:
-        self._est += -(self._est - _ORIGIN) % size
         self._pad(-(self.at - _ORIGIN) % size)
 
     def _pad(self, pad: int) -> None:
@@ -80,24 +76,22 @@ class _Layout:
         self._run += bytes(pad)
         self.at += pad
 
-    def empty_sequence(self, size: int) -> None:
-        """The count 0 of a sequence of ``size``-byte elements: rclpy writes no padding
-        after it, but its size estimate (so the buffer's length) aligns to ``size``."""
+    def empty_sequence(self) -> None:
+        """The count 0 of a sequence: no elements, so no padding after it. (rclpy's
+        ``serialize_message`` buffer runs on to its size estimate, which aligns the absent
+        elements; what DDS carries, and rosbags reads, ends at the count.)"""
         self.u32(0)
-        self._est += -(self._est - _ORIGIN) % size
 
     def u32(self, value: int) -> None:
         self.align(4)
         self._run += struct.pack('<I', value)
         self.at += 4
-        self._est += 4
 
     def string(self, s: str) -> None:
         b = s.encode() + b'\x00'
         self.u32(len(b))
         self._run += b
         self.at += len(b)
-        self._est += len(b)
 
     def var(self, code: str, count: int = 1) -> None:
         size = struct.calcsize('<' + code)
@@ -105,7 +99,6 @@ class _Layout:
         self._flush()
         self.fmt.append(f'{count}{code}' if count > 1 else code)
         self.at += size * count
-        self._est += size * count
 
     def _flush(self) -> None:
         if self._run:
@@ -114,7 +107,6 @@ class _Layout:
             self._run = bytearray()
 
     def done(self) -> struct.Struct:
-        self._pad(self._est - self.at)       # the tail up to rclpy's length
         self._flush()
         s = struct.Struct(''.join(self.fmt))
         assert s.size == self.at, (s.size, self.at)
@@ -158,8 +150,8 @@ def joint_state_layout(frame_id: str, names: list[str]) -> _Laid:
             lay.u32(len(names))
             lay.var('d', len(names))
         else:
-            lay.empty_sequence(8)
-    lay.empty_sequence(8)          # effort
+            lay.empty_sequence()
+    lay.empty_sequence()           # effort
     return lay.done(), lay.consts, lay.pads
 
 
