@@ -407,7 +407,10 @@ def test_wifi_dropout_of_a_follower_host_and_loss_of_the_leader_host(hosts, doma
     err1 = [m for t, lvl, m in cc['status'][k1] if t_b < t < t_end and lvl == 2]
     err2 = [m for t, lvl, m in d['status'][k2] if t_b < t < t_end and lvl == 2]
     assert err1 and all('delay chain stale' in m for m in err1), cc['status'][k1][-5:]
-    assert err2 and all(f'{k1} in fault' in m for m in err2), d['status'][k2][-5:]
+    # follower 2 stops on follower 1's ERROR status, or on the delay chain that follower 1
+    # stopped sending, whichever it notices first (the chain, first, in a loaded suite)
+    assert err2 and all(f'{k1} in fault' in m or 'delay chain stale' in m for m in err2) \
+        and any(f'{k1} in fault' in m for m in err2), d['status'][k2][-5:]
     # the true positions (simulated on A): nobody ever within the safety distance
     assert closest(a['pos'], t_c - 0.5) > SAFETY, closest(a['pos'], t_c - 0.5)
 

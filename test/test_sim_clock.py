@@ -341,8 +341,11 @@ def test_clock_holds_for_a_lagging_pace_stream(ros):
     from geometry_msgs.msg import PoseStamped
     w = ClockWatch(ros, 'clock_watch5')
     pub = w.node.create_publisher(PoseStamped, '/paced/pose', 10)
+    # silent_after 4 s of wall: the checks below take about 1.5 s of wall time from the
+    # stream's last stamp, and took more in a loaded suite (the quiet stream was let go
+    # before the clock was seen held at 0.61 s: 0.64 s)
     p = start_clock('-p', 'speed:=2.0', '-p', 'step:=0.01', '-p', 'min_subscribers:=1',
-                    '-p', 'max_lag:=0.1', '-p', 'silent_after:=1.5',
+                    '-p', 'max_lag:=0.1', '-p', 'silent_after:=4.0',
                     '-p', "pace_topics:=['geometry_msgs/msg/PoseStamped:/paced/pose']")
     try:
         w.spin_until(lambda: pub.get_subscription_count() >= 1, 60, "the clock's pace subscription")

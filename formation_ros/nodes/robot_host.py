@@ -89,6 +89,17 @@ class HostedRobot(RobotNode):
                 return None
         return guarded
 
+    def _tick(self) -> None:
+        """Guarded as the timer's callbacks are: on simulated time the clock's advance
+        calls it too, outside any guard."""
+        if self.host_fault is not None:
+            self._zero_quietly()
+            return
+        try:
+            super()._tick()
+        except Exception as e:  # noqa: BLE001 - this robot stops, the others go on
+            self._stop_on(e)
+
     def _stop_on(self, e: Exception) -> None:
         self.host_fault = f'{type(e).__name__}: {e}'
         self._zero_quietly()

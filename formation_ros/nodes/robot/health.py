@@ -7,6 +7,7 @@ and the start or the step of the robot itself.
 """
 from __future__ import annotations
 
+import math
 import time
 
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -49,7 +50,14 @@ class Health:
         self._publish_status()          # the acknowledgement, even if the state is unchanged
 
     def _tick(self) -> None:
+        """The control-rate tick; on simulated time once per control period, whether the
+        timer or the clock's advance calls it."""
         now = self._now()
+        if self._sim_time:
+            k = math.floor(now / self.control_period + 1e-6)
+            if k == self._tick_k:
+                return
+            self._tick_k = k
         self._judge(now)
         if self.state != RUNNING:
             self.publish_zero()

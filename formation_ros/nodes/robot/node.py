@@ -38,7 +38,7 @@ from ...core.errors import FormationError, NonFiniteError, ParameterError
 from ...core.reference import ReferenceHistory
 from ...core.safety import DUPLICATE, RUNNING, PoseInput
 from ..params import ParameterSet, robot_model
-from ..runtime import indexed_node_name, repeat_last_while_held, run
+from ..runtime import indexed_node_name, on_clock_advance, repeat_last_while_held, run
 from .. import cdr
 from . import status
 from .clock_offset import node_clock
@@ -99,6 +99,10 @@ class RobotNode(Wiring, Health, Node):
         self._estop_required = bool(cp['estop_required'])
         repeat_last_while_held(self, self.outputs.newest)
         self.create_timer(self.control_period, self._tick)
+        self._tick_k: int | None = None      # the control period of the newest tick
+        # simulated time: the tick also from the /clock message (a ROS-time timer under the
+        # EventsExecutor can miss a held tick, and a stopped robot then sends no zero)
+        on_clock_advance(self, self._tick)
         self.create_timer(1.0, self._publish_diagnostics)
         self._source_note: str | None = None    # the reference never had a publisher
         watch_source(self, self._ref_sub, self._on_source,
