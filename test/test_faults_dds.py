@@ -260,8 +260,12 @@ def _blackout_stops_that_robot_and_those_behind_then_all_resume(c, o):
     t_back = time.monotonic()
     # khepera1 (blacked out) and khepera2 (behind it) stop, and stay stopped
     for r in ROBOTS[1:]:
-        z = o.first_zero(r, t_b)
-        assert z is not None, (r, c.dump())
+        # its stop for good: the first zero after its last motion in the blackout (in one
+        # loaded run follower 2 moved again after an earlier zero: a brief stop on a late
+        # input under the 20 % dropout)
+        moves = [t for t, nu, om in o.since(o.cmds[r], t_b, t_back) if nu != 0.0 or om != 0.0]
+        z = o.first_zero(r, moves[-1] if moves else t_b)
+        assert z is not None and z < t_back, (r, c.dump())
         assert z - t_b <= POSE_TIMEOUT + REACT_S, (r, z - t_b)
         assert not o.moving(r, z + 1e-6, t_back), r
         # at rest once the zero has reached its simulator (more than 0.05 s after it was
