@@ -18,6 +18,12 @@ def _num(x, spec: str) -> str:
     return format(x, spec) if isinstance(x, (int, float)) and math.isfinite(x) else "–"
 
 
+def _late_cells(r: dict) -> str:
+    """The lateness columns every table shares: > 10 ms %, > 5 ms %, missed, median, p99."""
+    return (f"{_num(r['late_pct'], '.2f')} | {_num(r['late_tight_pct'], '.2f')} | "
+            f"{r['missed']} | {_num(r['median_ms'], '.2f')} | {_num(r['p99_ms'], '.2f')}")
+
+
 def _median_load(runs: list[dict]) -> str:
     loads = sorted(x["loadavg_before"] for x in runs)
     return f"{loads[len(loads) // 2]:.1f}" if loads else "–"
@@ -96,8 +102,7 @@ def markdown(results: dict, floors: dict, tg: dict, baseline: list[dict], wall: 
          "|---|---|---|---|---|---|---|---|---|---|"]
     for r in baseline:
         L.append(f"| {r['executor']} | {'lean' if r['lean'] else 'default'} | "
-                 f"{_num(r['late_pct'], '.2f')} | {_num(r['late_tight_pct'], '.2f')} | "
-                 f"{r['missed']} | {_num(r['median_ms'], '.2f')} | {_num(r['p99_ms'], '.2f')} | "
+                 f"{_late_cells(r)} | "
                  f"{r['cpu_pct_per_robot']:.1f} | {r['rss_mib_per_robot']:.1f} | "
                  f"{r['loadavg_before']:.2f} |")
     L += ["", "The nodes against the floor (bare relays, serialized messages, the same processes "
@@ -143,18 +148,15 @@ def markdown(results: dict, floors: dict, tg: dict, baseline: list[dict], wall: 
           "p99 ms | CPU %/robot |", "|---|---|---|---|---|---|---|---|"]
     for mode, f in floors.items():
         t = f["typed_at_nodes_n"]
-        L.append(f"| {FLOOR_LABEL[mode]} | {t['n']} | {_num(t['late_pct'], '.2f')} | "
-                 f"{_num(t['late_tight_pct'], '.2f')} | {t['missed']} | {_num(t['median_ms'], '.2f')} | "
-                 f"{_num(t['p99_ms'], '.2f')} | {t['cpu_pct_per_robot']:.2f} |")
+        L.append(f"| {FLOOR_LABEL[mode]} | {t['n']} | {_late_cells(t)} | "
+                 f"{t['cpu_pct_per_robot']:.2f} |")
     L += ["", "Every run of the nodes:", "",
           f"| mode | N | window s | > {LATE_MS:g} ms % | > {LATE_MS_TIGHT:g} ms % | missed | "
           "median ms | p99 ms | max final RMS ‖x̃‖ cm | CPU %/robot | RSS MiB/robot | load | pass |",
           "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for mode, r in results.items():
         for x in r["runs"]:
-            L.append(f"| {mode} | {x['n']} | {x['window_s']:.0f} | {_num(x['late_pct'], '.2f')} | "
-                     f"{_num(x['late_tight_pct'], '.2f')} | {x['missed']} | "
-                     f"{_num(x['median_ms'], '.2f')} | {_num(x['p99_ms'], '.2f')} | "
+            L.append(f"| {mode} | {x['n']} | {x['window_s']:.0f} | {_late_cells(x)} | "
                      f"{_num(x['max_final_rms_err'] * 100, '.2f')} | {x['cpu_pct_per_robot']:.1f} | "
                      f"{x['rss_mib_per_robot']:.1f} | {x['loadavg_before']:.2f} | "
                      f"{'yes' if x['pass_lateness'] else 'no'} |")
@@ -164,9 +166,7 @@ def markdown(results: dict, floors: dict, tg: dict, baseline: list[dict], wall: 
           "|---|---|---|---|---|---|---|---|---|---|---|"]
     for mode, f in floors.items():
         for x in f["raw_runs"]:
-            L.append(f"| {mode} | {x['n']} | {_num(x['late_pct'], '.2f')} | "
-                     f"{_num(x['late_tight_pct'], '.2f')} | {x['missed']} | "
-                     f"{_num(x['median_ms'], '.2f')} | {_num(x['p99_ms'], '.2f')} | "
+            L.append(f"| {mode} | {x['n']} | {_late_cells(x)} | "
                      f"{x['cpu_pct_per_robot']:.2f} | {x['cpu_pct_total']:.0f} | "
                      f"{x['loadavg_before']:.2f} | {'yes' if x['pass_lateness'] else 'no'} |")
     L += ["", f"Whole benchmark: {wall / 60:.1f} min wall."]
