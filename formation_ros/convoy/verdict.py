@@ -93,18 +93,14 @@ def departures(dds, offline, period: float, tol: float = 1e-9) -> list[str]:
         if not common.size:
             continue
         dpos = np.hypot(d.x[id_] - o.x[io], d.y[id_] - o.y[io])
-        dstep = np.zeros(common.size)
-        worst = [''] * common.size
-        for c in STEP_COLUMNS:
-            diff = np.abs(getattr(d, c)[id_] - getattr(o, c)[io])
-            diff = np.where(np.isnan(diff), 0.0, diff)
-            more = diff > dstep
-            dstep = np.where(more, diff, dstep)
-            worst = [c if m else w for m, w in zip(more, worst)]
+        diffs = np.nan_to_num(np.abs(np.stack(
+            [getattr(d, c)[id_] - getattr(o, c)[io] for c in STEP_COLUMNS])), nan=0.0)
+        dstep = diffs.max(axis=0)
         bad = np.flatnonzero((dpos > tol) | (dstep > tol))
         if bad.size:
             i = bad[0]
-            what = ('its position' if dpos[i] > tol else f'its step alone ({worst[i]} '
+            worst = STEP_COLUMNS[int(np.argmax(diffs[:, i]))]
+            what = ('its position' if dpos[i] > tol else f'its step alone ({worst} '
                     f'{dstep[i]:.3g} apart)')
             out.append(f'{d.name} left the offline run at t={common[i] * period:.3f} s '
                        f'({what} first: position {dpos[i]:.3g} m apart; {bad.size} of '
