@@ -127,17 +127,24 @@ class Observer:
     def min_distance(self, t0, t1=math.inf):
         """The smallest distance between any two robots' true positions in [t0, t1]
         (each position paired with the other robot's latest sample)."""
+        return self.closest(t0, t1)[0]
+
+    def closest(self, t0, t1=math.inf):
+        """:meth:`min_distance` with where it was: (distance, time, robot, other robot,
+        the time since the other's sample was received), for assertion messages."""
         ev = []
         for r in ROBOTS:
             ev += [(t, r, x, y) for t, x, y in self.since(self.pos[r], t0, t1)]
         ev.sort()
         last = {}
-        best = math.inf
+        best = (math.inf, None, None, None, None)
         for t, r, x, y in ev:
-            last[r] = (x, y)
-            for q, (qx, qy) in last.items():
+            last[r] = (t, x, y)
+            for q, (tq, qx, qy) in last.items():
                 if q != r:
-                    best = min(best, math.hypot(x - qx, y - qy))
+                    d = math.hypot(x - qx, y - qy)
+                    if d < best[0]:
+                        best = (d, t, r, q, t - tq)
         return best
 
     def still(self, r, t0, t1, tol=1e-4):
@@ -243,7 +250,7 @@ def _dropout_still_converges(c, o):
         # (about 150 samples; 44 reached this observer in a loaded full suite)
         assert len(e) >= 15 and rms < 0.01, (r, rms, len(e))
         assert o.moving(r, time.monotonic() - 0.5)
-    assert o.min_distance(t0) > SAFETY
+    assert o.min_distance(t0) > SAFETY, o.closest(t0)
     # the drops really happened (the simulators count them)
     for j, r in enumerate(ROBOTS):
         # the simulator's status is named after its node (/khepera_sim_j)
@@ -276,7 +283,7 @@ def _blackout_stops_that_robot_and_those_behind_then_all_resume(c, o):
     for r in ROBOTS[1:]:
         assert wait_for(lambda r=r: o.moving(r, t_back), 10), (r, c.dump())
     c.wait_formed()
-    assert o.min_distance(t_b) > 0.13
+    assert o.min_distance(t_b) > 0.13, (o.closest(t_b), t_b, t_back, c.dump())
     lines = log_lines(c.procs['follower1'], t_b_wall - 0.05, t_b_wall + BLACKOUT_S + REACT_S)
     assert any('fault: own pose stale' in ln for ln in lines), lines
 
@@ -340,7 +347,7 @@ def _leader_killed_followers_stop_within_their_timeout_and_keep_apart(c, o):
     # the followers stop: no two robots touch (the body diameter, 0.13 m; the followers'
     # proximity guard holds at the 0.16 m safety distance, but a follower stopped by a
     # loaded machine up to REACT_S late came to 0.143 m of the stopped leader once)
-    assert o.min_distance(t_k) > 0.13, o.min_distance(t_k)
+    assert o.min_distance(t_k) > 0.13, (o.closest(t_k), t_k)
     # at rest from its driver's timeout on: judged on 20 samples at least (a loaded run had
     # fewer than 6 in the 0.25 s left of the wait above, and failed on the count alone)
     t_rest = t_k + 0.5 + REACT_S
