@@ -1,7 +1,7 @@
 """A robot node that stalls in lock step fails the run, naming the robot and the instant.
 
 Wall clock (one small test): the robot is stopped with SIGSTOP, and the sim_clock lets go
-of a pace stream quiet for ``silent_after`` (3 s wall) so that the run cannot hang; the
+of a pace stream quiet for ``silent_after`` (10 s wall) so that the run cannot hang; the
 runner must then not report a run that is no longer the offline one as a success.
 """
 from __future__ import annotations
@@ -36,7 +36,7 @@ def test_a_robot_that_stalls_fails_the_run_naming_it_and_the_instant(tmp_path):
         # once the clock runs (before, it waits for every pace stream to match it)
         wait_for_log(log, 'running at')
         os.kill(victim, signal.SIGSTOP)
-        wait_for_log(log, 'let go of /khepera1/desired_pose')    # silent_after, 3 s on
+        wait_for_log(log, 'let go of /khepera1/desired_pose')    # silent_after, 10 s on
         os.kill(victim, signal.SIGCONT)
         rc = run.finish(timeout=180)
     finally:

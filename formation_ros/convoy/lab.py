@@ -17,6 +17,10 @@ ROBOT_PARAMS = {'attitude_observer': 'robust', 'speed_law': 'aligned'}
 it is told, and its 10 Hz odometry lags the controller's steps: docs/heading.md), ν scaled by
 the heading's alignment; watchdogs as by default (0.2 s, the pose timeout ``sim.single`` holds
 a robot at under a stream model)."""
+SILENT_AFTER = 3.0
+"""sim_clock ``silent_after`` [s wall]: a delivery gap of the lab stream (1-5 s) silences its
+robot, and the clock waits for it no longer than this (the default, 10 s, is for lost
+messages of a lock-stepped run, which Fast DDS resends within its 3 s heartbeat period)."""
 OFFLINE = {'stream': STREAM, 'attitude_observer': 'robust', 'measured_omega': False,
            'speed_law': 'aligned'}
 """``sim.single.SimConfig`` fields of the same set-up offline."""

@@ -280,6 +280,8 @@ def _clock_node(c: ClockOptions, robots: list[str], merged: dict, subscribers: i
         elif lab:
             p['max_lag'] = lab_streams.pace_lag(
                 max(period, 1.0 / float(merged.get('publish_rate', 50.0))), step)
+            # a lab stream's delivery gap (1-5 s) silences its robot by design: let go sooner
+            p['silent_after'] = lab_streams.SILENT_AFTER
         else:
             p['max_lag'] = pace_lag(period, float(merged.get('publish_rate', 50.0)), step,
                                     c.latency, c.dropout)

@@ -177,7 +177,9 @@ def clock_params() -> list[Param]:
         Param('first_timeout', 15.0, 'wall seconds wait_for_first waits at most (DDS '
               'discovery between two processes can take a few seconds)', positive_number,
               lo=1e-3, hi=600.0, read_only=True),
-        Param('silent_after', 3.0, 'wall seconds after which a quiet pace stream is not '
+        # above Fast DDS's 3 s heartbeat period: a lost reliable message that is the last
+        # of its stream (as every lock-step reply is) is sent again only at the next heartbeat
+        Param('silent_after', 10.0, 'wall seconds after which a quiet pace stream is not '
               'waited for (until it publishes again)', positive_number, lo=1e-3, hi=60.0),
     ]
 
