@@ -51,6 +51,9 @@ class Observer:
         self.cmds = {r: deque(maxlen=200000) for r in ROBOTS}
         self.err = {r: deque(maxlen=200000) for r in ROBOTS}
         self.pos = {r: deque(maxlen=400000) for r in ROBOTS}
+        # (received, stamp, x, y): distances pair positions of the same instant (a starved
+        # simulator publishes a burst of late samples; their receive times would mislead)
+        self.stamped = {r: deque(maxlen=400000) for r in ROBOTS}
         self.status = {r: deque(maxlen=10000) for r in ROBOTS}
         self.blackout = False
         self.relayed = 0
@@ -85,7 +88,9 @@ class Observer:
         self.th = spin_in_thread(self.ctx, self.ex)
 
     def _on_pose(self, r, m):
-        self.pos[r].append((time.monotonic(), m.pose.position.x, m.pose.position.y))
+        now, p, st = time.monotonic(), m.pose.position, m.header.stamp
+        self.pos[r].append((now, p.x, p.y))
+        self.stamped[r].append((now, st.sec + st.nanosec * 1e-9, p.x, p.y))
         if r == ROBOTS[1] and not self.blackout:
             self.relay.publish(m)
             self.relayed += 1
@@ -125,26 +130,26 @@ class Observer:
                    and self.max_err(r, now - window) < tol for r in ROBOTS)
 
     def min_distance(self, t0, t1=math.inf):
-        """The smallest distance between any two robots' true positions in [t0, t1]
-        (each position paired with the other robot's latest sample)."""
+        """The smallest distance between any two robots' true positions received in
+        [t0, t1], each paired with the other robot's latest sample by header stamp."""
         return self.closest(t0, t1)[0]
 
     def closest(self, t0, t1=math.inf):
-        """:meth:`min_distance` with where it was: (distance, time, robot, other robot,
-        the time since the other's sample was received), for assertion messages."""
+        """:meth:`min_distance` with where it was, for assertion messages: (distance, the
+        sample's stamp, robot, other robot, how much older the other's sample was [s])."""
         ev = []
         for r in ROBOTS:
-            ev += [(t, r, x, y) for t, x, y in self.since(self.pos[r], t0, t1)]
+            ev += [(st, r, x, y) for t, st, x, y in list(self.stamped[r]) if t0 <= t <= t1]
         ev.sort()
         last = {}
         best = (math.inf, None, None, None, None)
-        for t, r, x, y in ev:
-            last[r] = (t, x, y)
-            for q, (tq, qx, qy) in last.items():
+        for st, r, x, y in ev:
+            last[r] = (st, x, y)
+            for q, (sq, qx, qy) in last.items():
                 if q != r:
                     d = math.hypot(x - qx, y - qy)
                     if d < best[0]:
-                        best = (d, t, r, q, t - tq)
+                        best = (d, st, r, q, st - sq)
         return best
 
     def still(self, r, t0, t1, tol=1e-4):
