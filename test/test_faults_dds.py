@@ -57,6 +57,7 @@ class Observer:
         self.status = {r: deque(maxlen=10000) for r in ROBOTS}
         self.blackout = False
         self.relayed = 0
+        self.wall_minus_mono = time.time() - time.monotonic()
         for r in ROBOTS:
             n.create_subscription(Twist, f'/{r}/cmd_vel',
                                   lambda m, r=r: self.cmds[r].append(
@@ -156,6 +157,22 @@ class Observer:
         p = self.since(self.pos[r], t0, t1)
         return len(p) > 5 and max(math.hypot(x - p[0][1], y - p[0][2]) for _, x, y in p) < tol
 
+    def rest(self, r, t0, t1, tol=1e-4):
+        """From when (monotonic) robot ``r`` was at rest until ``t1``, by its samples'
+        stamps in [t0, t1] (the simulators stamp on this host's system clock): the first
+        stamp from which every later sample is within ``tol`` of the last, and how many
+        samples that rest has; (None, 0) if it moved at the end."""
+        off = self.wall_minus_mono
+        p = sorted((st - off, x, y) for _, st, x, y in list(self.stamped[r])
+                   if t0 <= st - off <= t1)
+        if not p:
+            return None, 0
+        _, xe, ye = p[-1]
+        k = len(p)
+        while k > 0 and math.hypot(p[k - 1][1] - xe, p[k - 1][2] - ye) < tol:
+            k -= 1
+        return (p[k][0], len(p) - k) if k < len(p) else (None, 0)
+
 
 class Convoy:
     def __init__(self, workdir, sim_params=(), seed=3):
@@ -228,8 +245,9 @@ def convoy(tmp_path):
 # milliseconds), and what is checked is who stops, who does not, and that all re-form.
 
 REACT_S = 2.0        # wall seconds a loaded machine may take to show a node's reaction (1.05 s seen in a loaded full suite)
-#: robot 1's mocap blackout: a stop as late as the bound allows still leaves 1 s to see it at rest
-BLACKOUT_S = POSE_TIMEOUT + REACT_S + 1.0
+#: robot 1's mocap blackout: a stop as late as the bound allows, its robot at rest REACT_S
+#: after it, still leaves 0.5 s to see the rest
+BLACKOUT_S = POSE_TIMEOUT + 2 * REACT_S + 0.5
 
 
 def test_wall_clock_faults_in_a_row_on_one_convoy_under_20_percent_dropout(convoy):
@@ -280,9 +298,11 @@ def _blackout_stops_that_robot_and_those_behind_then_all_resume(c, o):
         assert z is not None and z < t_back, (r, c.dump())
         assert z - t_b <= POSE_TIMEOUT + REACT_S, (r, z - t_b)
         assert not o.moving(r, z + 1e-6, t_back), r
-        # at rest once the zero has reached its simulator (more than 0.05 s after it was
-        # seen here, once, in a loaded run)
-        assert o.still(r, z + 0.5, t_back - 0.02), r
+        # its simulated robot at rest, by the samples' stamps, within REACT_S of the zero
+        # and until the blackout ends (a loaded run, its nodes ~1 s late, had khepera2 still
+        # moving 0.5 s after the zero seen here)
+        since, n = o.rest(r, z - 0.1, t_back - 0.02)
+        assert since is not None and since - z <= REACT_S and n >= 10, (r, since, z, n)
     # the leader, ahead of the blackout, kept driving
     assert o.moving(ROBOTS[0], t_b + 0.3, t_back)
     for r in ROBOTS[1:]:
