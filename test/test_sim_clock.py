@@ -2,9 +2,9 @@
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
-import re
 import sys
 import time
 
@@ -372,6 +372,9 @@ def test_clock_holds_for_a_lagging_pace_stream(ros):
     assert rc == 0 and 'Traceback' not in err, err
     assert 'held' in err
     assert '(behind at a hold: /paced/pose ' in err, err     # which stream held it
+    # the longest hold: at least the 0.8 s this test spun while the clock was held at first
+    longest = re.search(r'\(longest ([0-9.]+) s\)', err)
+    assert longest and float(longest.group(1)) >= 0.8, err
 
 
 def test_a_pace_stream_can_have_its_own_lag():

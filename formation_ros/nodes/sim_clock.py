@@ -233,6 +233,8 @@ class SimClock(Node):
         self.started_wall: int | None = None   # wall time the clock first ran
         self.held_wall_ns = 0  # wall time the pace streams held the clock
         self.holds = 0
+        # the longest hold [ns wall]: about 3 s is Fast DDS's heartbeat resending a lost message
+        self.longest_hold_ns = 0
         self.held_by: dict[str, int] = {}    # pace topic -> holds it was behind at
         self.let_go_topics: set[str] = set()       # pace topics lock step runs on without now
         self.let_go_count = 0
@@ -271,7 +273,8 @@ class SimClock(Node):
             f'{real:.3f}x real time achieved ({sc.speed:g}x asked), {sc.slips} slip(s) '
             f'losing {sc.slipped_ns / NS:.3f} s simulated, latest wake-up '
             f'{self.late_max_ns / 1e6:.2f} ms late'
-            + (f'; held {self.holds} time(s), {self.held_wall_ns / NS:.3f} s wall in all, '
+            + (f'; held {self.holds} time(s), {self.held_wall_ns / NS:.3f} s wall in all '
+               f'(longest {self.longest_hold_ns / NS:.3f} s), '
                f'waiting for {len(self.streams)} pace stream(s)' if self.streams else '')
             + (f'; lock step let go {self.let_go_count} time(s)' if self.let_go_count else '')
             + (' (behind at a hold: ' + ', '.join(
@@ -313,6 +316,7 @@ class SimClock(Node):
         last_pub = 0
         prev_wall = None
         was_held = False
+        hold_since = 0
         while ok():
             hold = int(NS / self.hold_rate)
             now = time.monotonic_ns()
@@ -346,8 +350,11 @@ class SimClock(Node):
                 prev_wall = now
                 if held and not was_held:
                     self.holds += 1
+                    hold_since = now
                     for st in waiting:
                         self.held_by[st.topic] = self.held_by.get(st.topic, 0) + 1
+                if held:
+                    self.longest_hold_ns = max(self.longest_hold_ns, now - hold_since)
                 if running and not held and was_held and sched.paused:
                     sched.resume(now)
                 was_held = held
