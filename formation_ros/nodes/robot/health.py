@@ -13,6 +13,7 @@ import time
 from diagnostic_msgs.msg import DiagnosticStatus
 
 from ...core.safety import FAULT, RUNNING, WAITING, Watchdog
+from ..fastlog import FastLogger
 from .source_watch import ABSENT, GONE
 
 #: wall seconds a ready node waits for the latched e-stop state of a publisher it sees
@@ -21,6 +22,13 @@ ESTOP_GRACE = 1.0
 
 class Health:
     """The health half of :class:`~.node.RobotNode`."""
+
+    def get_logger(self) -> FastLogger:
+        """The node's logger without rclpy's per-call caller search (:mod:`..fastlog`)."""
+        log = self.__dict__.get('_fast_logger')
+        if log is None:
+            log = self._fast_logger = FastLogger(super().get_logger())
+        return log
 
     def _on_pred_status(self, msg: DiagnosticStatus) -> None:
         self.lock.on_pred_status(msg.message.startswith('running'))
