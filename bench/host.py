@@ -192,12 +192,19 @@ class Host:
         for nd in self.nodes:
             self.executor.add_node(nd)
 
-    def spin(self, until: Callable[[], bool], slice_s: float = 0.1) -> None:
+    def spin(self, until: Callable[[], bool], slice_s: float = 0.1,
+             per_event: bool = True) -> None:
         """Spin the one executor until ``until()`` is true (checked at least every
-        ``slice_s`` s) or the context shuts down."""
+        ``slice_s`` s, and after every event if ``per_event``) or the context shuts down.
+        ``per_event`` False: whole slices inside the executor, as ``run_nodes`` spins."""
+        from rclpy.task import Future
+
         ex = self.executor
         while not until() and self.rclpy.ok():
-            ex.spin_once(timeout_sec=slice_s)
+            if per_event:
+                ex.spin_once(timeout_sec=slice_s)
+            else:
+                ex.spin_until_future_complete(Future(), timeout_sec=slice_s)
 
     def spin_for(self, seconds: float) -> None:
         end = time.monotonic() + seconds
@@ -310,7 +317,7 @@ def run_host(cfg: HostConfig, duration: float | None = None, args: Sequence[str]
             return bool(flag) or (stop is not None and stop()) or (
                 duration is not None and now - t0 >= duration)
 
-        host.spin(done)
+        host.spin(done, per_event=False)     # as formation_ros.nodes.runtime.run_nodes
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

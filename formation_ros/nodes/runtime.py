@@ -22,6 +22,7 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
 
 from ..core.errors import FormationError
 from .clock_watch import watch_clock
@@ -38,6 +39,24 @@ EXIT_REFUSED = 2
 #: How often the spin loop returns to Python at the latest, so that a signal is acted
 #: on even when no timer or message wakes the executor.
 SPIN_SLICE = 0.1
+
+
+class SpinWake:
+    """Ends the executor's current slice of :func:`run_nodes` at once (after the callback
+    that calls it): a node asked to stop (its ``shutdown`` parameter) or a signal came."""
+
+    def __init__(self) -> None:
+        self.future = Future()
+
+    def __call__(self) -> None:
+        if not self.future.done():
+            self.future.set_result(True)
+
+    def renew(self) -> Future:
+        """A new future for the next slice (one per slice: an executor may add a done
+        callback to it every time it spins on it)."""
+        self.future = Future()
+        return self.future
 
 #: ``FORMATION_EXECUTOR=single|events`` picks the executor of every node process
 EXECUTOR_ENV = 'FORMATION_EXECUTOR'
@@ -234,11 +253,15 @@ def run_nodes(nodes_factory: Callable[[], Sequence[Node]], args: Sequence[str] |
             return EXIT_REFUSED
         if executor is None:
             executor = make_executor()
+        wake = stop.wake = SpinWake()
         for node in nodes:
             watch_clock(node)     # on simulated time: one line saying whether /clock runs
+            node.wake_spin = wake
             executor.add_node(node)
         while not stop and rclpy.ok() and nodes:
-            executor.spin_once(timeout_sec=SPIN_SLICE)
+            # a slice of events inside the executor (the EventsExecutor's C++ loop), not a
+            # Python round with these checks per event; a shutdown request or signal ends it
+            executor.spin_until_future_complete(wake.renew(), timeout_sec=SPIN_SLICE)
             done = [n for n in nodes if getattr(n, 'shutdown_requested', False)]
             if done and len(done) < len(nodes):
                 code = max(code, shutdown_hooks(done, prog))

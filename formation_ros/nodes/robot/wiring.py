@@ -146,6 +146,9 @@ class Wiring:
         if values['shutdown'] and not self.shutdown_requested:
             self.shutdown_requested = True
             self.publish_zero()
+            wake = getattr(self, 'wake_spin', None)     # run_nodes: end its spin slice now
+            if wake is not None:
+                wake()
             self.get_logger().warning('shutdown requested by parameter: zero command sent, exiting')
 
     def _apply_timeouts(self, values: dict) -> None:
