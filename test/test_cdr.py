@@ -181,3 +181,71 @@ def test_a_stamp_out_of_range_is_refused_not_wrapped():
         cdr.TwistWriter(stamped=True).encode(2**31, 0, 0.0, 0.0)
     with pytest.raises(struct.error):
         cdr.DelayWriter().encode(0, -1, 0.0, 0.0, 0.0, 0.0)
+
+
+@pytest.mark.parametrize('frame,names,pos,vel', [
+    ('', ['tau', 's'], [1.5, 2.5], [0.1, -0.2]),
+    ('world', ['a'], [3.0], []),
+    ('odd', ['joint_1', 'j2', 'third'], [], [4.0, 5.0, 6.0]),
+])
+def test_joint_state_as_rclpy_serializes_it(frame, names, pos, vel):
+    """Every string length and empty sequences put the doubles at other paddings."""
+    from sensor_msgs.msg import JointState
+
+    m = JointState(name=names, position=pos, velocity=vel, effort=[9.0])
+    m.header.stamp.sec, m.header.stamp.nanosec = 21, 500
+    m.header.frame_id = frame
+    assert cdr.joint_state(serialization.serialize_message(m)) == (21, 500, tuple(pos),
+                                                                     tuple(vel))
+
+
+def test_the_delay_writer_reads_back():
+    raw = cdr.DelayWriter().encode(3, 4, 0.5, 1.5, 2.5, 3.5)
+    assert cdr.joint_state(raw) == (3, 4, (0.5, 1.5), (2.5, 3.5))
+
+
+def _reference(transforms: int, velocities: int, names=('leader',)):
+    from geometry_msgs.msg import Transform, Twist
+    from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
+
+    m = MultiDOFJointTrajectory()
+    m.header.stamp.sec, m.header.stamp.nanosec = 8, 125
+    m.header.frame_id = 'world'
+    m.joint_names = list(names)
+    pt = MultiDOFJointTrajectoryPoint(transforms=[Transform() for _ in range(transforms)],
+                                      velocities=[Twist() for _ in range(velocities)],
+                                      accelerations=[Twist()])
+    for k, tr in enumerate(pt.transforms):
+        tr.translation.x, tr.translation.y, tr.rotation.w = 1.25 + k, -3.5, 1.0
+    for v in pt.velocities:
+        v.linear.x, v.linear.y, v.angular.z = 0.5, 0.75, 9.0
+    m.points = [pt, MultiDOFJointTrajectoryPoint(transforms=[Transform()])]
+    return m
+
+
+@pytest.mark.parametrize('names', [(), ('leader',), ('a', 'bc', 'def')])
+def test_reference_point_as_rclpy_serializes_it(names):
+    """The first point's first translation and linear velocity; None where it has none."""
+    raw = serialization.serialize_message
+    assert cdr.reference_point(raw(_reference(1, 1, names))) == (8, 125, (1.25, -3.5),
+                                                                 (0.5, 0.75))
+    assert cdr.reference_point(raw(_reference(2, 0, names))) == (8, 125, (1.25, -3.5), None)
+    assert cdr.reference_point(raw(_reference(0, 1, names)))[2:] == (None, None)
+    empty = _reference(1, 1, names)
+    empty.points = []
+    assert cdr.reference_point(raw(empty)) == (8, 125, None, None)
+
+
+def test_a_truncated_joint_state_or_reference_is_refused():
+    from sensor_msgs.msg import JointState
+
+    js = serialization.serialize_message(JointState(name=['tau', 's'], position=[1.0, 2.0],
+                                                    velocity=[3.0, 4.0]))
+    ref = serialization.serialize_message(_reference(1, 1))
+    # cut inside the fields read: the velocity (before the effort count and the
+    # closing padding), the first transform
+    for raw, read, cuts in ((js, cdr.joint_state, (5, 14, len(js) - 16)),
+                            (ref, cdr.reference_point, (5, 14, 60))):
+        for cut in cuts:
+            with pytest.raises(ValueError):
+                read(raw[:cut])

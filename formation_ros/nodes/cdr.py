@@ -50,6 +50,77 @@ def pose_stamped(raw: bytes) -> tuple[int, int, str, tuple[float, ...]]:
     return sec, nanosec, frame, pose
 
 
+class _Reader:
+    """A cursor over a serialized message: aligned reads, strings skipped."""
+
+    __slots__ = ('raw', 'e', 'at')
+
+    def __init__(self, raw: bytes):
+        self.raw, self.e, self.at = raw, _endian(raw), _ORIGIN + 8     # after header.stamp
+
+    def u32(self) -> int:
+        self.at += -(self.at - _ORIGIN) % 4
+        (n,) = _LEN[self.e].unpack_from(self.raw, self.at)
+        self.at += 4
+        return n
+
+    def skip_string(self) -> None:
+        n = self.u32()
+        self.at += n
+
+    def skip_strings(self) -> None:
+        for _ in range(self.u32()):
+            self.skip_string()
+
+    def doubles(self, count: int) -> tuple[float, ...]:
+        self.at += -(self.at - _ORIGIN) % 8
+        out = struct.unpack_from(f'{self.e}{count}d', self.raw, self.at)
+        self.at += 8 * count
+        return out
+
+    def double_seq(self) -> tuple[float, ...]:
+        return self.doubles(self.u32())
+
+
+def joint_state(raw: bytes) -> tuple[int, int, tuple[float, ...], tuple[float, ...]]:
+    """A ``sensor_msgs/JointState`` (the delay chain): (stamp sec, stamp nanosec,
+    position, velocity). ``ValueError`` if ``raw`` is not one."""
+    try:
+        sec, nanosec = _STAMP[_endian(raw)].unpack_from(raw, _ORIGIN)
+        r = _Reader(raw)
+        r.skip_string()               # header.frame_id
+        r.skip_strings()              # name
+        pos = r.double_seq()
+        vel = r.double_seq()
+    except (struct.error, IndexError) as err:
+        raise ValueError(f'not a serialized JointState: {err}') from None
+    return sec, nanosec, pos, vel
+
+
+def reference_point(raw: bytes) -> tuple[int, int, tuple[float, float] | None,
+                                         tuple[float, float] | None]:
+    """A ``trajectory_msgs/MultiDOFJointTrajectory`` (the reference): (stamp sec, stamp
+    nanosec, the first point's first translation (x, y) or None if there is no point or it
+    has no transform, that point's first linear velocity (x, y) or None if it has none).
+    ``ValueError`` if ``raw`` is not one."""
+    try:
+        sec, nanosec = _STAMP[_endian(raw)].unpack_from(raw, _ORIGIN)
+        r = _Reader(raw)
+        r.skip_string()               # header.frame_id
+        r.skip_strings()              # joint_names
+        xy = vxy = None
+        if r.u32():                   # points
+            transforms = r.u32()
+            if transforms:
+                xy = r.doubles(7 * transforms)[:2]    # translation, rotation
+                velocities = r.u32()
+                if velocities:
+                    vxy = r.doubles(2)
+    except (struct.error, IndexError) as err:
+        raise ValueError(f'not a serialized MultiDOFJointTrajectory: {err}') from None
+    return sec, nanosec, xy, vxy
+
+
 # ------------------------------------------------------------------ writing
 #: little-endian plain CDR, as rclpy (Fast DDS) writes it
 _LE = b'\x00\x01\x00\x00'

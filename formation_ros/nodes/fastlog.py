@@ -33,8 +33,13 @@ class FastLogger:
     other attribute is ``logger``'s."""
 
     def __init__(self, logger):
-        self._logger = logger
+        self._logger = self.base = logger
         self.name = logger.name
+
+    @staticmethod
+    def applies(logger) -> bool:
+        """``logger`` is rclpy's own (not a wrapper that must see every call)."""
+        return type(logger) is rcutils_logger.RcutilsLogger
 
     def __getattr__(self, attr):
         return getattr(self._logger, attr)

@@ -23,12 +23,16 @@ ESTOP_GRACE = 1.0
 class Health:
     """The health half of :class:`~.node.RobotNode`."""
 
-    def get_logger(self) -> FastLogger:
-        """The node's logger without rclpy's per-call caller search (:mod:`..fastlog`)."""
-        log = self.__dict__.get('_fast_logger')
-        if log is None:
-            log = self._fast_logger = FastLogger(super().get_logger())
-        return log
+    def get_logger(self):
+        """The node's logger without rclpy's per-call caller search (:mod:`..fastlog`);
+        a logger put in its place (a test's recorder) as it is."""
+        base = super().get_logger()
+        fast = self.__dict__.get('_fast_logger')
+        if fast is None or fast.base is not base:
+            if not FastLogger.applies(base):
+                return base
+            fast = self._fast_logger = FastLogger(base)
+        return fast
 
     def _on_pred_status(self, msg: DiagnosticStatus) -> None:
         self.lock.on_pred_status(msg.message.startswith('running'))

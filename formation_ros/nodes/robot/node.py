@@ -28,11 +28,9 @@ import sys
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.duration import Duration
 from rclpy.node import Node
-from sensor_msgs.msg import JointState
-from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from ... import contract
-from ...convert import NS, stamp_to_sec
+from ...convert import NS
 from ...core.delay import DelayInfo
 from ...core.errors import FormationError, NonFiniteError, ParameterError
 from ...core.reference import ReferenceHistory
@@ -276,22 +274,20 @@ class RobotNode(Wiring, Health, Node):
                 slot[1] = inp.y
             self.lock.retry()
 
-    def _on_reference(self, msg: MultiDOFJointTrajectory) -> None:
+    def _on_reference(self, raw: bytes) -> None:
+        """A serialized reference (nodes.cdr reads its first point; no message built)."""
         now = self._now()
         dog = self.ref_dog
         self._late(dog, now)
-        pts = msg.points
-        if not pts or not pts[0].transforms:
+        try:
+            sec, nanosec, xy, vxy = cdr.reference_point(raw)
+        except ValueError:
+            xy = None
+        if xy is None:          # malformed, or no point with a transform
             self.counts['reference_rejected'] += 1
             return
-        p = pts[0]
-        tr = p.transforms[0].translation
-        if p.velocities:
-            v = p.velocities[0].linear
-            vx, vy = v.x, v.y
-        else:
-            vx = vy = 0.0
-        t = stamp_to_sec(msg.header.stamp)
+        vx, vy = vxy if vxy is not None else (0.0, 0.0)
+        t = (sec * NS + nanosec) * 1e-9
         hist = self.history
         if hist.span and t == hist.span[1]:
             # the newest sample again (repeated while simulated time is held, for late readers)
@@ -300,7 +296,7 @@ class RobotNode(Wiring, Health, Node):
         if dog.last is not None and not dog.fresh(now) and hist.span and t <= hist.span[1]:
             hist.clear()      # the reference restarted with older stamps (a sim-clock reset)
         try:
-            ok = hist.add(t, tr.x, tr.y, vx, vy)
+            ok = hist.add(t, xy[0], xy[1], vx, vy)
         except NonFiniteError:
             ok = False
         if not ok:
@@ -311,10 +307,14 @@ class RobotNode(Wiring, Health, Node):
         if self.state != RUNNING:
             self._maybe_start(now)
 
-    def _on_delay(self, msg: JointState) -> None:
+    def _on_delay(self, raw: bytes) -> None:
+        """The predecessor's serialized delay chain ``JointState`` (read by nodes.cdr)."""
         now = self._now()
         self._late(self.delay_dog, now)
-        pos, vel = msg.position, msg.velocity
+        try:
+            sec, nanosec, pos, vel = cdr.joint_state(raw)
+        except ValueError:
+            pos = vel = ()            # malformed: rejected as a short one is
         if len(pos) < 2 or len(vel) < 2:
             self.counts['delay_rejected'] += 1
             return
@@ -324,7 +324,7 @@ class RobotNode(Wiring, Health, Node):
             self.counts['delay_rejected'] += 1
             return
         self._upstream = DelayInfo(tau, tau_dot, s, s_dot)
-        self.lock.on_delay(stamp_to_sec(msg.header.stamp))
+        self.lock.on_delay((sec * NS + nanosec) * 1e-9)
         self.delay_dog.feed(now)
         self._after_pred_input(now)
 

@@ -91,7 +91,8 @@ class Wiring:
         self.create_subscription(PoseStamped, contract.robot_topic(mocap, name),
                                  self._on_own_pose, sensor, raw=True)
         self._ref_sub = self.create_subscription(MultiDOFJointTrajectory, cp['reference_topic'],
-                                                 self._on_reference, contract.REFERENCE_QOS)
+                                                 self._on_reference, contract.REFERENCE_QOS,
+                                                 raw=True)
         self.estop = EstopRelay(self, cp['estop_topic'], cp['estop_state_topic'],
                                 self._on_estop)
         if self.pred is not None:
@@ -99,7 +100,7 @@ class Wiring:
             self.create_subscription(PoseStamped, contract.robot_topic(mocap, pred),
                                      self._on_pred_pose, sensor, raw=True)
             self.create_subscription(JointState, contract.robot_topic(contract.DELAY_TOPIC, pred),
-                                     self._on_delay, contract.RELIABLE_QOS)
+                                     self._on_delay, contract.RELIABLE_QOS, raw=True)
             self.create_subscription(DiagnosticStatus,
                                      contract.robot_topic(contract.STATUS_TOPIC, pred),
                                      self._on_pred_status, contract.RELIABLE_QOS)
