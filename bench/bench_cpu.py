@@ -16,7 +16,8 @@ variants interleaved round by round (the order reversed every other round):
 * ``raw``: the raw floor, ``floor_relay.py --raw`` (per robot one serialized pose in, one
   ``Twist`` out);
 * ``io``: the follower I/O floor, ``io_floor.py`` (per robot the DDS traffic of a robot
-  node, no computation).
+  node, no computation); ``io_shared``: the same without a follower's subscriptions to its
+  predecessor's pose and delay (``io_floor.py --shared``).
 
 Figures per run: the robot process's CPU in % of one core per robot, the same per
 command it sent (µs of CPU per robot per control period, so a run that lost ticks to the
@@ -106,11 +107,12 @@ def floor_once(kind: str, n: int, window: float, work: Path, domain: int) -> dic
     g = Group(logdir, env_for(domain))
     go = logdir / "go"
     script = HERE / ("floor_relay.py" if kind == "raw" else "io_floor.py")
-    extra = ["--raw"] if kind == "raw" else []
+    extra = {"raw": ["--raw"], "io_shared": ["--shared"]}.get(kind, [])
     try:
         for role in ("sims", "robots"):
             g.start(role, [sys.executable, str(script), "--role", role, "--n", str(n),
-                           "--go", str(go), "--out", str(logdir / f"{role}.json"), *extra])
+                           "--go", str(go), "--out", str(logdir / f"{role}.json"),
+                           *(extra if role == "robots" or kind == "raw" else [])])
         if g.wait_ready(["sims", "robots"], time.monotonic() + 120,
                         ready=lambda log: "floor: " in log and " up" in log):
             raise RuntimeError(f"floor not up: {g.log('robots')[-1000:]}")

@@ -18,6 +18,9 @@ StepOutputs, EstopRelay), on the contract's topic names and QoS, every message s
   nodes do not publish them either);
 - one shared control-rate timer (empty), as ``robot_host``'s SharedTicks.
 
+``--shared``: a follower without the predecessor's pose and delay subscriptions (what
+handing them over inside the process, not through DDS, would leave).
+
 Callbacks other than the own pose do nothing. ``sims``: per robot a reliable mocap
 ``PoseStamped`` publisher (as ``khepera_sim``), all published in one burst every 20 ms,
 stamped with the system time; a ``Twist`` subscription; ``/diagnostics`` at 1 Hz; and
@@ -70,7 +73,7 @@ def diag_bytes(name: str, entries: int) -> bytes:
     return serialize_message(DiagnosticArray(status=[st]))
 
 
-def robots_role(node, n: int, lat: list) -> list:
+def robots_role(node, n: int, lat: list, shared: bool = False) -> list:
     topic, q = contract.robot_topic, contract
     keep = []
     tw = TwistWriter(False, 'base_link').encode(0, 0, 0.0, 0.0)
@@ -110,12 +113,14 @@ def robots_role(node, n: int, lat: list) -> list:
                                              q.LATCHED_SUB_QOS, raw=True))
         keep.append(node.create_subscription(Bool, contract.ESTOP_TOPIC, noop,
                                              q.RELIABLE_QOS, raw=True))
-        if j > 0:
+        if j > 0 and not shared:
             pred = name_of(j - 1)
             keep.append(node.create_subscription(PoseStamped, contract.mocap_topic(pred), noop,
                                                  q.SENSOR_QOS, raw=True))
             keep.append(node.create_subscription(JointState, topic(contract.DELAY_TOPIC, pred),
                                                  noop, q.RELIABLE_QOS, raw=True))
+        if j > 0:
+            pred = name_of(j - 1)
             keep.append(node.create_subscription(DiagnosticStatus,
                                                  topic(contract.STATUS_TOPIC, pred), noop,
                                                  q.RELIABLE_QOS, raw=True))
@@ -182,6 +187,8 @@ def main() -> int:
     ap.add_argument('--go', default=None, help="file that will hold 't0 t1' (epoch seconds)")
     ap.add_argument('--linger', type=float, default=2.0, help='seconds to serve after t1')
     ap.add_argument('--out', required=True)
+    ap.add_argument('--shared', action='store_true', help='robots: no subscription to the '
+                    "predecessor's pose and delay (as if the host handed them over in-process)")
     a = ap.parse_args()
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node(f'io_floor_{a.role}', start_parameter_services=False,
@@ -189,7 +196,8 @@ def main() -> int:
     ex = EventsExecutor()
     ex.add_node(node)
     lat: list = []
-    keep = robots_role(node, a.n, lat) if a.role == 'robots' else sims_role(node, a.n)
+    keep = (robots_role(node, a.n, lat, a.shared) if a.role == 'robots'
+            else sims_role(node, a.n))
     print(f'floor: io {a.role} n={a.n} up ({len(keep)} entities kept)', flush=True)
     go = Path(a.go) if a.go else None
     while go is not None:

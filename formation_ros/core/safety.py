@@ -310,8 +310,10 @@ class Supervisor:
 
     def update(self, now: float) -> Change | None:
         """Evaluate; return a :class:`Change` if the state or its reasons changed."""
-        h = self.evaluate(now)
         prev = self.health
+        if prev.state == RUNNING and self.ok(now):
+            return None     # still running: what evaluate() would find, without building it
+        h = self.evaluate(now)
         if h == prev:
             return None
         self.health = h

@@ -82,9 +82,21 @@ class _Reader:
         return self.doubles(self.u32())
 
 
+_DELAY: list = []       # DelayWriter's struct and constant runs, built on first use
+
+
 def joint_state(raw: bytes) -> tuple[int, int, tuple[float, ...], tuple[float, ...]]:
     """A ``sensor_msgs/JointState`` (the delay chain): (stamp sec, stamp nanosec,
-    position, velocity). ``ValueError`` if ``raw`` is not one."""
+    position, velocity). ``ValueError`` if ``raw`` is not one. The bytes of
+    :class:`DelayWriter` are read with one unpack; any other JointState field by field."""
+    if not _DELAY:
+        s, consts, _ = joint_state_layout('', DelayWriter.NAMES)
+        _DELAY.extend((s, tuple(consts)))
+    s, consts = _DELAY
+    if len(raw) == s.size:
+        v = s.unpack(raw)
+        if (v[0], v[3], v[6], v[9]) == consts:
+            return v[1], v[2], (v[4], v[5]), (v[7], v[8])
     try:
         sec, nanosec = _STAMP[_endian(raw)].unpack_from(raw, _ORIGIN)
         r = _Reader(raw)

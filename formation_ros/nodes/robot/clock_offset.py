@@ -30,6 +30,20 @@ class OffsetClock:
         return getattr(self._clock, name)
 
 
+def now_ns_reader(clock):
+    """``clock.now().nanoseconds`` as a function, without a ``Time`` object per read: the
+    clock's handle read under its lock, as ``rclpy.clock.Clock.now`` reads it (an
+    :class:`OffsetClock` through its own ``now``)."""
+    handle = None if isinstance(clock, OffsetClock) else getattr(clock, 'handle', None)
+    if handle is None:
+        return lambda: clock.now().nanoseconds
+
+    def now_ns() -> int:
+        with handle:
+            return handle.get_now().nanoseconds
+    return now_ns
+
+
 def node_clock(node):
     """The clock a robot node reads its time from: its own, offset if :data:`ENV` says so."""
     value = os.environ.get(ENV, '').strip()

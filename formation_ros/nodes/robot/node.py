@@ -39,7 +39,7 @@ from ..params import ParameterSet, robot_model
 from ..runtime import indexed_node_name, on_clock_advance, repeat_last_while_held, run
 from .. import cdr
 from . import status
-from .clock_offset import node_clock
+from .clock_offset import node_clock, now_ns_reader
 from .config import (AGENT_NAMES, FOLLOWER, LEADER, TIMEOUT_NAMES,  # noqa: F401 - re-exported
                      control_params, robot_params)
 from .health import Health
@@ -79,6 +79,7 @@ class RobotNode(Wiring, Health, Node):
                                       s0=cp['delay_s0'])
         self.history = ReferenceHistory(cp['history_duration'])
         self._clock = node_clock(self)   # its own clock (offset only in multi-host tests)
+        self._now_ns = now_ns_reader(self._clock)
         self._sim_time = bool(self.get_parameter('use_sim_time').value)
         self._make_inputs(cp, robots, index)
         self.lock = LockStep(self._sim_time, self.history, self.pred,
@@ -117,7 +118,7 @@ class RobotNode(Wiring, Health, Node):
     # ------------------------------------------------------------------ hot path
 
     def _now(self) -> float:
-        return self._clock.now().nanoseconds * 1e-9
+        return self._now_ns() * 1e-9
 
     def _pose(self, inp: PoseInput, raw: bytes):
         """A serialized mocap pose: (sec, nanosec, frame, pose), or None if malformed."""
@@ -213,12 +214,12 @@ class RobotNode(Wiring, Health, Node):
             return
         if self.stamped:
             if stamp is None:
-                stamp = self._clock.now().seconds_nanoseconds()
+                stamp = divmod(self._now_ns(), NS)
             self.cmd_pub.publish(self._encode_cmd(stamp[0], stamp[1], out.nu, out.omega))
         else:
             self.cmd_pub.publish(self._encode_cmd(0, 0, out.nu, out.omega))
         if stamp is None:
-            stamp = self._clock.now().seconds_nanoseconds()
+            stamp = divmod(self._now_ns(), NS)
         # after the command: the delay chain, then telemetry, stamped with the step's time
         self.outputs.publish(stamp, out, self.agent.px, self.agent.py)
         self.counts['steps'] += 1
@@ -329,7 +330,7 @@ class RobotNode(Wiring, Health, Node):
         self._after_pred_input(now)
 
     def publish_zero(self) -> None:
-        sec, nanosec = self._clock.now().seconds_nanoseconds() if self.stamped else (0, 0)
+        sec, nanosec = divmod(self._now_ns(), NS) if self.stamped else (0, 0)
         self.cmd_pub.publish(self._encode_cmd(sec, nanosec, 0.0, 0.0))
         self.counts['zero_commands'] += 1
 
