@@ -20,8 +20,10 @@ variants interleaved round by round (the order reversed every other round):
   predecessor's pose and delay (``io_floor.py --shared``).
 
 Figures per run: the robot process's CPU in % of one core per robot, the same per
-command it sent (µs of CPU per robot per control period, so a run that lost ticks to the
-load is not flattered), and the commands against the periods of the window.
+command it sent (µs of CPU per robot per control period), and the commands against the
+periods of the window. A run with fewer than :data:`VALID` of its periods commanded (its
+robots stopped on stale inputs under the load: fault handling instead of control) is
+reported but left out of the medians.
 """
 from __future__ import annotations
 
@@ -46,6 +48,7 @@ from scale_harness import (LEAN_ARGS, PERIOD, Group, analyse, cpu_s, env_for,  #
                            host_cmd, machine_busy)
 
 EXECUTOR = ["--executor", "events"]
+VALID = 0.98        # share of the window's control periods a run must have commanded
 
 
 def _window(g: Group, robot: str, sims: str, t_from: float, t_to: float) -> dict:
@@ -146,12 +149,13 @@ def _figures(variant: str, n: int, w: dict, commands: int, missed: int, late5: f
            "commands": commands, "periods": int(n * win / PERIOD), "missed": missed,
            "late_5ms_pct": late5, "median_ms": median_ms,
            "exit_codes_nonzero": {k: c for k, c in codes.items() if c != 0}}
+    out["valid"] = commands >= VALID * out["periods"] and not out["exit_codes_nonzero"]
     print(f"  {variant:14s} N={n}: CPU {out['cpu_pct_per_robot']:.2f} %/robot "
           f"({out['cpu_us_per_command']:.0f} us/command), sims {out['cpu_pct_sims_per_robot']:.2f}"
           f" %/robot; commands {commands}/{out['periods']}, > 5 ms {late5:.1f} %, median "
           f"{median_ms:.2f} ms; load {out['load']:.2f}"
-          + (f"; nonzero exits {out['exit_codes_nonzero']}" if out["exit_codes_nonzero"] else ""),
-          flush=True)
+          + (f"; nonzero exits {out['exit_codes_nonzero']}" if out["exit_codes_nonzero"] else "")
+          + ("" if out["valid"] else " (left out: too few commands)"), flush=True)
     return out
 
 
@@ -202,17 +206,18 @@ def main(argv: list[str] | None = None) -> int:
             runs.append(res)
     med = {}
     for v in variants:
-        rs = [x for x in runs if x["variant"] == v]
+        rs = [x for x in runs if x["variant"] == v and x["valid"]]
         if rs:
             med[v] = {k: statistics.median(x[k] for x in rs)
                       for k in ("cpu_pct_per_robot", "cpu_us_per_command",
                                 "cpu_pct_sims_per_robot")}
+            med[v]["runs"] = len(rs)
     print(f"median over rounds (N = {a.n}, {a.window:g} s windows), robot process:")
     for v, m in med.items():
         ratio = {f: m["cpu_pct_per_robot"] / med[f]["cpu_pct_per_robot"]
                  for f in ("raw", "io") if f in med}
         print(f"  {v:14s} {m['cpu_pct_per_robot']:.2f} %/robot, {m['cpu_us_per_command']:.0f} "
-              "us/command" + "".join(f"; x{x:.2f} {f}" for f, x in ratio.items()))
+              f"us/command ({m['runs']} runs)" + "".join(f"; x{x:.2f} {f}" for f, x in ratio.items()))
     path = save(a.name, {"command": " ".join(sys.argv), "n": a.n, "window_s": a.window,
                          "runs": runs, "median": med,
                          "wall_s": round(time.monotonic() - t_start, 1)})

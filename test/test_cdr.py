@@ -195,8 +195,8 @@ def test_joint_state_as_rclpy_serializes_it(frame, names, pos, vel):
     m = JointState(name=names, position=pos, velocity=vel, effort=[9.0])
     m.header.stamp.sec, m.header.stamp.nanosec = 21, 500
     m.header.frame_id = frame
-    assert cdr.joint_state(serialization.serialize_message(m)) == (21, 500, tuple(pos),
-                                                                     tuple(vel))
+    got = cdr.joint_state(serialization.serialize_message(m))
+    assert got == (21, 500, tuple(pos), tuple(vel))
 
 
 def test_the_delay_writer_reads_back():

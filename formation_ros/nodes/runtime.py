@@ -58,6 +58,7 @@ class SpinWake:
         self.future = Future()
         return self.future
 
+
 #: ``FORMATION_EXECUTOR=single|events`` picks the executor of every node process
 EXECUTOR_ENV = 'FORMATION_EXECUTOR'
 EXECUTORS = ('events', 'single')
