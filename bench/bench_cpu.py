@@ -7,7 +7,9 @@ Lateness-based size searches (``bench_scale.py``) are at the mercy of the machin
 load; the CPU a process spends per control period much less. Each variant runs at the same
 fixed N with its robots in one process and the pose sources in a second, and is measured
 over the same wall window (utime + stime from /proc, ``scale_harness.cpu_s``), the
-variants interleaved round by round (the order reversed every other round):
+variants interleaved round by round (the order reversed every other round), or with
+``--together`` run at the same time (each on its own ROS domain: the nodes variants, then
+the floors), so that every variant of a group sees the same load from others:
 
 * ``nodes``: ``robot_host``'s nodes (``host --robot-host --lean``, the EventsExecutor),
   simulators and trajectory in a second process, as bench_scale's robot_host mode;
@@ -34,6 +36,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -177,11 +180,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--domain", type=int, default=None,
                     help="ROS_DOMAIN_ID (default: a free one in 1..100, convoy/domains.py)")
     ap.add_argument("--name", default="cpu", help="bench/results/<name>.json")
+    ap.add_argument("--together", action="store_true",
+                    help="each round: the nodes variants at the same time (one domain each), "
+                    "then the floors at the same time: the same load for every variant")
     a = ap.parse_args(argv)
-    if a.domain is None:
-        from formation_ros.convoy.domains import reserve
-        lease = reserve()        # held (the lease object alive) until the process ends
-        a.domain = lease.domain
+    from formation_ros.convoy.domains import reserve
+    leases = [reserve() for _ in range(6 if a.together else 1)]    # held until exit
+    domains = [a.domain] if a.domain is not None else [x.domain for x in leases]
     work = Path(tempfile.mkdtemp(prefix="bench_cpu_"))
     variants = a.variants.split(",")
     trees = {"nodes": ROOT}
@@ -190,20 +195,33 @@ def main(argv: list[str] | None = None) -> int:
         variants.insert(0, f"nodes@{a.base}")
     t_start = time.monotonic()
     runs = []
+
+    def one(v: str, r: int, domain: int) -> None:
+        try:
+            if v in trees:
+                res = nodes_once(trees[v], a.n, a.window, work, domain, v)
+            else:
+                res = floor_once(v, a.n, a.window, work, domain)
+        except Exception as e:  # noqa: BLE001 - one failed run is reported, not fatal
+            print(f"  {v}: failed: {e}", flush=True)
+            return
+        res["round"] = r
+        runs.append(res)
+
     for r in range(a.rounds):
         order = variants if r % 2 == 0 else variants[::-1]
         print(f"round {r + 1}/{a.rounds}: {', '.join(order)}", flush=True)
-        for v in order:
-            try:
-                if v in trees:
-                    res = nodes_once(trees[v], a.n, a.window, work, a.domain, v)
-                else:
-                    res = floor_once(v, a.n, a.window, work, a.domain)
-            except Exception as e:  # noqa: BLE001 - one failed run is reported, not fatal
-                print(f"  {v}: failed: {e}", flush=True)
-                continue
-            res["round"] = r
-            runs.append(res)
+        if not a.together:
+            for v in order:
+                one(v, r, domains[0])
+            continue
+        for group in ([v for v in order if v in trees], [v for v in order if v not in trees]):
+            threads = [threading.Thread(target=one, args=(v, r, domains[k % len(domains)]))
+                       for k, v in enumerate(group)]
+            for t in threads:
+                t.start()
+            for t in threads:
+                t.join()
     med = {}
     for v in variants:
         rs = [x for x in runs if x["variant"] == v and x["valid"]]
@@ -219,6 +237,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  {v:14s} {m['cpu_pct_per_robot']:.2f} %/robot, {m['cpu_us_per_command']:.0f} "
               f"us/command ({m['runs']} runs)" + "".join(f"; x{x:.2f} {f}" for f, x in ratio.items()))
     path = save(a.name, {"command": " ".join(sys.argv), "n": a.n, "window_s": a.window,
+                         "together": a.together,
                          "runs": runs, "median": med,
                          "wall_s": round(time.monotonic() - t_start, 1)})
     print(f"wrote {path}; {time.monotonic() - t_start:.0f} s wall")
