@@ -13,6 +13,7 @@ import time
 from diagnostic_msgs.msg import DiagnosticStatus
 
 from ...core.safety import FAULT, RUNNING, WAITING, Watchdog
+from ..fastlog import FastLogger
 from .source_watch import ABSENT, GONE
 
 #: wall seconds a ready node waits for the latched e-stop state of a publisher it sees
@@ -21,6 +22,17 @@ ESTOP_GRACE = 1.0
 
 class Health:
     """The health half of :class:`~.node.RobotNode`."""
+
+    def get_logger(self):
+        """The node's logger without rclpy's per-call caller search (:mod:`..fastlog`);
+        a logger put in its place (a test's recorder) as it is."""
+        base = super().get_logger()
+        fast = self.__dict__.get('_fast_logger')
+        if fast is None or fast.base is not base:
+            if not FastLogger.applies(base):
+                return base
+            fast = self._fast_logger = FastLogger(base)
+        return fast
 
     def _on_pred_status(self, msg: DiagnosticStatus) -> None:
         self.lock.on_pred_status(msg.message.startswith('running'))

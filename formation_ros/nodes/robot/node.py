@@ -28,11 +28,9 @@ import sys
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.duration import Duration
 from rclpy.node import Node
-from sensor_msgs.msg import JointState
-from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from ... import contract
-from ...convert import NS, stamp_to_sec
+from ...convert import NS
 from ...core.delay import DelayInfo
 from ...core.errors import FormationError, NonFiniteError, ParameterError
 from ...core.reference import ReferenceHistory
@@ -41,7 +39,7 @@ from ..params import ParameterSet, robot_model
 from ..runtime import indexed_node_name, on_clock_advance, repeat_last_while_held, run
 from .. import cdr
 from . import status
-from .clock_offset import node_clock
+from .clock_offset import node_clock, now_ns_reader
 from .config import (AGENT_NAMES, FOLLOWER, LEADER, TIMEOUT_NAMES,  # noqa: F401 - re-exported
                      control_params, robot_params)
 from .health import Health
@@ -81,6 +79,7 @@ class RobotNode(Wiring, Health, Node):
                                       s0=cp['delay_s0'])
         self.history = ReferenceHistory(cp['history_duration'])
         self._clock = node_clock(self)   # its own clock (offset only in multi-host tests)
+        self._now_ns = now_ns_reader(self._clock)
         self._sim_time = bool(self.get_parameter('use_sim_time').value)
         self._make_inputs(cp, robots, index)
         self.lock = LockStep(self._sim_time, self.history, self.pred,
@@ -119,7 +118,7 @@ class RobotNode(Wiring, Health, Node):
     # ------------------------------------------------------------------ hot path
 
     def _now(self) -> float:
-        return self._clock.now().nanoseconds * 1e-9
+        return self._now_ns() * 1e-9
 
     def _pose(self, inp: PoseInput, raw: bytes):
         """A serialized mocap pose: (sec, nanosec, frame, pose), or None if malformed."""
@@ -215,12 +214,12 @@ class RobotNode(Wiring, Health, Node):
             return
         if self.stamped:
             if stamp is None:
-                stamp = self._clock.now().seconds_nanoseconds()
+                stamp = divmod(self._now_ns(), NS)
             self.cmd_pub.publish(self._encode_cmd(stamp[0], stamp[1], out.nu, out.omega))
         else:
             self.cmd_pub.publish(self._encode_cmd(0, 0, out.nu, out.omega))
         if stamp is None:
-            stamp = self._clock.now().seconds_nanoseconds()
+            stamp = divmod(self._now_ns(), NS)
         # after the command: the delay chain, then telemetry, stamped with the step's time
         self.outputs.publish(stamp, out, self.agent.px, self.agent.py)
         self.counts['steps'] += 1
@@ -276,22 +275,20 @@ class RobotNode(Wiring, Health, Node):
                 slot[1] = inp.y
             self.lock.retry()
 
-    def _on_reference(self, msg: MultiDOFJointTrajectory) -> None:
+    def _on_reference(self, raw: bytes) -> None:
+        """A serialized reference (nodes.cdr reads its first point; no message built)."""
         now = self._now()
         dog = self.ref_dog
         self._late(dog, now)
-        pts = msg.points
-        if not pts or not pts[0].transforms:
+        try:
+            sec, nanosec, xy, vxy = cdr.reference_point(raw)
+        except ValueError:
+            xy = None
+        if xy is None:          # malformed, or no point with a transform
             self.counts['reference_rejected'] += 1
             return
-        p = pts[0]
-        tr = p.transforms[0].translation
-        if p.velocities:
-            v = p.velocities[0].linear
-            vx, vy = v.x, v.y
-        else:
-            vx = vy = 0.0
-        t = stamp_to_sec(msg.header.stamp)
+        vx, vy = vxy if vxy is not None else (0.0, 0.0)
+        t = (sec * NS + nanosec) * 1e-9
         hist = self.history
         if hist.span and t == hist.span[1]:
             # the newest sample again (repeated while simulated time is held, for late readers)
@@ -300,7 +297,7 @@ class RobotNode(Wiring, Health, Node):
         if dog.last is not None and not dog.fresh(now) and hist.span and t <= hist.span[1]:
             hist.clear()      # the reference restarted with older stamps (a sim-clock reset)
         try:
-            ok = hist.add(t, tr.x, tr.y, vx, vy)
+            ok = hist.add(t, xy[0], xy[1], vx, vy)
         except NonFiniteError:
             ok = False
         if not ok:
@@ -311,10 +308,14 @@ class RobotNode(Wiring, Health, Node):
         if self.state != RUNNING:
             self._maybe_start(now)
 
-    def _on_delay(self, msg: JointState) -> None:
+    def _on_delay(self, raw: bytes) -> None:
+        """The predecessor's serialized delay chain ``JointState`` (read by nodes.cdr)."""
         now = self._now()
         self._late(self.delay_dog, now)
-        pos, vel = msg.position, msg.velocity
+        try:
+            sec, nanosec, pos, vel = cdr.joint_state(raw)
+        except ValueError:
+            pos = vel = ()            # malformed: rejected as a short one is
         if len(pos) < 2 or len(vel) < 2:
             self.counts['delay_rejected'] += 1
             return
@@ -324,12 +325,12 @@ class RobotNode(Wiring, Health, Node):
             self.counts['delay_rejected'] += 1
             return
         self._upstream = DelayInfo(tau, tau_dot, s, s_dot)
-        self.lock.on_delay(stamp_to_sec(msg.header.stamp))
+        self.lock.on_delay((sec * NS + nanosec) * 1e-9)
         self.delay_dog.feed(now)
         self._after_pred_input(now)
 
     def publish_zero(self) -> None:
-        sec, nanosec = self._clock.now().seconds_nanoseconds() if self.stamped else (0, 0)
+        sec, nanosec = divmod(self._now_ns(), NS) if self.stamped else (0, 0)
         self.cmd_pub.publish(self._encode_cmd(sec, nanosec, 0.0, 0.0))
         self.counts['zero_commands'] += 1
 
