@@ -43,7 +43,9 @@ SPIN_SLICE = 0.1
 
 class SpinWake:
     """Ends the executor's current slice of :func:`run_nodes` at once (after the callback
-    that calls it): a node asked to stop (its ``shutdown`` parameter) or a signal came."""
+    that calls it): a node asked to stop (its ``shutdown`` parameter). Not called from the
+    signal handler, which may have interrupted a holder of the future's lock; a signal is
+    seen at the end of the slice, within :data:`SPIN_SLICE`."""
 
     def __init__(self) -> None:
         self.future = Future()
@@ -254,14 +256,14 @@ def run_nodes(nodes_factory: Callable[[], Sequence[Node]], args: Sequence[str] |
             return EXIT_REFUSED
         if executor is None:
             executor = make_executor()
-        wake = stop.wake = SpinWake()
+        wake = SpinWake()
         for node in nodes:
             watch_clock(node)     # on simulated time: one line saying whether /clock runs
             node.wake_spin = wake
             executor.add_node(node)
         while not stop and rclpy.ok() and nodes:
             # a slice of events inside the executor (the EventsExecutor's C++ loop), not a
-            # Python round with these checks per event; a shutdown request or signal ends it
+            # Python round with these checks per event; a shutdown request ends it at once
             executor.spin_until_future_complete(wake.renew(), timeout_sec=SPIN_SLICE)
             done = [n for n in nodes if getattr(n, 'shutdown_requested', False)]
             if done and len(done) < len(nodes):

@@ -13,7 +13,7 @@ import ctypes
 import faulthandler
 import signal
 import sys
-from typing import Any, Callable
+from typing import Any
 
 
 def _load_libc() -> ctypes.CDLL | None:
@@ -43,7 +43,6 @@ class StopRequest:
     def __init__(self) -> None:
         self.signum: int | None = None
         self._old: dict[int, Any] = {}
-        self.wake: Callable[[], None] | None = None    # called on the first signal
 
     def __bool__(self) -> bool:
         return self.signum is not None
@@ -52,8 +51,6 @@ class StopRequest:
         if self.signum is not None:
             raise KeyboardInterrupt
         self.signum = signum
-        if self.wake is not None:
-            self.wake()
 
     def install(self) -> None:
         for s in self.SIGNALS:
