@@ -43,9 +43,8 @@ SPIN_SLICE = 0.1
 
 class SpinWake:
     """Ends the executor's current slice of :func:`run_nodes` at once (after the callback
-    that calls it): a node asked to stop (its ``shutdown`` parameter). Not called from the
-    signal handler, which may have interrupted a holder of the future's lock; a signal is
-    seen at the end of the slice, within :data:`SPIN_SLICE`."""
+    that calls it): a node asked to stop (its ``shutdown`` parameter), or a signal through
+    :meth:`from_signal`."""
 
     def __init__(self) -> None:
         self.future = Future()
@@ -53,6 +52,16 @@ class SpinWake:
     def __call__(self) -> None:
         if not self.future.done():
             self.future.set_result(True)
+
+    def from_signal(self) -> None:
+        """The signal handler's wake. The handler may have interrupted the holder of the
+        future's lock (a non-reentrant Lock, taken in Python): it completes the future only
+        if that lock is free, and otherwise leaves the slice to end within SPIN_SLICE."""
+        lock = getattr(self.future, '_lock', None)
+        if lock is None or not lock.acquire(blocking=False):
+            return
+        lock.release()
+        self()
 
     def renew(self) -> Future:
         """A new future for the next slice (one per slice: an executor may add a done
@@ -261,9 +270,12 @@ def run_nodes(nodes_factory: Callable[[], Sequence[Node]], args: Sequence[str] |
             watch_clock(node)     # on simulated time: one line saying whether /clock runs
             node.wake_spin = wake
             executor.add_node(node)
+        # a signal ends the slice after the callback it interrupted, so that a second Ctrl-C
+        # 20 ms later lands in the shutdown (ignored), not in a callback (KeyboardInterrupt)
+        stop.wake = wake.from_signal
         while not stop and rclpy.ok() and nodes:
             # a slice of events inside the executor (the EventsExecutor's C++ loop), not a
-            # Python round with these checks per event; a shutdown request ends it at once
+            # Python round with these checks per event; a shutdown request or signal ends it
             executor.spin_until_future_complete(wake.renew(), timeout_sec=SPIN_SLICE)
             done = [n for n in nodes if getattr(n, 'shutdown_requested', False)]
             if done and len(done) < len(nodes):

@@ -13,7 +13,7 @@ import ctypes
 import faulthandler
 import signal
 import sys
-from typing import Any
+from typing import Any, Callable
 
 
 def _load_libc() -> ctypes.CDLL | None:
@@ -43,6 +43,8 @@ class StopRequest:
     def __init__(self) -> None:
         self.signum: int | None = None
         self._old: dict[int, Any] = {}
+        # called on the first signal (run_nodes: end the spin slice); must be signal-safe
+        self.wake: Callable[[], None] | None = None
 
     def __bool__(self) -> bool:
         return self.signum is not None
@@ -51,6 +53,8 @@ class StopRequest:
         if self.signum is not None:
             raise KeyboardInterrupt
         self.signum = signum
+        if self.wake is not None:
+            self.wake()
 
     def install(self) -> None:
         for s in self.SIGNALS:
