@@ -36,6 +36,29 @@ LATE_S = 0.005
 _STAMP = struct.Struct("<iI")      # after the 4-byte CDR encapsulation header
 
 
+def wait_for_go(ex, a) -> None:
+    """Spin until the go file (``a.go``, if any) names the measured window: sets ``a.t0``
+    and ``a.t1`` (wall seconds) from its two numbers."""
+    go = Path(a.go) if a.go else None
+    while go is not None:
+        ex.spin_once(timeout_sec=0.05)
+        if go.is_file():
+            text = go.read_text().split()
+            if len(text) == 2:
+                a.t0, a.t1 = map(float, text)
+                go = None
+
+
+def window_result(lat: list, n: int, t0: float, t1: float) -> dict:
+    """The (stamp, latency) samples stamped in [t0, t1), as bench_scale.analyse counts
+    them: latencies, commands expected of n robots, late (> LATE_S) and missed ones."""
+    window = [x for st, x in lat if t0 <= st < t1]
+    expected = int(n * (t1 - t0) / PERIOD)
+    return {"lat_s": window, "expected": expected,
+            "late": sum(1 for x in window if x > LATE_S),
+            "missed": max(0, expected - len(window))}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--role", choices=("robots", "sims", "both"), required=True)
@@ -97,14 +120,7 @@ def main() -> int:
                                           qos_profile_sensor_data, raw=a.raw)
                  for i, p in zip(idx, cmds)]
     print(f"floor: {a.role} n={a.n} offset={a.offset} raw={a.raw} up", flush=True)
-    go = Path(a.go) if a.go else None
-    while go is not None:
-        ex.spin_once(timeout_sec=0.05)
-        if go.is_file():
-            text = go.read_text().split()
-            if len(text) == 2:
-                a.t0, a.t1 = map(float, text)
-                go = None
+    wait_for_go(ex, a)
     c0 = w0 = c1 = w1 = None
     while now() < a.t1 + a.linger:
         ex.spin_once(timeout_sec=0.05)
@@ -118,12 +134,7 @@ def main() -> int:
     if c0 is not None and c1 is not None:
         res["cpu_pct"] = 100.0 * (c1 - c0) / (w1 - w0)
         if a.role != "sims":
-            # the samples stamped in the window, as bench_scale.analyse counts them
-            window = [x for st, x in lat if a.t0 <= st < a.t1]
-            expected = int(a.n * (a.t1 - a.t0) / PERIOD)
-            res.update({"lat_s": window, "expected": expected,
-                        "late": sum(1 for x in window if x > LATE_S),
-                        "missed": max(0, expected - len(window))})
+            res.update(window_result(lat, a.n, a.t0, a.t1))
     with open(a.out, "w") as f:
         json.dump(res, f)
     ex.shutdown()

@@ -33,7 +33,6 @@ import argparse
 import json
 import struct
 import time
-from pathlib import Path
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -47,10 +46,9 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectory
 
 from formation_ros import contract
 from formation_ros.nodes.cdr import DelayWriter, TwistWriter
+from floor_relay import PERIOD, wait_for_go, window_result  # noqa: I100 - bench/, beside this
 
-PERIOD = 0.02
 REF_PERIOD = 0.1
-LATE_S = 0.005
 _STAMP = struct.Struct('<iI')      # after the 4-byte CDR encapsulation header
 
 
@@ -199,24 +197,13 @@ def main() -> int:
     keep = (robots_role(node, a.n, lat, a.shared) if a.role == 'robots'
             else sims_role(node, a.n))
     print(f'floor: io {a.role} n={a.n} up ({len(keep)} entities kept)', flush=True)
-    go = Path(a.go) if a.go else None
-    while go is not None:
-        ex.spin_once(timeout_sec=0.05)
-        if go.is_file():
-            text = go.read_text().split()
-            if len(text) == 2:
-                a.t0, a.t1 = map(float, text)
-                go = None
+    wait_for_go(ex, a)
     now = time.time
     while now() < a.t1 + a.linger:
         ex.spin_once(timeout_sec=0.05)
     res = {'role': a.role, 'n': a.n}
     if a.role == 'robots':
-        window = [x for st, x in lat if a.t0 <= st < a.t1]
-        expected = int(a.n * (a.t1 - a.t0) / PERIOD)
-        res.update({'lat_s': window, 'expected': expected,
-                    'late': sum(1 for x in window if x > LATE_S),
-                    'missed': max(0, expected - len(window))})
+        res.update(window_result(lat, a.n, a.t0, a.t1))
     with open(a.out, 'w') as f:
         json.dump(res, f)
     ex.shutdown()
