@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import os
+import random
 import time
 from typing import Callable
 
@@ -73,7 +74,8 @@ class LockstepWorld:
     T0 = 10.0                      # simulated time of the first instant [s]
 
     def __init__(self, role: str = 'follower', index: int = 1, *params: Parameter,
-                 lag: float = 3.5, estop_publisher: bool = False, estop: bool | None = None):
+                 lag: float = 3.5, estop_publisher: bool = False, estop: bool | None = None,
+                 scramble: bool = False):
         from formation_ros.nodes.robot.node import RobotNode
 
         self.index = index
@@ -90,6 +92,8 @@ class LockstepWorld:
         # switches and offsets the tests set
         self.own_on = self.pred_on = self.ref_on = self.delay_on = True
         self.pred_offset = (0.0, 0.0)
+        # scramble: every mocap pose carries a random unit quaternion (seeded), not identity
+        self.scramble = random.Random(12) if scramble else None
         self.pred_level = DiagnosticStatus.OK
         # what came back: (stamp [s], nu, omega), (stamp of receipt [s], level, message)
         self.cmds: list[tuple[float, float, float]] = []
@@ -300,7 +304,13 @@ class LockstepWorld:
         set_stamp(m.header, self.t_ns if t_ns is None else t_ns)
         m.pose.position.x = x
         m.pose.position.y = y
-        m.pose.orientation.w = 1.0
+        if self.scramble is None:
+            m.pose.orientation.w = 1.0
+        else:
+            q = [self.scramble.gauss(0.0, 1.0) for _ in range(4)]
+            n = math.sqrt(sum(c * c for c in q))
+            o = m.pose.orientation
+            o.x, o.y, o.z, o.w = (c / n for c in q)
         return m
 
     def reference_msg(self, tr: float) -> MultiDOFJointTrajectory:

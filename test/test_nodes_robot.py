@@ -394,17 +394,20 @@ def test_wall_clock_the_real_time_watchdog_stops_and_resumes(tmp_path):
 
 # ---------------------------------------------------------------- the node is the core
 
+@pytest.mark.parametrize('scramble', [False, True], ids=['identity', 'scrambled'])
 @pytest.mark.parametrize('role, index', [('leader', 0), ('follower', 1), ('follower', 2)])
-def test_every_command_is_the_core_agents_bit_for_bit(world, role, index):
+def test_every_command_is_the_core_agents_bit_for_bit(world, role, index, scramble):
     """The node is thin: its commands over 3 s of simulated time are those of a core
     RobotAgent fed the same samples (reference, robot ahead, delay chain, own pose) in
-    the same order, compared exactly."""
+    the same order, compared exactly. The agent sees positions only, so with a random
+    orientation in every mocap pose (scrambled) the commands are still the same, bit for
+    bit: the node never reads the orientation."""
     from formation_ros.core.agent import Gains, RobotAgent
     from formation_ros.core.delay import DelayInfo
     from formation_ros.core.reference import ReferenceHistory
     from formation_ros.core.robot import preset
 
-    w = world(role, index, run=False)
+    w = world(role, index, run=False, scramble=scramble)
     w.run(3.0)
     n = w.node
     agent = RobotAgent(index, Gains(), robot=preset('khepera3'),
