@@ -3,9 +3,9 @@ each a real process started by the ``convoy`` runner, faster than real time.
 
 The checks use this test's own subscriptions, not the runner's figures: after the
 formation forms every robot's ‖x̃‖ (desired position against the true, simulated mocap
-position) is under 0.5 mm and no two robots come closer than 0.13 m. The same run with the simulators publishing random
-orientations computes the same steps, which proves the robot nodes never read the
-orientation. Each run gets a DDS domain of its own.
+position) is under 0.5 mm and no two robots come closer than 0.13 m. The simulators
+publish random orientations, and every step equals the offline simulation's, which never
+sees one: the robot nodes never read the orientation. The run gets a DDS domain of its own.
 """
 from __future__ import annotations
 
@@ -190,59 +190,38 @@ def check_formation(obs: Observer, result: dict):
     return worst, gaps, rms
 
 
-#: what a robot's step computes, from the runner's series (its monitor is paced by the
-#: clock, so it has every step: the runner fails a run with a missing one)
-STEP_COLUMNS = ('ref_x', 'ref_y', 'theta_hat', 'tau', 'x', 'y')
-
-
-def steps_over_the_run(series_file) -> dict:
-    with np.load(series_file) as z:
-        return {r: {c: z[f'{c}_{j}'] for c in ('t',) + STEP_COLUMNS} for j, r in enumerate(ROBOTS)}
-
-
 def test_convoy_forms_over_dds_as_offline_and_never_reads_the_orientation(tmp_path):
-    """Two runs of the same set-up, the second with random mocap orientations: each forms
-    to 0.5 mm, both score the offline simulation's figures and both command the same
-    path, step for step, from the start."""
-    runs = {}
-    for random_orientation in (False, True):
-        extra = ['--random-orientation'] if random_orientation else []
-        rc, text, result, obs, wall = run_convoy(tmp_path / str(random_orientation), *extra)
-        assert rc == 0, text
-        assert result['formed'] and all(c == 0 for c in result['exit_codes'].values()), text
-        mism = [heading_mismatch(np.array(obs.mocap[r])) for r in ROBOTS]
-        if random_orientation:
-            assert min(mism) > 0.5, f'the orientations were not random: {mism}'
-        else:
-            assert max(mism) < 0.15, f'the true orientation was not published: {mism}'
-        worst, gaps, rms = check_formation(obs, result)
-        # against the offline simulation of the same set-up (sim.single): lock step makes
-        # the run the offline one, so long as the clock never let go of a robot
-        # (measured: equal, 0.0 apart, with true and with random orientations)
-        # The runner's figures, from its monitor, which the clock paces: it has every step.
-        # This test's observer is not paced and can miss a run's first samples, where the
-        # leader's |x~| is largest (5.7 % apart for the leader alone, once, that way).
-        assert result['lock_step_let_go'] == [], text
-        off = {r: o['rms_distance'] for r, o in zip(ROBOTS, result['offline'])}
-        dds = {r: row['rms_distance'] for r, row in zip(ROBOTS, result['rows'])}
-        apart = {r: dds[r] / off[r] - 1 for r in ROBOTS}
-        print(f"RMS |x~| over the run against offline: {apart} (this observer's: "
-              f'{ {r: round(rms[r] / off[r] - 1, 4) for r in ROBOTS} })')
-        assert all(abs(x) <= 1e-9 for x in apart.values()), (apart, text)
-        runs[random_orientation] = steps_over_the_run(tmp_path / str(random_orientation)
-                                                      / 'series.npz')
-        print(f'wall {wall:.1f} s; worst |x~| after formation {worst}; closest '
-              f'{gaps[1]:.3f} m after formation, {gaps[0]:.3f} m over the whole run; '
-              f'RMS |x~| {rms}')
-    # the orientation is never read: every step computes the same desired point, heading
-    # estimate and delay, and the robots are where they were, to 1e-12 (lock step makes
-    # both runs the offline one; measured: 0.0 apart at every step of the 801)
-    true, rand = runs[False], runs[True]
-    gaps = {}
-    for r in ROBOTS:
-        assert true[r]['t'].shape == rand[r]['t'].shape and np.allclose(
-            true[r]['t'], rand[r]['t'], rtol=0, atol=1e-9), f'{r}: not the same steps'
-        assert true[r]['t'].size >= 50 * DURATION, f"{r}: {true[r]['t'].size} steps"
-        gaps[r] = {c: float(np.nanmax(np.abs(true[r][c] - rand[r][c]))) for c in STEP_COLUMNS}
-    print(f'each step, true against random orientation, over the run: {gaps}')
-    assert max(g for v in gaps.values() for g in v.values()) <= 1e-12, gaps
+    """One run with random mocap orientations: it forms to 0.5 mm, scores the offline
+    simulation's figures, and every step computes what the offline run's does (the
+    runner's paced series against sim.single, which never sees an orientation). With the
+    node-level ``test_every_command_is_the_core_agents_bit_for_bit[...-scrambled]``
+    (commands bit for bit) this shows the orientation is never read; the true orientation
+    the simulator publishes otherwise is checked in test_khepera_sim."""
+    rc, text, result, obs, wall = run_convoy(tmp_path, '--random-orientation')
+    assert rc == 0, text
+    assert result['formed'] and all(c == 0 for c in result['exit_codes'].values()), text
+    mism = [heading_mismatch(np.array(obs.mocap[r])) for r in ROBOTS]
+    assert min(mism) > 0.5, f'the orientations were not random: {mism}'
+    worst, gaps, rms = check_formation(obs, result)
+    # lock step makes the run the offline one, so long as the clock never let go of a
+    # robot. The runner's figures, from its monitor, which the clock paces: it has every
+    # step. This test's observer is not paced and can miss a run's first samples, where
+    # the leader's |x~| is largest (5.7 % apart for the leader alone, once, that way).
+    assert result['lock_step_let_go'] == [], text
+    off = {r: o['rms_distance'] for r, o in zip(ROBOTS, result['offline'])}
+    dds = {r: row['rms_distance'] for r, row in zip(ROBOTS, result['rows'])}
+    apart = {r: dds[r] / off[r] - 1 for r in ROBOTS}
+    print(f"RMS |x~| over the run against offline: {apart} (this observer's: "
+          f'{ {r: round(rms[r] / off[r] - 1, 4) for r in ROBOTS} })')
+    # measured: equal, 0.0 apart
+    assert all(abs(x) <= 1e-9 for x in apart.values()), (apart, text)
+    # every step (desired point, heading estimate, delay, position) against offline, to
+    # 1e-9 (verdict.departures; measured: every one equal), and none missing
+    assert result['offline_departures'] == [], text
+    assert result['lock_step_broken'] == [], text
+    with np.load(tmp_path / 'series.npz') as z:
+        steps = {r: z[f't_{j}'].size for j, r in enumerate(ROBOTS)}
+    assert all(n >= 50 * DURATION for n in steps.values()), steps
+    print(f'wall {wall:.1f} s; worst |x~| after formation {worst}; closest '
+          f'{gaps[1]:.3f} m after formation, {gaps[0]:.3f} m over the whole run; '
+          f'RMS |x~| {rms}; steps {steps}')
