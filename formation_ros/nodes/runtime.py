@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
 
 import rclpy
+from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -62,6 +63,19 @@ class SpinWake:
             return
         lock.release()
         self()
+
+    def tick_on(self, nodes: Sequence[Node]) -> None:
+        """A steady-clock timer of the first node that ends every slice within
+        :data:`SPIN_SLICE`. The EventsExecutor checks a slice's timeout only while it
+        waits for an event (rclpy's ``EventsQueue::RunUntil``), so a starved process whose
+        queue never runs empty would not come back to check ``stop`` or its nodes'
+        shutdown requests. Made again on another node if its node has gone."""
+        owner = getattr(self, '_tick_node', None)
+        if not nodes or owner is nodes[0]:
+            return
+        self._tick_node = nodes[0]
+        self._tick = nodes[0].create_timer(SPIN_SLICE, self,
+                                           clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def renew(self) -> Future:
         """A new future for the next slice (one per slice: an executor may add a done
@@ -273,10 +287,14 @@ def run_nodes(nodes_factory: Callable[[], Sequence[Node]], args: Sequence[str] |
         # a signal ends the slice after the callback it interrupted, so that a second Ctrl-C
         # 20 ms later lands in the shutdown (ignored), not in a callback (KeyboardInterrupt)
         stop.wake = wake.from_signal
+        wake.tick_on(nodes)
+        # renewed before `stop` is read: a signal between the two completes this future,
+        # and the slice spun on it ends at once
+        future = wake.renew()
         while not stop and rclpy.ok() and nodes:
             # a slice of events inside the executor (the EventsExecutor's C++ loop), not a
             # Python round with these checks per event; a shutdown request or signal ends it
-            executor.spin_until_future_complete(wake.renew(), timeout_sec=SPIN_SLICE)
+            executor.spin_until_future_complete(future, timeout_sec=SPIN_SLICE)
             done = [n for n in nodes if getattr(n, 'shutdown_requested', False)]
             if done and len(done) < len(nodes):
                 code = max(code, shutdown_hooks(done, prog))
@@ -284,8 +302,10 @@ def run_nodes(nodes_factory: Callable[[], Sequence[Node]], args: Sequence[str] |
                     nodes.remove(node)
                     executor.remove_node(node)
                     node.destroy_node()
+                wake.tick_on(nodes)
             elif done:
                 break
+            future = wake.renew()
     except KeyboardInterrupt:
         pass
     except ExternalShutdownException:
