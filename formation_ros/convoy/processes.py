@@ -33,6 +33,8 @@ EXECUTABLES = {
 }
 #: the order children are stopped in, by :attr:`NodeSpec.group`
 STOP_ORDER = ('node', 'sim', 'clock')
+#: wall seconds a child that did not stop gets to write its stacks before SIGKILL
+STACKS_WAIT = 0.5
 
 
 def convoy_env(participants: int):
@@ -130,6 +132,7 @@ class Processes:
         self.groups: dict[str, str] = {}
         self.argv: dict[str, list[str]] = {}
         self.stopping: set[str] = set()
+        self.dumped: set[str] = set()    # children that did not stop and were asked for stacks
         self.logs: dict[str, Path] = {}
         self.cpu: dict[str, float] = {}     # CPU seconds (user + system) of exited children
         try:
@@ -201,8 +204,10 @@ class Processes:
             pass
 
     def stop(self, names: Sequence[str], timeout: float) -> dict[str, int]:
-        """SIGINT each one's group, wait up to ``timeout`` s, then SIGKILL what is left.
-        Returns the exit codes; a killed child reports ``-9``."""
+        """SIGINT each one's group, wait up to ``timeout`` s, then SIGKILL what is left,
+        after asking it (SIGUSR1: faulthandler, which every node registers) to write its
+        threads' stacks to its log (:attr:`dumped`). Returns the exit codes; a killed child
+        reports ``-9``."""
         for n in names:
             self.stopping.add(n)
             if self.procs[n].poll() is None:
@@ -210,6 +215,13 @@ class Processes:
         end = time.monotonic() + timeout
         left = [n for n in names if self._reap(n) is None]
         while left and time.monotonic() < end:
+            time.sleep(0.01)
+            left = [n for n in left if self._reap(n) is None]
+        for n in left:
+            self._signal(self.procs[n], signal.SIGUSR1)
+            self.dumped.add(n)
+        end = time.monotonic() + (STACKS_WAIT if left else 0.0)
+        while left and time.monotonic() < end:        # faulthandler writes from C at once
             time.sleep(0.01)
             left = [n for n in left if self._reap(n) is None]
         for n in left:

@@ -124,8 +124,11 @@ class Runner:
         self.stop_children()
         unclean = {n: rc for n, rc in self.codes.items() if rc != 0 and n not in self.crashed}
         for n, rc in unclean.items():
-            self.say(f'convoy: {n} did not exit cleanly (code {rc}); its last lines:\n'
-                     + self.procs.tail(n))
+            dumped = n in self.procs.dumped     # its stacks are the end of its log
+            self.say(f'convoy: {n} did not exit cleanly (code {rc}'
+                     + ('; it did not stop on SIGINT: its threads\' stacks end its log'
+                        if dumped else '') + '); its last lines:\n'
+                     + self.procs.tail(n, 60 if dumped else 15))
         if unclean and code == EXIT_OK:
             code = EXIT_FAIL
         for name in sorted(self.crashed):
