@@ -50,7 +50,6 @@ class Observer:
         n = self.node = rclpy.create_node('fault_observer', context=self.ctx)
         self.cmds = {r: deque(maxlen=200000) for r in ROBOTS}
         self.err = {r: deque(maxlen=200000) for r in ROBOTS}
-        self.pos = {r: deque(maxlen=400000) for r in ROBOTS}
         # (received, stamp, x, y): distances pair positions of the same instant (a starved
         # simulator publishes a burst of late samples; their receive times would mislead)
         self.stamped = {r: deque(maxlen=400000) for r in ROBOTS}
@@ -90,7 +89,6 @@ class Observer:
 
     def _on_pose(self, r, m):
         now, p, st = time.monotonic(), m.pose.position, m.header.stamp
-        self.pos[r].append((now, p.x, p.y))
         self.stamped[r].append((now, st.sec + st.nanosec * 1e-9, p.x, p.y))
         if r == ROBOTS[1] and not self.blackout:
             self.relay.publish(m)
@@ -152,10 +150,6 @@ class Observer:
                     if d < best[0]:
                         best = (d, st, r, q, st - sq)
         return best
-
-    def still(self, r, t0, t1, tol=1e-4):
-        p = self.since(self.pos[r], t0, t1)
-        return len(p) > 5 and max(math.hypot(x - p[0][1], y - p[0][2]) for _, x, y in p) < tol
 
     def rest(self, r, t0, t1, tol=1e-4):
         """From when (monotonic) robot ``r`` was at rest until ``t1``, by its samples'
@@ -318,13 +312,18 @@ def _estop_stops_every_robot_latches_and_releases(c, o):
     o.estop_pub.publish(Bool(data=True))
     assert wait_for(lambda: all(o.first_zero(r, t) for r in ROBOTS), 10)
     deadline = t + REACT_S
+    zs = {r: o.first_zero(r, t) for r in ROBOTS}
     for r in ROBOTS:
-        assert o.first_zero(r, t) <= deadline, (r, o.first_zero(r, t) - t)
+        assert zs[r] <= deadline, (r, zs[r] - t)
     assert wait_for(lambda: time.monotonic() > deadline + 1.0, 5.0)
     for r in ROBOTS:
         # from the reaction bound on, nothing but zero (latched)
         assert not o.moving(r, deadline), r
-        assert o.still(r, deadline + 0.1, time.monotonic()), r
+        # its simulated robot at rest, by the samples' stamps, from within REACT_S of its
+        # zero until now (by receive times a starved simulator's samples from before the
+        # zero, published late, fell after the deadline in a loaded series run)
+        since, n = o.rest(r, zs[r] - 0.1, time.monotonic() - 0.02)
+        assert since is not None and since - zs[r] <= REACT_S and n >= 10, (r, since, zs[r], n)
         assert 'e-stop' in o.status[r][-1][2]
     t2 = time.monotonic()
     o.estop_pub.publish(Bool(data=False))
@@ -375,9 +374,12 @@ def _leader_killed_followers_stop_within_their_timeout_and_keep_apart(c, o):
     assert o.min_distance(t_k) > 0.13, (o.closest(t_k), t_k)
     # at rest from its driver's timeout on: judged on 20 samples at least (a loaded run had
     # fewer than 6 in the 0.25 s left of the wait above, and failed on the count alone)
+    # (by stamps, as the e-stop's rest above)
     t_rest = t_k + 0.5 + REACT_S
-    assert wait_for(lambda: len(o.since(o.pos[ROBOTS[0]], t_rest)) >= 20, 10.0)
-    assert o.still(ROBOTS[0], t_rest, time.monotonic())
+    assert wait_for(lambda: o.rest(ROBOTS[0], t_k, time.monotonic())[1] >= 20
+                    and time.monotonic() > t_rest, 10.0), o.rest(ROBOTS[0], t_k, time.monotonic())
+    since, n = o.rest(ROBOTS[0], t_k, time.monotonic() - 0.02)
+    assert since is not None and since <= t_rest and n >= 20, (since, t_rest, n)
     after = log_lines(c.procs['follower1'], t_k_wall, t_k_wall + DELAY_TIMEOUT + REACT_S)
     # (a loaded run can find its own pose stale at the same moment: 'fault: own pose stale,
     # delay chain stale')
