@@ -44,7 +44,9 @@ def test_a_child_that_ignores_sigint_writes_its_stacks_and_is_killed(tmp_path):
     procs.start('polite', [sys.executable, '-c', POLITE], 'sim')
     _up(procs, 'stuck')
     _up(procs, 'polite')
-    codes = procs.stop(['stuck', 'polite'], timeout=1.0)
+    # the polite one has 5 s to act on SIGINT (1 s was too little beside a busy loop in a
+    # loaded suite: it was still there at the timeout, and SIGUSR1 ended it, -10)
+    codes = procs.stop(['stuck', 'polite'], timeout=5.0)
     assert codes == {'stuck': -9, 'polite': 0}, (codes, procs.tail('stuck'))
     assert procs.dumped == {'stuck'}
     log = procs.logs['stuck'].read_text()
