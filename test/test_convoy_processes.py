@@ -23,6 +23,9 @@ spin_forever()
 
 POLITE = r"""
 import signal, sys, time
+# its own SIGINT handler, as every node installs one: a child inherits SIG_IGN from a
+# runner started in the background (`cmd &` in a script), and Python then keeps it
+signal.signal(signal.SIGINT, signal.default_int_handler)
 print('up', flush=True)
 try:
     time.sleep(60)
@@ -44,8 +47,6 @@ def test_a_child_that_ignores_sigint_writes_its_stacks_and_is_killed(tmp_path):
     procs.start('polite', [sys.executable, '-c', POLITE], 'sim')
     _up(procs, 'stuck')
     _up(procs, 'polite')
-    # the polite one has 5 s to act on SIGINT (1 s was too little beside a busy loop in a
-    # loaded suite: it was still there at the timeout, and SIGUSR1 ended it, -10)
     codes = procs.stop(['stuck', 'polite'], timeout=5.0)
     assert codes == {'stuck': -9, 'polite': 0}, (codes, procs.tail('stuck'))
     assert procs.dumped == {'stuck'}
