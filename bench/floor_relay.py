@@ -59,6 +59,16 @@ def window_result(lat: list, n: int, t0: float, t1: float) -> dict:
             "missed": max(0, expected - len(window))}
 
 
+def finish(ex, node, out: str, res: dict) -> int:
+    """Write the figures ``res`` to ``out`` as JSON, then tear the node down; 0."""
+    with open(out, "w") as f:
+        json.dump(res, f)
+    ex.shutdown()
+    node.destroy_node()
+    rclpy.try_shutdown()
+    return 0
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--role", choices=("robots", "sims", "both"), required=True)
@@ -135,12 +145,7 @@ def main() -> int:
         res["cpu_pct"] = 100.0 * (c1 - c0) / (w1 - w0)
         if a.role != "sims":
             res.update(window_result(lat, a.n, a.t0, a.t1))
-    with open(a.out, "w") as f:
-        json.dump(res, f)
-    ex.shutdown()
-    node.destroy_node()
-    rclpy.try_shutdown()
-    return 0
+    return finish(ex, node, a.out, res)
 
 
 if __name__ == "__main__":

@@ -197,14 +197,18 @@ class Host:
         """Spin the one executor until ``until()`` is true (checked at least every
         ``slice_s`` s, and after every event if ``per_event``) or the context shuts down.
         ``per_event`` False: whole slices inside the executor, as ``run_nodes`` spins."""
-        from rclpy.task import Future
+        from formation_ros.nodes.runtime import SpinWake
 
         ex = self.executor
+        wake = None
+        if not per_event:      # its steady timer ends a slice even when events never stop
+            wake = SpinWake()
+            wake.tick_on(self.nodes)
         while not until() and self.rclpy.ok():
-            if per_event:
+            if wake is None:
                 ex.spin_once(timeout_sec=slice_s)
             else:
-                ex.spin_until_future_complete(Future(), timeout_sec=slice_s)
+                ex.spin_until_future_complete(wake.renew(), timeout_sec=slice_s)
 
     def spin_for(self, seconds: float) -> None:
         end = time.monotonic() + seconds

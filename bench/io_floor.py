@@ -30,7 +30,6 @@ the output file as ``floor_relay.py``.
 from __future__ import annotations
 
 import argparse
-import json
 import struct
 import time
 
@@ -46,7 +45,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectory
 
 from formation_ros import contract
 from formation_ros.nodes.cdr import DelayWriter, TwistWriter
-from floor_relay import PERIOD, wait_for_go, window_result  # noqa: I100 - bench/, beside this
+from floor_relay import PERIOD, finish, wait_for_go, window_result  # noqa: I100 - bench/, beside this
 
 REF_PERIOD = 0.1
 _STAMP = struct.Struct('<iI')      # after the 4-byte CDR encapsulation header
@@ -204,12 +203,7 @@ def main() -> int:
     res = {'role': a.role, 'n': a.n}
     if a.role == 'robots':
         res.update(window_result(lat, a.n, a.t0, a.t1))
-    with open(a.out, 'w') as f:
-        json.dump(res, f)
-    ex.shutdown()
-    node.destroy_node()
-    rclpy.try_shutdown()
-    return 0
+    return finish(ex, node, a.out, res)
 
 
 if __name__ == '__main__':

@@ -49,6 +49,7 @@ class SpinWake:
 
     def __init__(self) -> None:
         self.future = Future()
+        self._tick_node: Node | None = None     # the node whose timer ends the slices
 
     def __call__(self) -> None:
         if not self.future.done():
@@ -70,12 +71,10 @@ class SpinWake:
         waits for an event (rclpy's ``EventsQueue::RunUntil``), so a starved process whose
         queue never runs empty would not come back to check ``stop`` or its nodes'
         shutdown requests. Made again on another node if its node has gone."""
-        owner = getattr(self, '_tick_node', None)
-        if not nodes or owner is nodes[0]:
+        if not nodes or self._tick_node is nodes[0]:
             return
         self._tick_node = nodes[0]
-        self._tick = nodes[0].create_timer(SPIN_SLICE, self,
-                                           clock=Clock(clock_type=ClockType.STEADY_TIME))
+        nodes[0].create_timer(SPIN_SLICE, self, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def renew(self) -> Future:
         """A new future for the next slice (one per slice: an executor may add a done
