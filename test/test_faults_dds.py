@@ -3,8 +3,8 @@
 The trajectory, the leader, two followers and three ``khepera_sim`` run as separate
 processes in this session's domain, in real time. A test-side observer records every
 robot's commands, tracking error, status and true position (from the simulators); robot
-1's simulator publishes on a private topic that the observer relays to
-``/vrpn_mocap/khepera1/pose``, so the test can black that robot's mocap out exactly.
+1's simulator publishes on a private topic that a relay process (``_mocap_relay.py``)
+forwards to ``/vrpn_mocap/khepera1/pose``, so the test can black that robot's mocap out.
 """
 from __future__ import annotations
 
@@ -12,8 +12,10 @@ import math
 import random
 import re
 import signal
+import sys
 import time
 from collections import deque
+from pathlib import Path
 
 import pytest
 
@@ -38,11 +40,13 @@ POSE_TIMEOUT = 0.2
 DELAY_TIMEOUT = 0.25
 SAFETY = 0.13 + 0.03              # khepera3 body diameter + 3 cm: the followers' default
 PRIVATE = '/sim_private/{name}/pose'
+BLACKOUT = '/fault_test/blackout'   # the relay's switch (Bool, latched)
+RELAY = Path(__file__).with_name('_mocap_relay.py')
 FORM_S = 30.0                     # deadline for the convoy to form (it takes about 8 s)
 
 
 class Observer:
-    """Records the convoy; relays robot 1's mocap (and can black it out)."""
+    """Records the convoy; switches robot 1's mocap relay off and on."""
 
     def __init__(self):
         self.ctx = Context()
@@ -54,8 +58,6 @@ class Observer:
         # simulator publishes a burst of late samples; their receive times would mislead)
         self.stamped = {r: deque(maxlen=400000) for r in ROBOTS}
         self.status = {r: deque(maxlen=10000) for r in ROBOTS}
-        self.blackout = False
-        self.relayed = 0
         self.wall_minus_mono = time.time() - time.monotonic()
         for r in ROBOTS:
             n.create_subscription(Twist, f'/{r}/cmd_vel',
@@ -78,9 +80,7 @@ class Observer:
                                   RELIABLE_QOS)
         self.diag: dict[str, dict[str, str]] = {}
         n.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, RELIABLE_QOS)
-        self.relay = n.create_publisher(PoseStamped, f'/vrpn_mocap/{ROBOTS[1]}/pose',
-                                        RELIABLE_QOS)
-        self.estop_pub = n.create_publisher(Bool, '/formation/estop', LATCHED_QOS)
+        self.switch = n.create_publisher(Bool, BLACKOUT, LATCHED_QOS)
         # the EventsExecutor: this observer takes ~700 messages a second, and its receive
         # times are what the timing bounds below are checked on
         self.ex = EventsExecutor(context=self.ctx)
@@ -90,9 +90,9 @@ class Observer:
     def _on_pose(self, r, m):
         now, p, st = time.monotonic(), m.pose.position, m.header.stamp
         self.stamped[r].append((now, st.sec + st.nanosec * 1e-9, p.x, p.y))
-        if r == ROBOTS[1] and not self.blackout:
-            self.relay.publish(m)
-            self.relayed += 1
+
+    def blackout(self, on: bool) -> None:
+        self.switch.publish(Bool(data=on))
 
     def _on_diag(self, m):
         for st in m.status:
@@ -173,6 +173,8 @@ class Convoy:
         self.workdir = workdir
         self.obs = Observer()
         self.procs: dict[str, NodeProcess] = {}
+        self.start('relay', [sys.executable, str(RELAY), PRIVATE.format(name=ROBOTS[1]),
+                             f'/vrpn_mocap/{ROBOTS[1]}/pose', BLACKOUT])
         ref = Circle()
         rng = random.Random(seed)
         layout = default_layout(ref, 3, 0.25, None)
@@ -232,11 +234,14 @@ def convoy(tmp_path):
 
 
 # ------------------------------------------------------------------ scenarios
-# WALL CLOCK: one real-time convoy of seven processes runs every fault in a row, as a lab
-# would see them. The exact timing of each node-level reaction (watchdog age, e-stop in
-# the same instant, the upstream fault at once) is checked on simulated time in
-# test_nodes_robot; here the bounds are what a loaded machine meets (a second, not tens of
-# milliseconds), and what is checked is who stops, who does not, and that all re-form.
+# WALL CLOCK: one real-time convoy of seven processes (and the relay) runs, in a row, the
+# faults that only exist on wall time (the real-time watchdogs on a blacked-out robot and
+# on a SIGKILLed leader) and a restart, as a lab would see them. The exact timing of each
+# node-level reaction (watchdog age, the upstream fault at once) is checked on simulated
+# time in test_nodes_robot, the convoy's e-stop (latched, every robot within one control
+# period, the release, a robot started while it holds) in test_estop_dds; here the bounds
+# are what a loaded machine meets (a second, not tens of milliseconds), and what is
+# checked is who stops, who does not, and that all re-form.
 
 REACT_S = 2.0        # wall seconds a loaded machine may take to show a node's reaction (1.05 s seen in a loaded full suite)
 #: robot 1's mocap blackout: a stop as late as the bound allows, its robot at rest REACT_S
@@ -249,7 +254,6 @@ def test_wall_clock_faults_in_a_row_on_one_convoy_under_20_percent_dropout(convo
     o = c.obs
     _dropout_still_converges(c, o)
     _blackout_stops_that_robot_and_those_behind_then_all_resume(c, o)
-    _estop_stops_every_robot_latches_and_releases(c, o)
     _a_restarted_follower_rejoins(c, o)
     _leader_killed_followers_stop_within_their_timeout_and_keep_apart(c, o)
 
@@ -278,9 +282,9 @@ def _dropout_still_converges(c, o):
 
 def _blackout_stops_that_robot_and_those_behind_then_all_resume(c, o):
     t_b, t_b_wall = time.monotonic(), time.time()
-    o.blackout = True
+    o.blackout(True)
     assert wait_for(lambda: time.monotonic() > t_b + BLACKOUT_S, BLACKOUT_S + 1.5)
-    o.blackout = False
+    o.blackout(False)
     t_back = time.monotonic()
     # khepera1 (blacked out) and khepera2 (behind it) stop, and stay stopped
     for r in ROBOTS[1:]:
@@ -305,31 +309,6 @@ def _blackout_stops_that_robot_and_those_behind_then_all_resume(c, o):
     assert o.min_distance(t_b) > 0.13, (o.closest(t_b), t_b, t_back, c.dump())
     lines = log_lines(c.procs['follower1'], t_b_wall - 0.05, t_b_wall + BLACKOUT_S + REACT_S)
     assert any('fault: own pose stale' in ln for ln in lines), lines
-
-
-def _estop_stops_every_robot_latches_and_releases(c, o):
-    t = time.monotonic()
-    o.estop_pub.publish(Bool(data=True))
-    assert wait_for(lambda: all(o.first_zero(r, t) for r in ROBOTS), 10)
-    deadline = t + REACT_S
-    zs = {r: o.first_zero(r, t) for r in ROBOTS}
-    for r in ROBOTS:
-        assert zs[r] <= deadline, (r, zs[r] - t)
-    assert wait_for(lambda: time.monotonic() > deadline + 1.0, 5.0)
-    for r in ROBOTS:
-        # from the reaction bound on, nothing but zero (latched)
-        assert not o.moving(r, deadline), r
-        # its simulated robot at rest, by the samples' stamps, from within REACT_S of its
-        # zero until now (by receive times a starved simulator's samples from before the
-        # zero, published late, fell after the deadline in a loaded series run)
-        since, n = o.rest(r, zs[r] - 0.1, time.monotonic() - 0.02)
-        assert since is not None and since - zs[r] <= REACT_S and n >= 10, (r, since, zs[r], n)
-        assert 'e-stop' in o.status[r][-1][2]
-    t2 = time.monotonic()
-    o.estop_pub.publish(Bool(data=False))
-    for r in ROBOTS:
-        assert wait_for(lambda r=r: o.moving(r, t2), 10), r
-    c.wait_formed()
 
 
 def _a_restarted_follower_rejoins(c, o):
