@@ -19,6 +19,7 @@ from pathlib import Path
 
 import pytest
 
+import _spacing  # noqa: I100
 from _nodes_support import ROBOTS, NodeProcess, node_cmd, spin_in_thread, wait_for  # noqa: I100,E501
 
 import rclpy  # noqa: E402
@@ -130,26 +131,14 @@ class Observer:
 
     def min_distance(self, t0, t1=math.inf):
         """The smallest distance between any two robots' true positions received in
-        [t0, t1], each paired with the other robot's latest sample by header stamp."""
+        [t0, t1], by stamp (:mod:`_spacing`)."""
         return self.closest(t0, t1)[0]
 
     def closest(self, t0, t1=math.inf):
         """:meth:`min_distance` with where it was, for assertion messages: (distance, the
-        sample's stamp, robot, other robot, how much older the other's sample was [s])."""
-        ev = []
-        for r in ROBOTS:
-            ev += [(st, r, x, y) for t, st, x, y in list(self.stamped[r]) if t0 <= t <= t1]
-        ev.sort()
-        last = {}
-        best = (math.inf, None, None, None, None)
-        for st, r, x, y in ev:
-            last[r] = (st, x, y)
-            for q, (sq, qx, qy) in last.items():
-                if q != r:
-                    d = math.hypot(x - qx, y - qy)
-                    if d < best[0]:
-                        best = (d, st, r, q, st - sq)
-        return best
+        sample's stamp, robot, other robot, the other's sample gap there [s])."""
+        return _spacing.closest({r: [(st, x, y) for t, st, x, y in list(self.stamped[r])
+                                     if t0 <= t <= t1] for r in ROBOTS})
 
     def rest(self, r, t0, t1, tol=1e-4):
         """From when (monotonic) robot ``r`` was at rest until ``t1``, by its samples'

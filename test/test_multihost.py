@@ -26,6 +26,7 @@ import pytest
 
 import _netns
 import _offline_exact
+import _spacing
 from _wait import wait_for
 from _netns import UDP_ONLY, die_with_parent, hosts  # noqa: F401  (the fixture)
 
@@ -291,16 +292,10 @@ def stop_for_good(cmds, t0, t1):
 
 
 def closest(pos: dict, t0: float) -> float:
-    """The smallest distance between two robots' true positions from ``t0`` on (each
-    sample against the other robots' newest ones)."""
-    events = sorted((t, r, x, y) for r in ROBOTS for t, x, y, _ in pos[r] if t >= t0)
-    last, best = {}, float('inf')
-    for t, r, x, y in events:
-        last[r] = (x, y)
-        for o, (ox, oy) in last.items():
-            if o != r:
-                best = min(best, ((x - ox) ** 2 + (y - oy) ** 2) ** 0.5)
-    return best
+    """The smallest distance between two robots' true positions received from ``t0`` on,
+    by stamp (:mod:`_spacing`)."""
+    return _spacing.closest({r: [(st, x, y) for t, x, y, st in pos[r] if t >= t0]
+                             for r in ROBOTS})[0]
 
 
 def test_wifi_dropout_of_a_follower_host_and_loss_of_the_leader_host(hosts, domain, tmp_path):  # noqa: F811 (the fixture)
