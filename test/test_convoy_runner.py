@@ -75,6 +75,7 @@ def test_plan_processes_parameters_and_seeded_postures(tmp_path):
     assert clock['pace_topics'][-1] == f'std_msgs/msg/Header:{contract.PROGRESS_TOPIC}:0.06'
     assert plan.paces_monitor()
     assert not plan_for(tmp_path, '--robots', '4', '--no-pace').paces_monitor()
+    assert 'silent_after' not in clock     # sim_clock's own (10 s)
     over = yaml.safe_load(Path(plan.params_files[-1]).read_text())['/**']['ros__parameters']
     assert over['robots'] == ['khepera0', 'khepera1', 'khepera2', 'khepera3']
     assert over['use_sim_time'] is True
@@ -91,6 +92,7 @@ def test_plan_processes_parameters_and_seeded_postures(tmp_path):
     assert all(abs((x * x + y * y) ** 0.5 - 0.3) > 0.005 for x, y, _ in plan.initial[1:])
     argv = child_argv(plan.children[3], plan)
     assert argv[-2:] == ['-r', '__node:=follower_1'] and 'index:=1' in argv
+    assert plan_for(tmp_path, '--pace-silent', '2.5').children[0].params['silent_after'] == 2.5
 
 
 def test_plan_for_lemniscate_and_wall_clock(tmp_path):
@@ -104,7 +106,8 @@ def test_plan_for_lemniscate_and_wall_clock(tmp_path):
 @pytest.mark.parametrize('argv', [['--robots', '0'], ['--speed', '0'], ['--duration', '-1'],
                                   ['--dropout', '1.0'], ['--wall-clock', '--speed', '2'],
                                   ['--set', 'k_a=3'], ['--params-file', '/nonexistent.yaml'],
-                                  ['--prefix', 'leader'], ['--restart-unseen', '-1']])
+                                  ['--prefix', 'leader'], ['--restart-unseen', '-1'],
+                                  ['--pace-silent', '0']])
 def test_bad_arguments_exit_2(argv, capsys):
     """Refused in this process, by the runner's own ``main`` (argparse exits 2 before
     anything starts); test_prefix_for_an_unknown_child_is_refused runs one as a process."""

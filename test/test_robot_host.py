@@ -230,8 +230,10 @@ def test_a_hosted_robots_exception_stops_it_alone(tmp_path: Path) -> None:
     status turns ERROR naming the exception, it commands nothing but zero from then on;
     the leader and follower 1 form and step to the end of the run."""
     duration = 6.0
+    # the stopped robot's desired pose goes quiet: the clock holds 3 s, not 10, before it
+    # runs on without it (the run then fails for that too)
     rc, text, result, obs = run_host_convoy(
-        tmp_path, '--duration', str(duration), '--speed', '2',
+        tmp_path, '--duration', str(duration), '--speed', '2', '--pace-silent', '3',
         env_extra={robot_host.TEST_FAULT_ENV: 'follower_2:100'})
     assert rc == 1 and not result['formed'], text      # khepera2 stopped: not formed
     rows = {r['name']: r for r in result['rows']}

@@ -56,6 +56,10 @@ def _parser() -> argparse.ArgumentParser:
                     help='simulated seconds the clock may run ahead of the slowest robot '
                     '(default: lock step, one control period less one clock step; three '
                     'control periods with --dropout)')
+    ap.add_argument('--pace-silent', type=float, default=None, metavar='S',
+                    help='wall seconds the clock waits for a robot that has gone quiet '
+                    '(stalled, crashed, in fault) before it runs on without it, which fails '
+                    "a lock-step run (default: sim_clock's silent_after, 10 s; 3 s with --lab)")
     ap.add_argument('--wall-clock', action='store_true', help='no /clock: every node on the '
                     'system clock, as in the lab (real time only)')
     ap.add_argument('--noise', type=float, default=0.0, help='mocap noise std per axis [m]')
@@ -126,6 +130,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         ap.error(f'--clock-step must be > 0, got {a.clock_step}')
     if a.pace_lag is not None and not (math.isfinite(a.pace_lag) and a.pace_lag >= 0.001):
         ap.error(f'--pace-lag must be >= 0.001, got {a.pace_lag}')
+    if a.pace_silent is not None and not (math.isfinite(a.pace_silent) and a.pace_silent > 0):
+        ap.error(f'--pace-silent must be > 0, got {a.pace_silent}')
     for name in ('noise', 'latency'):
         v = getattr(a, name)
         if not (math.isfinite(v) and v >= 0):

@@ -59,6 +59,7 @@ class ClockOptions:
     paused: bool = False
     pace: bool = True
     pace_lag: float | None = None
+    silent_after: float | None = None    # default: sim_clock's (the lab streams' with lab)
     latency: float = 0.0                 # the simulated mocap's, which the lag must allow
     dropout: float = 0.0
     extra_pace: list[str] = field(default_factory=list)
@@ -285,6 +286,8 @@ def _clock_node(c: ClockOptions, robots: list[str], merged: dict, subscribers: i
         else:
             p['max_lag'] = pace_lag(period, float(merged.get('publish_rate', 50.0)), step,
                                     c.latency, c.dropout)
+        if c.silent_after is not None:
+            p['silent_after'] = float(c.silent_after)
     # hold until the clock's publisher has matched every node's /clock subscription
     p['min_subscribers'] = subscribers
     return NodeSpec('sim_clock', 'sim_clock', p, group='clock')
@@ -361,7 +364,8 @@ def runner_plan(a) -> ConvoyPlan:
         if a.record:
             pace.append(f'{header}:{contract.RECORD_PROGRESS_TOPIC}')
         clock = ClockOptions(speed=float(a.speed), step=a.clock_step, paused=True,
-                             pace=not a.no_pace, pace_lag=a.pace_lag, latency=a.latency,
+                             pace=not a.no_pace, pace_lag=a.pace_lag,
+                             silent_after=a.pace_silent, latency=a.latency,
                              dropout=a.dropout, extra_subscribers=1, extra_pace=pace)
     plan = convoy_plan(params_file=a.params_file, trajectory=a.trajectory, robots=a.robots,
                        sim=True, use_sim_time=not a.wall_clock, clock=clock,
