@@ -96,3 +96,27 @@ def test_a_step_that_leaves_the_offline_run_is_named_with_its_instant_and_cause(
     stepped = [_series(n, 50) for n in ('leader', 'follower 1', 'follower 2')]
     stepped[0].tau[:] += 1e-12
     assert lock_step_verdict.departures(stepped, off, 0.02) == []
+
+
+def test_a_run_that_never_reaches_its_end_names_whom_the_clock_let_go_of(tmp_path: Path) -> None:
+    """A stalled robot that never recovers holds the run past the runner's deadline: the
+    'run stalled' failure then names it and the instant too (a loaded full suite had one
+    reach 0.74 s of 10 s in 128 s, with only 'the run stalled' to show for it)."""
+    from formation_ros.convoy.runner import Runner
+
+    robot = PaceStream('/khepera1/desired_pose')
+    robot.stamp_ns = 2_300_000_000
+    log = tmp_path / 'sim_clock.log'
+    _clock_log(log, [(2_340_000_000, robot)])
+    run = SimpleNamespace(procs=SimpleNamespace(logs={'sim_clock': log}),
+                          plan=SimpleNamespace(robots=['khepera0', 'khepera1']),
+                          a=SimpleNamespace(duration=10.0), failures=[], result={})
+    mon = SimpleNamespace(t_start=2.0, now=lambda: 2.74)
+    why = Runner._stalled_why(run, mon)
+    assert why == (' (t=0.740 s of 10); lock step broke: khepera1 stalled at t=0.340 s: the '
+                   'clock ran on without /khepera1/desired_pose (quiet for 3 s wall, 0.040 s '
+                   'simulated behind)'), why
+    assert run.failures == ['lock step broke'] and run.result['lock_step_broken'][0].startswith(
+        'khepera1 stalled at t=0.340 s')
+    # before the first step: nothing to say
+    assert Runner._stalled_why(run, SimpleNamespace(t_start=None)) == ''

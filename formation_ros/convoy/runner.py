@@ -3,6 +3,7 @@ motion, follow the run, stop every child in order and report (:mod:`.results`)."
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 import signal
@@ -12,7 +13,7 @@ from pathlib import Path
 
 from formation_ros import contract
 
-from . import discovery, results
+from . import discovery, results, verdict
 from .monitor import Monitor
 from .plan import make_plan
 from .processes import Processes, child_argv, convoy_env
@@ -372,10 +373,26 @@ class Runner:
                 return
             if now_wall > run_deadline:
                 self.failures.append('run stalled')
-                raise RuntimeError('the run stalled: simulated time did not reach the end')
+                raise RuntimeError('the run stalled: simulated time did not reach the end'
+                                   + self._stalled_why(mon))
             if not a.quiet and now_wall >= next_print:
                 next_print += 1.0
                 self.say(results.progress_line(self, mon))
+
+    def _stalled_why(self, mon: Monitor) -> str:
+        """Where a run that never reached its end got to, and whom the clock let go of on
+        the way (a robot that stalled and did not recover: lock step broke too)."""
+        t0 = mon.t_start
+        if t0 is None:
+            return ''
+        why = f' (t={mon.now() - t0:.3f} s of {self.a.duration:g})'
+        stalled = verdict.stalls(verdict.let_go(self.procs.logs.get('sim_clock'), math.inf),
+                                 self.plan.robots, t0)
+        if stalled:
+            self.failures.append('lock step broke')
+            self.result['lock_step_broken'] = stalled
+            why += '; lock step broke: ' + '; '.join(stalled)
+        return why
 
     def _drain(self, ex, mon: Monitor) -> None:
         """Simulated time has passed the end; spin until this monitor has every robot's
