@@ -102,21 +102,16 @@ def test_a_run_that_never_reaches_its_end_names_whom_the_clock_let_go_of(tmp_pat
     """A stalled robot that never recovers holds the run past the runner's deadline: the
     'run stalled' failure then names it and the instant too (a loaded full suite had one
     reach 0.74 s of 10 s in 128 s, with only 'the run stalled' to show for it)."""
-    from formation_ros.convoy.runner import Runner
-
     robot = PaceStream('/khepera1/desired_pose')
     robot.stamp_ns = 2_300_000_000
     log = tmp_path / 'sim_clock.log'
     _clock_log(log, [(2_340_000_000, robot)])
-    run = SimpleNamespace(procs=SimpleNamespace(logs={'sim_clock': log}),
-                          plan=SimpleNamespace(robots=['khepera0', 'khepera1']),
-                          a=SimpleNamespace(duration=10.0), failures=[], result={})
-    mon = SimpleNamespace(t_start=2.0, now=lambda: 2.74)
-    why = Runner._stalled_why(run, mon)
+    why, broken = lock_step_verdict.unfinished(log, ['khepera0', 'khepera1'], 2.0, 2.74, 10.0)
     assert why == (' (t=0.740 s of 10); lock step broke: khepera1 stalled at t=0.340 s: the '
                    'clock ran on without /khepera1/desired_pose (quiet for 3 s wall, 0.040 s '
                    'simulated behind)'), why
-    assert run.failures == ['lock step broke'] and run.result['lock_step_broken'][0].startswith(
-        'khepera1 stalled at t=0.340 s')
-    # before the first step: nothing to say
-    assert Runner._stalled_why(run, SimpleNamespace(t_start=None)) == ''
+    assert broken == [why.split('lock step broke: ')[1]]
+    # before the first step, nothing to say; no let-go, only where it got to
+    assert lock_step_verdict.unfinished(log, ['khepera0'], None, 0.0, 10.0) == ('', [])
+    assert lock_step_verdict.unfinished(tmp_path / 'none.log', ['khepera0'], 2.0, 3.0, 10.0) == (
+        ' (t=1.000 s of 10)', [])

@@ -3,7 +3,6 @@ motion, follow the run, stop every child in order and report (:mod:`.results`)."
 from __future__ import annotations
 
 import json
-import math
 import os
 import shutil
 import signal
@@ -230,10 +229,7 @@ class Runner:
 
     def _spin(self, ex, seconds: float) -> None:
         end = time.monotonic() + seconds
-        while True:
-            left = end - time.monotonic()
-            if left <= 0:
-                return
+        while (left := end - time.monotonic()) > 0:
             ex.spin_once(timeout_sec=min(left, 0.05))
 
     def _wait(self, ex, done, deadline: float, why) -> None:
@@ -372,27 +368,14 @@ class Runner:
                 self._drain(ex, mon)
                 return
             if now_wall > run_deadline:
-                self.failures.append('run stalled')
-                raise RuntimeError('the run stalled: simulated time did not reach the end'
-                                   + self._stalled_why(mon))
+                why, broken = verdict.unfinished(self.procs.logs.get('sim_clock'), self.plan.robots,
+                                                 mon.t_start, mon.now(), a.duration)
+                self.failures += ['run stalled'] + ['lock step broke'] * bool(broken)
+                self.result['lock_step_broken'] = broken
+                raise RuntimeError('the run stalled: simulated time did not reach the end' + why)
             if not a.quiet and now_wall >= next_print:
                 next_print += 1.0
                 self.say(results.progress_line(self, mon))
-
-    def _stalled_why(self, mon: Monitor) -> str:
-        """Where a run that never reached its end got to, and whom the clock let go of on
-        the way (a robot that stalled and did not recover: lock step broke too)."""
-        t0 = mon.t_start
-        if t0 is None:
-            return ''
-        why = f' (t={mon.now() - t0:.3f} s of {self.a.duration:g})'
-        stalled = verdict.stalls(verdict.let_go(self.procs.logs.get('sim_clock'), math.inf),
-                                 self.plan.robots, t0)
-        if stalled:
-            self.failures.append('lock step broke')
-            self.result['lock_step_broken'] = stalled
-            why += '; lock step broke: ' + '; '.join(stalled)
-        return why
 
     def _drain(self, ex, mon: Monitor) -> None:
         """Simulated time has passed the end; spin until this monitor has every robot's

@@ -8,6 +8,7 @@ with what these functions say: which robot stalled, and when.
 """
 from __future__ import annotations
 
+import math
 import re
 from pathlib import Path
 from typing import Sequence
@@ -54,6 +55,18 @@ def stalls(let_go: Sequence[str], robots: Sequence[str], t0: float) -> list[str]
         out.append(f'{_owner(topic, robots)} stalled at t={t - t0:.3f} s: the clock ran on '
                    f'without {topic} ({why})')
     return out
+
+
+def unfinished(clock_log: Path | None, robots: Sequence[str], t0: float | None, now: float,
+               duration: float) -> tuple[str, list[str]]:
+    """For a run that never reached its end: where it got to, and (:func:`stalls`) whom
+    the clock let go of on the way (a robot that stalled and never recovered), as the
+    text to add to 'the run stalled' and the stall lines."""
+    if t0 is None:
+        return '', []
+    stalled = stalls(let_go(clock_log, math.inf), robots, t0)
+    return (f' (t={now - t0:.3f} s of {duration:g})'
+            + ('; lock step broke: ' + '; '.join(stalled) if stalled else ''), stalled)
 
 
 def missing_steps(robots: Sequence[str], times: Sequence[np.ndarray], duration: float,
