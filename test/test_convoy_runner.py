@@ -196,6 +196,7 @@ def wait_gone(pids, timeout=30.0):
 ONE = {'sim_clock', 'trajectory', 'leader', 'khepera_sim_0'}
 
 
+@pytest.mark.slow
 def test_sigint_sigterm_and_sigkill_each_stop_every_child(tmp_path):
     """Three one-robot convoys side by side (their start-ups overlap): SIGINT and SIGTERM
     make the runner stop each child cleanly and exit 130 and 143; a SIGKILLed runner,
@@ -238,6 +239,7 @@ def test_sigint_sigterm_and_sigkill_each_stop_every_child(tmp_path):
         assert 'Traceback' not in run.text(), (name, run.text())
 
 
+@pytest.mark.slow
 def test_a_crashed_child_fails_the_run_and_the_rest_is_stopped(tmp_path):
     # two robots (6 processes): the crashed child is a follower, with a robot ahead of it
     run = Run(tmp_path, '--robots', '2', '--duration', '600', '--quiet')

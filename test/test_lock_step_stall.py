@@ -16,7 +16,7 @@ import pytest
 from _nodes_support import wait_for
 from test_convoy_runner import Run
 
-pytestmark = pytest.mark.dds
+pytestmark = [pytest.mark.dds, pytest.mark.slow]
 
 
 def wait_for_log(log, text: str, timeout: float = 60.0) -> None:

@@ -208,6 +208,7 @@ ANGLE_APART = 1e-9
 
 
 @pytest.mark.dds
+@pytest.mark.slow
 def test_three_hosted_robots_form_as_offline_in_lock_step(tmp_path: Path) -> None:
     """The runner's figures of a robot_host convoy against the core's offline simulation
     of the same set-up (which separate processes reproduce the same way)."""
@@ -225,6 +226,7 @@ def test_three_hosted_robots_form_as_offline_in_lock_step(tmp_path: Path) -> Non
 
 
 @pytest.mark.dds
+@pytest.mark.slow
 def test_a_hosted_robots_exception_stops_it_alone(tmp_path: Path) -> None:
     """follower_2's control step raises after 2 simulated seconds: it sends zero, its
     status turns ERROR naming the exception, it commands nothing but zero from then on;

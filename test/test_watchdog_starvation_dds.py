@@ -114,6 +114,7 @@ def _commands_after(w: World, mono: float, n: int) -> bool:
 RIG_GAP = 0.1
 
 
+@pytest.mark.slow
 def test_sigstop_of_the_node_is_not_an_input_blackout(follower):
     w, p = follower
     clean = attempts = 0
