@@ -41,6 +41,8 @@ def main(argv: list[str]) -> int:
     try:
         while rclpy.ok():
             ex.spin_once(timeout_sec=0.1)
+    except KeyboardInterrupt:   # the test's SIGINT, as rclpy's handler raises it
+        pass
     except Exception:   # noqa: BLE001 - shutting down under the spin
         if rclpy.ok():
             raise

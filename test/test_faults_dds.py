@@ -306,9 +306,12 @@ def _a_restarted_follower_rejoins(c, o):
     p.signal(signal.SIGTERM)
     assert p.wait(30) == 0
     t = time.monotonic()
-    # its last word was a zero command (delivered; our callback may run a little later)
-    assert wait_for(lambda: o.first_zero(ROBOTS[2], t_sig) is not None, 5)
-    assert not o.moving(ROBOTS[2], o.first_zero(ROBOTS[2], t_sig) + 1e-6, t + 0.5)
+    # its last word was a zero command (delivered; our callback may run a little later).
+    # Not "nothing but zero from the first zero after the signal": a loaded run's node, 1.1 s
+    # from SIGTERM to its exit, stopped on a stale input and ran again before that zero
+    assert wait_for(lambda: time.monotonic() > t + 0.5, 5)
+    last = o.since(o.cmds[ROBOTS[2]], t_sig, t + 0.5)
+    assert last and last[-1][1:] == (0.0, 0.0), last[-5:]
     c.start('follower2b', node_cmd('follower', index=2))
     assert wait_for(lambda: o.moving(ROBOTS[2], t + 0.5), 60), c.dump()
     c.wait_formed(40)
