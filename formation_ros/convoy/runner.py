@@ -334,7 +334,8 @@ class Runner:
                        "the trajectory's ~/start service never appeared")
             fut = cli.call_async(Trigger.Request())
             what = 'start the trajectory'
-        self._wait(ex, fut.done, deadline, f'could not {what}: no answer')
+        # the reference in motion answers too (a loaded run's clock ran; the reply was lost)
+        self._wait(ex, lambda: fut.done() or mon.t_start is not None, deadline, f'could not {what}: no answer')
         if self.estop_pub is not None:
             from std_msgs.msg import Bool
             self.estop_pub.publish(Bool(data=False))     # release: the run begins
