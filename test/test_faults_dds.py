@@ -353,7 +353,9 @@ def _leader_killed_followers_stop_within_their_timeout_and_keep_apart(c, o):
     assert since is not None and since <= t_rest and n >= 20, (since, t_rest, n)
     after = log_lines(c.procs['follower1'], t_k_wall, t_k_wall + DELAY_TIMEOUT + REACT_S)
     # (a loaded run can find its own pose stale at the same moment: 'fault: own pose stale,
-    # delay chain stale')
-    assert any('fault:' in ln and 'delay chain stale' in ln for ln in after), after
+    # delay chain stale'; or its predecessor's pose first, the chain in the next line: 'still
+    # stopped, now also: delay chain stale', in a series run)
+    assert any(('fault:' in ln or 'now also:' in ln) and 'delay chain stale' in ln
+               for ln in after), after
     after = log_lines(c.procs['follower2b'], t_k_wall, t_k_wall + DELAY_TIMEOUT + REACT_S)
     assert any('khepera1 in fault' in ln for ln in after), after
