@@ -13,7 +13,6 @@ and fails if it has not re-formed (‖x̃‖ under 5 cm over the last second).
 """
 from __future__ import annotations
 
-import math
 import signal
 
 import pytest
@@ -21,13 +20,14 @@ from geometry_msgs.msg import PoseStamped, Vector3Stamped
 
 from _nodes_support import NodeProcess, wait_for
 from formation_ros.contract import RELIABLE_QOS
+from formation_ros.convert import quaternion_yaw
 from test_estop_dds import NS, ROBOTS, convoy, robot_cmd  # noqa: F401 (the fixture)
 
 pytestmark = [pytest.mark.dds, pytest.mark.slow]
 
 
 def _yaw(q) -> float:
-    return math.atan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y * q.y + q.z * q.z))
+    return quaternion_yaw(q.x, q.y, q.z, q.w)
 
 
 def test_a_restarted_follower_re_forms(convoy):  # noqa: F811 (the fixture)

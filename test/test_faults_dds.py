@@ -32,7 +32,7 @@ from std_msgs.msg import Bool  # noqa: E402
 
 from formation_ros.core.reference import Circle  # noqa: E402
 from formation_ros.sim.single import default_layout  # noqa: E402
-from formation_ros.contract import LATCHED_QOS, RELIABLE_QOS  # noqa: E402
+from formation_ros.contract import LATCHED_QOS, RELIABLE_QOS, mocap_topic  # noqa: E402
 
 pytestmark = [pytest.mark.dds, pytest.mark.slow]
 
@@ -71,7 +71,7 @@ class Observer:
             n.create_subscription(DiagnosticStatus, f'/{r}/status',
                                   lambda m, r=r: self.status[r].append(
                                       (time.monotonic(), m.level, m.message)), RELIABLE_QOS)
-            topic = (PRIVATE if r == ROBOTS[1] else '/vrpn_mocap/{name}/pose').format(name=r)
+            topic = PRIVATE.format(name=r) if r == ROBOTS[1] else mocap_topic(r)
             n.create_subscription(PoseStamped, topic, lambda m, r=r: self._on_pose(r, m),
                                   RELIABLE_QOS)
         self.delay_rx = {r: deque(maxlen=100000) for r in ROBOTS}
@@ -163,7 +163,7 @@ class Convoy:
         self.obs = Observer()
         self.procs: dict[str, NodeProcess] = {}
         self.start('relay', [sys.executable, str(RELAY), PRIVATE.format(name=ROBOTS[1]),
-                             f'/vrpn_mocap/{ROBOTS[1]}/pose', BLACKOUT])
+                             mocap_topic(ROBOTS[1]), BLACKOUT])
         ref = Circle()
         rng = random.Random(seed)
         layout = default_layout(ref, 3, 0.25, None)
