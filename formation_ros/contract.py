@@ -54,6 +54,11 @@ CMD_TAKEN_TOPIC = '/{name}/cmd_taken'
 ``khepera_sim`` publishes under a lab stream and the robot nodes read with ``omega_topic``."""
 
 REFERENCE_TOPIC = '/formation/reference'
+#: The reference's recent past (``MultiDOFJointTrajectory``, latched, refreshed every
+#: second: ``header.stamp`` the motion's start, each point's ``time_from_start`` its time
+#: since then), for a follower that comes up mid-run and needs ``x_d(t − τ)`` before its
+#: own start. Not recorded in bags: the reference stream holds the same samples.
+REFERENCE_HISTORY_TOPIC = '/formation/reference_history'
 PATH_TOPIC = '/formation/desired_path'
 #: The lab's e-stop command (std_msgs/Bool; nodes subscribe reliable + volatile, which
 #: matches volatile and transient-local publishers alike).

@@ -219,21 +219,26 @@ def _reference(transforms: int, velocities: int, names=('leader',)):
         tr.translation.x, tr.translation.y, tr.rotation.w = 1.25 + k, -3.5, 1.0
     for v in pt.velocities:
         v.linear.x, v.linear.y, v.angular.z = 0.5, 0.75, 9.0
+    pt.time_from_start.sec, pt.time_from_start.nanosec = 12, 250_000_000
     m.points = [pt, MultiDOFJointTrajectoryPoint(transforms=[Transform()])]
     return m
 
 
 @pytest.mark.parametrize('names', [(), ('leader',), ('a', 'bc', 'def')])
 def test_reference_point_as_rclpy_serializes_it(names):
-    """The first point's first translation and linear velocity; None where it has none."""
+    """The first point's first translation, linear velocity and time_from_start; None
+    where it has none."""
     raw = serialization.serialize_message
     assert cdr.reference_point(raw(_reference(1, 1, names))) == (8, 125, (1.25, -3.5),
-                                                                 (0.5, 0.75))
-    assert cdr.reference_point(raw(_reference(2, 0, names))) == (8, 125, (1.25, -3.5), None)
-    assert cdr.reference_point(raw(_reference(0, 1, names)))[2:] == (None, None)
+                                                                 (0.5, 0.75), 12.25)
+    assert cdr.reference_point(raw(_reference(2, 0, names))) == (8, 125, (1.25, -3.5), None,
+                                                                 12.25)
+    assert cdr.reference_point(raw(_reference(0, 1, names)))[2:] == (None, (0.5, 0.75), 12.25)
+    assert cdr.reference_point(raw(_reference(3, 2, names)))[2:] == ((1.25, -3.5), (0.5, 0.75),
+                                                                     12.25)
     empty = _reference(1, 1, names)
     empty.points = []
-    assert cdr.reference_point(raw(empty)) == (8, 125, None, None)
+    assert cdr.reference_point(raw(empty)) == (8, 125, None, None, 0.0)
 
 
 def test_a_truncated_joint_state_or_reference_is_refused():
@@ -249,3 +254,28 @@ def test_a_truncated_joint_state_or_reference_is_refused():
         for cut in cuts:
             with pytest.raises(ValueError):
                 read(raw[:cut])
+
+
+@pytest.mark.parametrize('n', [0, 1, 2, 5])
+def test_the_history_writer_writes_what_rclpy_reads(n):
+    """The reference history's bytes: the message rclpy deserializes from them is the
+    one built field by field, and the length is rclpy's own."""
+    from geometry_msgs.msg import Transform, Twist
+    from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
+
+    pts = [(0.1 * k, -0.2 * k, 0.3, 0.4 + k, k, 1000 * k + 7) for k in range(n)]
+    raw = cdr.HistoryWriter('world', ['leader']).encode(5, 7, pts)
+    m = MultiDOFJointTrajectory()
+    m.header.frame_id, m.joint_names = 'world', ['leader']
+    m.header.stamp.sec, m.header.stamp.nanosec = 5, 7
+    for x, y, vx, vy, ts, tn in pts:
+        tr, v = Transform(), Twist()
+        tr.translation.x, tr.translation.y, tr.rotation.w = x, y, 1.0
+        v.linear.x, v.linear.y = vx, vy
+        p = MultiDOFJointTrajectoryPoint(transforms=[tr], velocities=[v])
+        p.time_from_start.sec, p.time_from_start.nanosec = ts, tn
+        m.points.append(p)
+    assert serialization.deserialize_message(raw, MultiDOFJointTrajectory) == m
+    if n:
+        assert len(raw) == len(serialization.serialize_message(m))
+        assert cdr.reference_point(raw) == (5, 7, (0.0, 0.0), (0.3, 0.4), pytest.approx(7e-9))

@@ -101,3 +101,12 @@ def test_24a_scales_the_reference_velocity_by_one_minus_tau_dot():
         nus[up] = nu
     # the factor really moves the command (ṡ_j ≈ 2.9 here: the robot ahead is 0.3 m off)
     assert min(abs(a - b) for a, b in [(nus[0.0], nus[0.25]), (nus[0.0], nus[-0.4])]) > 0.01
+
+
+def test_join_starts_at_the_equilibrium_of_the_spacing_seen():
+    d = DelayDynamics(a=3.0, b=1.0, gamma=1.0)
+    d.join(0.19)
+    s_star = 3.0 * (1.0 - math.exp(-1.0 / 0.19))
+    assert d.s == pytest.approx(s_star, rel=1e-12)
+    s, s_dot = d.step(5.0, 0.19)
+    assert (s, s_dot) == (pytest.approx(s_star, rel=1e-12), pytest.approx(0.0, abs=1e-12))

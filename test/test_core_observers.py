@@ -234,3 +234,27 @@ def test_attitude_observer_at_rest_never_flips_on_signed_zeros():
     obs.update(0.88, 0.0, 0.0, 0.0)
     obs.update(0.9, 0.0, 4.5972662717004564e-05, -2.0786565474922164e-05)
     assert obs.heading == pytest.approx(1.7633574964016845, abs=1e-12)
+
+
+def test_attitude_observer_heading_from_motion_takes_the_first_fast_gated_velocity():
+    """``snap_speed``: θ̂ jumps to the direction of travel at the first gated update faster
+    than it (π off, (8) alone needs about 1.6 s to come within 0.3 rad at k_a = 3); slower,
+    ungated or later updates are (8) as published."""
+    obs = AttitudeObserver(heading=0.0, snap_speed=0.03)
+    obs.update(0.0, 0.0, 0.0, 0.0)
+    obs.update(0.02, 0.0, -0.02, 0.002)             # slower than 3 cm/s: (8)
+    assert abs(obs.heading) < 0.1
+    obs.update(0.04, 0.0, -0.2, 0.0, gate=0.0)      # not commanded to move: nothing
+    assert abs(obs.heading) < 0.1
+    obs.update(0.06, 0.0, -0.2, 0.001)
+    assert obs.heading == pytest.approx(math.atan2(0.001, -0.2), abs=1e-12)
+    before = obs.heading
+    obs.update(0.08, 0.0, 0.0, 0.2)                 # once only: (8) from here on
+    plain = AttitudeObserver(heading=before)
+    plain.update(0.06, 0.0, 0.0, 0.0)
+    plain.update(0.08, 0.0, 0.0, 0.2)
+    assert obs.heading == pytest.approx(plain.heading, abs=1e-12)
+    default = AttitudeObserver(heading=0.0)
+    default.update(0.0, 0.0, 0.0, 0.0)
+    default.update(0.02, 0.0, -0.2, 0.001)
+    assert abs(default.heading) < 0.1               # the paper's: no jump

@@ -24,7 +24,7 @@ from _nodes_support import ROBOTS, NodeProcess, env, node_cmd, spin_in_thread, w
 
 import rclpy  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticStatus  # noqa: E402
-from geometry_msgs.msg import TwistStamped  # noqa: E402
+from geometry_msgs.msg import TwistStamped, Vector3Stamped  # noqa: E402
 from rclpy.context import Context  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
@@ -58,7 +58,12 @@ class Bench:
         self.t_ns = 0
         self.cmds = {r: [] for r in ROBOTS}          # (stamp ns, nu, omega)
         self.status = {r: None for r in ROBOTS}       # newest DiagnosticStatus
+        self.errs = {r: [] for r in ROBOTS}           # (stamp ns, ‖x̃‖)
         for r in ROBOTS:
+            n.create_subscription(Vector3Stamped, f'/{r}/tracking_error', lambda m, r=r:
+                                  self.errs[r].append((m.header.stamp.sec * NS
+                                                       + m.header.stamp.nanosec, m.vector.z)),
+                                  RELIABLE_QOS)
             n.create_subscription(TwistStamped, f'/{r}/cmd_vel',
                                   lambda m, r=r: self._on_cmd(r, m), RELIABLE_QOS)
             n.create_subscription(DiagnosticStatus, f'/{r}/status',

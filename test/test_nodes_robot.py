@@ -411,7 +411,9 @@ def test_every_command_is_the_core_agents_bit_for_bit(world, role, index, scramb
     w.run(3.0)
     n = w.node
     agent = RobotAgent(index, Gains(), robot=preset('khepera3'),
-                       safety_distance=n.params['safety_distance'])
+                       safety_distance=n.params['safety_distance'],
+                       speed_law=n.params['speed_law'],
+                       heading_from_motion=n.params['heading_from_motion'] or None)
     hist = ReferenceHistory(300.0)
     pred, upstream = None, None
     expected = []

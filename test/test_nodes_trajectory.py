@@ -129,6 +129,30 @@ def test_circle_stream_rate_content_and_late_joining_path(traj):
     assert len(path.poses) == 400 and path.header.frame_id == 'world'
     radii = [math.hypot(ps.pose.position.x, ps.pose.position.y) for ps in path.poses]
     assert min(radii) == pytest.approx(0.3) and max(radii) == pytest.approx(0.3)
+    # the latched reference history, for a follower started mid-run: from the start of
+    # the motion (header.stamp) at 5 Hz, refreshed every second of it
+    hist = []
+    h.test.create_subscription(MultiDOFJointTrajectory, '/formation/reference_history',
+                               hist.append, LATCHED_QOS)
+    h.wait(lambda: hist, 'the latched reference history')
+    m = hist[-1]
+    assert stamp_to_sec(m.header.stamp) == pytest.approx(t_start, abs=1e-9)
+    tfs = [p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in m.points]
+    assert tfs[0] == 0.0 and got[-1][7] - 1.0 <= tfs[-1] <= got[-1][7], (tfs, got[-1])
+    assert all(b - a == pytest.approx(0.2, abs=1e-9) for a, b in zip(tfs, tfs[1:-1])), tfs
+    for p, s in zip(m.points, tfs):
+        tr, v = p.transforms[0].translation, p.velocities[0].linear
+        assert (tr.x, tr.y, v.x, v.y) == pytest.approx(c.sample(s), abs=1e-9)
+
+
+def test_the_reference_history_spans_its_window_at_5_hz_and_ends_at_now():
+    from formation_ros.nodes.trajectory import history_instants
+
+    assert history_instants(0.0, 120.0) == [0.0]
+    assert history_instants(0.5, 120.0) == pytest.approx([0.0, 0.2, 0.4, 0.5])
+    assert history_instants(1.0, 120.0) == pytest.approx([0.0, 0.2, 0.4, 0.6, 0.8, 1.0])
+    t = history_instants(300.03, 120.0)
+    assert t[0] == pytest.approx(180.2) and t[-1] == 300.03 and len(t) == 601   # 600 + now
 
 
 def test_on_simulated_time_the_clock_message_itself_publishes_every_instant(traj):

@@ -76,6 +76,7 @@ class ControlOutput(NamedTuple):
     vel_y: float
     held: float = 0.0     # 1 while the proximity guard holds this follower at zero
     observable: float = 1.0   # robust estimator: 1 while θ̂ is confirmed by recent travel
+    waiting: bool = False     # held at zero: the reference history does not reach t − τ
 
 
 ATTITUDE_OBSERVERS = ('paper', 'robust')
@@ -98,6 +99,9 @@ class RobotAgent:
     ``position_offset``: the tracked pivot in the robot frame when known (the robust
     estimator then does not estimate it; the axle centre is what is controlled).
     ``speed_law``: ``"paper"`` (17) or ``"aligned"`` (``controller.SPEED_LAWS``).
+    ``heading_from_motion``: a speed [m/s]; the paper observer's ``θ̂`` is then set to the
+    direction of travel the first time the robot is commanded to move and ``‖v̂‖`` exceeds
+    it, and ``init_heading`` only serves until then (None: ``θ̂(0) = init_heading``).
     """
 
     def __init__(self, index: int, gains: Gains | None = None, robot: RobotModel | None = None,
@@ -106,7 +110,7 @@ class RobotAgent:
                  clearance: float = 0.02, xp=math, attitude_observer: str = 'paper',
                  robust: RobustConfig | None = None,
                  position_offset: tuple[float, float] | None = None,
-                 speed_law: str = 'paper'):
+                 speed_law: str = 'paper', heading_from_motion: float | None = None):
         if int(index) != index or index < 0:
             raise ParameterError(f'index must be an integer >= 0, got {index!r}')
         if delay_form not in DELAY_FORMS:
@@ -124,7 +128,8 @@ class RobotAgent:
         self.control_period = positive('control_period', control_period)
         self.xp = xp
         self.velocity = VelocityObserver(g.kappa, g.zeta, g.max_gap, xp)
-        self.attitude = AttitudeObserver(g.k_a, g.min_speed, init_heading, xp)
+        self.attitude = AttitudeObserver(g.k_a, g.min_speed, init_heading, xp,
+                                         snap_speed=heading_from_motion)
         self.offset = None
         if position_offset is not None:
             if xp is not math:
@@ -242,6 +247,8 @@ class RobotAgent:
                 raise LookupError("a follower needs the predecessor's position and delay")
             rho = xp.hypot(predecessor[0] - x, predecessor[1] - y)
             self.rho = rho
+            if self.steps == 0 and getattr(reference, 'joined_in_motion', False):
+                self.delay_dyn.join(rho)
             s, s_dot = self.delay_dyn.step(t, rho)
             d = combine_delay(self.delay_form, upstream, s, s_dot)
             sd = self.safety_distance
@@ -255,6 +262,9 @@ class RobotAgent:
                 self.held = close + (1.0 - close) * self.held * (near <= sd + self.clearance)
         self.delay = d
         rx, ry, rvx, rvy = reference.sample(t - d.tau)
+        covers = getattr(reference, 'covers', None)
+        if covers is not None and not covers(t - d.tau):
+            return self._wait(t, rx, ry, x, y, ch, sh, d, vx, vy, est)
         nu, omega, tdx, tdy, ex, ey = self.controller.step(
             t, rx, ry, rvx, rvy, 1.0 - d.tau_dot, x, y, ch, sh)
         held = self.held
@@ -274,6 +284,23 @@ class RobotAgent:
         return ControlOutput(t, nu, omega, rx, ry, xp.atan2(tdy, tdx), xp.atan2(sh, ch),
                              ex, ey, d, vx, vy, held,
                              1.0 if est is None else float(est.observable))
+
+    def _wait(self, t, rx, ry, x, y, ch, sh, d, vx, vy, est) -> ControlOutput:
+        """A step whose ``x_d(t − τ)`` is not known (a node that came up with the trajectory
+        in motion, before the past reaches it): zero command, the controller restarted at
+        θ̂ for the first real step; the observers and the delay (19) run on. Tracking a
+        reference clamped to its first sample would send the robot towards the point the
+        leader had at its start, past the robots ahead of it."""
+        self.controller.reset(self.xp.atan2(sh, ch))
+        self.omega_applied = self.nu_applied = 0.0
+        if est is not None:
+            est.command(t, 0.0, 0.0)
+        self.last_step = t
+        self._schedule_next(t)
+        self.steps += 1
+        return ControlOutput(t, 0.0, 0.0, rx, ry, self.xp.atan2(sh, ch), self.xp.atan2(sh, ch),
+                             rx - x, ry - y, d, vx, vy, self.held,
+                             1.0 if est is None else float(est.observable), True)
 
     def set_gains(self, gains: Gains) -> None:
         """New gains at run time, keeping every state (x̂, μ, θ̂, β, the dirty derivative, s):

@@ -13,6 +13,10 @@ from .errors import ParameterError, finite, positive
 MIN_DESIRED_SPEED = 1e-3
 
 SPEED_LAWS = ('paper', 'aligned')
+ROBOT_SPEED_LAW = 'aligned'
+"""The robot nodes' (and so ``convoy``'s and ``formation_sim``'s) default: from a start with
+``θ̂`` near π off, (17) drove 6 of 60 offline convoys away (a robot placed facing −x with
+``init_heading`` 0), ``aligned`` none (docs/heading.md, "Starting and restarting")."""
 """``paper``: (17) as published, ``ν = ‖u‖``. ``aligned``: ``ν = ‖u‖ max(0, cos(θ_d − θ̂))``,
 the same once ``θ̂`` is on ``θ_d``; when ``Θ_d`` flips behind the robot (an overshoot of a
 reference at rest, at the 10 Hz of bursty lab streams) the robot turns before it drives

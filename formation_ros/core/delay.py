@@ -43,6 +43,12 @@ class DelayDynamics:
         self.initialized = False
         self.xp = xp
 
+    def join(self, rho) -> None:
+        """Start at the equilibrium ``s* = (a/γ)(1 − e^{−b/ρ̃})`` of the spacing ``ρ̃`` seen
+        (an initial ``s_j(0)`` of (19), for a follower that joins a convoy in motion: from
+        ``s_0 = 0`` its point would start at the robot ahead's)."""
+        self.s = self.drive(rho) / self.gamma
+
     def pause(self) -> None:
         """Keep ``s`` but do not integrate across the time until the next step (no windup)."""
         self.initialized = False

@@ -142,6 +142,13 @@ def lyapunov(theta_hat: float, theta: float) -> float:
     return 1.0 - math.cos(theta_hat - theta)
 
 
+HEADING_FROM_MOTION = 0.03
+"""The robot nodes' ``heading_from_motion`` [m/s]: θ̂ from the first motion faster than
+this (mocap noise of 0.5 mm at 100 Hz gives ``‖v̂‖`` about 1 cm/s at rest). A restarted
+follower's largest ‖x̃‖ over 150 offline restarts: p90 0.26 m and at most 0.96 m from
+``init_heading`` 0, p90 0.10 m and at most 0.19 m with it (docs/heading.md)."""
+
+
 class AttitudeObserver:
     """Attitude observer on SO(2) (8): ``R̂̇ = ω̂ S R̂``, ``ω̂ = ω + k_a vᵀ S Θ̂``.
 
@@ -162,14 +169,19 @@ class AttitudeObserver:
     the update is written without state-dependent branches so the same lines serve both.
     """
 
-    __slots__ = ('k_a', 'min_speed', 'c', 's', 't', 'initialized', 'skipped', 'omega_hat', 'xp')
+    __slots__ = ('k_a', 'min_speed', 'c', 's', 't', 'initialized', 'skipped', 'omega_hat', 'xp',
+                 'snap_speed', 'unset')
 
     def __init__(self, k_a: float = 3.0, min_speed: float = 0.005, heading: float = 0.0,
-                 xp=math):
+                 xp=math, snap_speed: float | None = None):
         self.k_a = positive('k_a', k_a)
         self.min_speed = positive('min_speed', min_speed)
         self.skipped = 0
         self.xp = xp
+        # θ̂(0) from the first motion: at the first gated update with |v̂| above snap_speed
+        # θ̂ is set to θ_v, then (8) runs as published (None: θ̂(0) = heading, the paper's)
+        self.snap_speed = None if snap_speed is None else positive('snap_speed', snap_speed)
+        self.unset = 0.0 if snap_speed is None else 1.0
         self.reset(heading)
 
     def reset(self, heading=None, t: float | None = None) -> None:
@@ -229,6 +241,10 @@ class AttitudeObserver:
         sin_e = (vy * c1 - vx * s1) * inv       # vᵀ S Θ̂ = sin(θ_v − θ̂)
         cos_e = (vx * c1 + vy * s1) * inv + (1.0 - moving)   # not moving: e = 0, never ±π
         e_new = 2.0 * xp.atan2(sin_e * math.exp(-self.k_a * dt), 1.0 + cos_e)
+        if self.snap_speed is not None:
+            snap = self.unset * moving * (speed > self.snap_speed)
+            e_new = e_new * (1.0 - snap)
+            self.unset = self.unset * (1.0 - snap)
         delta = xp.atan2(sin_e, cos_e) - e_new
         self.omega_hat = omega + delta / dt
         self.c, self.s = rotate(c, s, wdt + delta, xp)

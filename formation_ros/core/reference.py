@@ -11,9 +11,10 @@ import math
 from pathlib import Path
 from typing import Protocol, Sequence
 
-from .errors import FormationError, finite, positive
+from .errors import FormationError, NonFiniteError, finite, positive
 
 Sample = tuple[float, float, float, float]
+Sample5 = tuple[float, float, float, float, float]     # (t, x, y, ẋ, ẏ)
 
 
 class Reference(Protocol):
@@ -203,9 +204,16 @@ class ReferenceHistory:
     the first point at rest; after the last, the last point extrapolated with its velocity
     (the reference watchdog bounds how long). Samples older than ``max_duration`` behind
     the newest are dropped, so memory is bounded for any run length.
+
+    "The first point at rest" is the reference only if the trajectory had not yet started
+    at the first sample (``since_start`` 0, the trajectory node's ``time_from_start``). A
+    node that came up with the trajectory in motion holds samples from its own start only:
+    :meth:`covers` is then false before the first, until :meth:`prepend` fills in the past
+    (the trajectory's latched ``reference_history``) or time catches up.
     """
 
-    __slots__ = ('max_duration', '_t', '_x', '_y', '_vx', '_vy', 'dropped', 'trimmed')
+    __slots__ = ('max_duration', '_t', '_x', '_y', '_vx', '_vy', 'dropped', 'trimmed',
+                 'rest_before', 'joined_in_motion', 'stream_first')
 
     def __init__(self, max_duration: float = 300.0):
         self.max_duration = positive('max_duration', max_duration)
@@ -219,6 +227,9 @@ class ReferenceHistory:
         self._y: list[float] = []
         self._vx: list[float] = []
         self._vy: list[float] = []
+        self.rest_before = True     # before the first sample the reference was at rest there
+        self.joined_in_motion = False   # the first sample added was already in motion
+        self.stream_first = math.inf    # the first sample added (the fill-ins go before it)
 
     def __len__(self) -> int:
         return len(self._t)
@@ -227,8 +238,19 @@ class ReferenceHistory:
     def span(self) -> tuple[float, float] | None:
         return (self._t[0], self._t[-1]) if self._t else None
 
-    def add(self, t: float, x: float, y: float, vx: float, vy: float) -> bool:
-        """Append one sample; returns False if it was dropped (not after the newest)."""
+    def covers(self, t: float) -> bool:
+        """True if :meth:`sample` at ``t`` is the reference: ``t`` is not before the first
+        sample, or the trajectory was at rest before it."""
+        ts = self._t
+        return bool(ts) and (t >= ts[0] or self.rest_before)
+
+    def add(self, t: float, x: float, y: float, vx: float, vy: float,
+            since_start: float = 0.0) -> bool:
+        """Append one sample; returns False if it was dropped (not after the newest).
+
+        ``since_start``: how long the trajectory had been in motion at ``t`` (0 while it
+        waits to start); the first sample's sets :attr:`rest_before` and
+        :attr:`joined_in_motion`."""
         if not (math.isfinite(t) and math.isfinite(x) and math.isfinite(y)
                 and math.isfinite(vx) and math.isfinite(vy)):
             for name, v in (('t', t), ('x', x), ('y', y), ('vx', vx), ('vy', vy)):
@@ -237,6 +259,11 @@ class ReferenceHistory:
         if ts and t <= ts[-1]:
             self.dropped += 1
             return False
+        if self.stream_first == math.inf:          # the first sample of the stream
+            self.stream_first = t
+            self.joined_in_motion = since_start > 0.0
+            if not ts:                              # (a fill-in before it says for itself)
+                self.rest_before = not self.joined_in_motion
         ts.append(t)
         self._x.append(x)
         self._y.append(y)
@@ -248,7 +275,41 @@ class ReferenceHistory:
             for lst in (ts, self._x, self._y, self._vx, self._vy):
                 del lst[:k]
             self.trimmed += k
+            self.rest_before = False
         return True
+
+    def prepend(self, samples: Sequence[Sample5], rest_before: bool) -> int:
+        """Fill in the past: of the samples ``(t, x, y, ẋ, ẏ)`` (in time order), those before
+        the first one :meth:`add` kept and within ``max_duration`` of the newest join the
+        history (none if that one was at rest); returns how many were new. ``rest_before``:
+        the trajectory was at rest before the first of ``samples`` (they reach back to its
+        start). Fill-ins may come in any order (a newer one fills an older one's gap)."""
+        ts = self._t
+        first = self.stream_first
+        if first < math.inf and not self.joined_in_motion:
+            return 0
+        newest = ts[-1] if ts else (samples[-1][0] if samples else 0.0)
+        horizon = newest - self.max_duration
+        k = bisect.bisect_left(ts, first)           # the filled-in part: ts[:k]
+        have = set(ts[:k])
+        new = []
+        for smp in samples:
+            t = smp[0]
+            if not all(math.isfinite(v) for v in smp):
+                raise NonFiniteError(f'reference history sample {smp!r} is not finite')
+            if horizon <= t < first and t not in have:
+                new.append(smp)
+                have.add(t)
+        if not new:
+            return 0
+        cols = (ts, self._x, self._y, self._vx, self._vy)
+        earliest = ts[0] if ts else math.inf
+        rows = sorted(list(zip(*(c[:k] for c in cols))) + new)
+        for c, col in zip(cols, zip(*rows)):
+            c[:k] = col
+        if new[0][0] < earliest:        # these reach further back than anything held
+            self.rest_before = bool(rest_before) and new[0][0] == samples[0][0]
+        return len(new)
 
     def sample(self, t: float) -> Sample:
         ts = self._t

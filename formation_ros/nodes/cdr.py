@@ -110,27 +110,36 @@ def joint_state(raw: bytes) -> tuple[int, int, tuple[float, ...], tuple[float, .
 
 
 def reference_point(raw: bytes) -> tuple[int, int, tuple[float, float] | None,
-                                         tuple[float, float] | None]:
+                                         tuple[float, float] | None, float]:
     """A ``trajectory_msgs/MultiDOFJointTrajectory`` (the reference): (stamp sec, stamp
     nanosec, the first point's first translation (x, y) or None if there is no point or it
-    has no transform, that point's first linear velocity (x, y) or None if it has none).
-    ``ValueError`` if ``raw`` is not one."""
+    has no transform, that point's first linear velocity (x, y) or None if it has none,
+    its ``time_from_start`` in seconds, 0 without a point). ``ValueError`` if ``raw`` is
+    not one."""
     try:
-        sec, nanosec = _STAMP[_endian(raw)].unpack_from(raw, _ORIGIN)
+        e = _endian(raw)
+        sec, nanosec = _STAMP[e].unpack_from(raw, _ORIGIN)
         r = _Reader(raw)
         r.skip_string()               # header.frame_id
         r.skip_strings()              # joint_names
         xy = vxy = None
+        since = 0.0
         if r.u32():                   # points
             transforms = r.u32()
             if transforms:
                 xy = r.doubles(7 * transforms)[:2]    # translation, rotation
-                velocities = r.u32()
-                if velocities:
-                    vxy = r.doubles(2)
+            velocities = r.u32()
+            if velocities:
+                vxy = r.doubles(6 * velocities)[:2]
+            accelerations = r.u32()
+            if accelerations:
+                r.doubles(6 * accelerations)
+            r.at += -(r.at - _ORIGIN) % 4
+            s_, ns_ = _STAMP[e].unpack_from(raw, r.at)
+            since = s_ + ns_ * 1e-9
     except (struct.error, IndexError) as err:
         raise ValueError(f'not a serialized MultiDOFJointTrajectory: {err}') from None
-    return sec, nanosec, xy, vxy
+    return sec, nanosec, xy, vxy, since
 
 
 # ------------------------------------------------------------------ writing
@@ -270,3 +279,51 @@ class DelayWriter:
         pack = s.pack
         self.encode = lambda sec, nanosec, tau, s_, tau_dot, s_dot: pack(
             c0, sec, nanosec, c1, tau, s_, c2, tau_dot, s_dot, c3)
+
+
+def history_layout(frame_id: str, names: list[str], n: int) -> _Laid:
+    """``trajectory_msgs/MultiDOFJointTrajectory`` of ``n`` points, each with one transform,
+    one velocity, no acceleration: stamp sec, nanosec, then per point the transform's seven
+    doubles, the velocity's six, time_from_start sec, nanosec."""
+    lay = _Layout()
+    lay.var('i')
+    lay.var('I')
+    lay.string(frame_id)
+    lay.u32(len(names))
+    for name in names:
+        lay.string(name)
+    lay.u32(n)
+    for _ in range(n):
+        lay.u32(1)
+        lay.var('d', 7)
+        lay.u32(1)
+        lay.var('d', 6)
+        lay.empty_sequence()
+        lay.var('i')
+        lay.var('I')
+    return lay.done(), lay.consts, lay.pads
+
+
+class HistoryWriter:
+    """The serialized reference history (:func:`history_layout`) for ``Publisher.publish``:
+    600 points in about a millisecond, where building the message takes 14 ms and rclpy's
+    serialization 10 more. ``encode(sec, nanosec, points)`` with ``points`` a list of
+    ``(x, y, ẋ, ẏ, tfs_sec, tfs_nanosec)``; rotation identity, other components zero."""
+
+    def __init__(self, frame_id: str, names: list[str]):
+        self.frame_id, self.names = frame_id, list(names)
+        self._laid: tuple[int, _Laid] | None = None
+
+    def encode(self, sec: int, nanosec: int, points) -> bytes:
+        n = len(points)
+        if self._laid is None or self._laid[0] != n:      # the window grows, then stays
+            self._laid = (n, history_layout(self.frame_id, self.names, n))
+        s, consts, _ = self._laid[1]
+        args = [consts[0], sec, nanosec]
+        k = 1
+        for x, y, vx, vy, ts, tn in points:
+            args += (consts[k], x, y, 0.0, 0.0, 0.0, 0.0, 1.0,
+                     consts[k + 1], vx, vy, 0.0, 0.0, 0.0, 0.0, consts[k + 2], ts, tn)
+            k += 3
+        args += consts[k:]            # no point: the count ends the message
+        return s.pack(*args)

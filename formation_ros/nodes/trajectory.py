@@ -2,7 +2,10 @@
 
 Publishes ``/formation/reference`` (``trajectory_msgs/MultiDOFJointTrajectory``, one point a
 message, at ``publish_rate`` from the node clock) and ``/formation/desired_path``
-(``nav_msgs/Path``, transient local, the whole path once). The trajectory is the paper's
+(``nav_msgs/Path``, transient local, the whole path once). Once in motion it also keeps
+``/formation/reference_history`` (latched) with the last ``history_window`` seconds of the
+reference at 5 Hz, refreshed every second, so that a follower started mid-run knows
+``x_d(t − τ)`` for the past it was not there for. The trajectory is the paper's
 circle (default), the lemniscate, or a lab's waypoint file (``trajectory:=waypoints
 waypoints_file:=...``), all from :func:`formation_ros.core.reference.make_trajectory`.
 
@@ -34,12 +37,15 @@ from .. import contract
 from ..convert import NS, sec_to_stamp, set_yaw
 from ..core.errors import FormationError, ParameterError
 from ..core.reference import make_trajectory
+from . import cdr
 from .estop import EstopRelay, EstopService
 from .params import (Param, ParameterSet, int_at_least, name_list, non_negative, one_of,
                      positive_number)
 from .runtime import on_clock_advance, repeat_last_while_held, run
 
 TRAJECTORIES = ('circle', 'lemniscate', 'waypoints')
+HISTORY_RATE = 5.0      # samples a second in the reference history (Hermite: µm on (27))
+HISTORY_PERIOD = 1.0    # seconds of motion between two reference histories
 
 
 def trajectory_params() -> list[Param]:
@@ -64,6 +70,11 @@ def trajectory_params() -> list[Param]:
         Param('reference_topic', contract.REFERENCE_TOPIC, 'reference stream topic',
               read_only=True),
         Param('path_topic', contract.PATH_TOPIC, 'desired path topic', read_only=True),
+        Param('history_window', 120.0, 'seconds of the past in the latched reference history '
+              '(cover the last follower\'s delay tau; 0 = none)', non_negative, lo=0.0,
+              hi=86400.0, read_only=True),
+        Param('history_topic', contract.REFERENCE_HISTORY_TOPIC, 'latched reference history '
+              'topic', read_only=True),
         Param('robots', list(contract.DEFAULT_ROBOTS), "the convoy's robots: the e-stop service "
               "waits for each one's acknowledgement", name_list, read_only=True),
         Param('estop_topic', contract.ESTOP_TOPIC, 'convoy e-stop command (std_msgs/Bool)',
@@ -73,6 +84,17 @@ def trajectory_params() -> list[Param]:
         Param('estop_timeout', 3.0, 'wall seconds the /formation/estop service waits for '
               "every robot's acknowledgement", positive_number, lo=0.01, hi=600.0, read_only=True),
     ]
+
+
+def history_instants(tau: float, window: float, rate: float = HISTORY_RATE) -> list[float]:
+    """Times of motion in a reference history at ``τ``: every ``1/rate`` s of
+    ``[max(0, τ − window), τ]`` and ``τ`` itself."""
+    k0 = math.ceil(max(0.0, tau - window) * rate - 1e-9)
+    k1 = math.floor(tau * rate + 1e-9)
+    out = [k / rate for k in range(k0, k1 + 1)]
+    if not out or out[-1] < tau:
+        out.append(tau)
+    return out
 
 
 def _heading(vx: float, vy: float) -> float:
@@ -113,6 +135,12 @@ class TrajectoryNode(Node):
         self.ref_pub = self.create_publisher(MultiDOFJointTrajectory, p['reference_topic'],
                                              contract.REFERENCE_QOS)
         self.path_pub = self.create_publisher(Path, p['path_topic'], contract.LATCHED_QOS)
+        self.history_window = p['history_window']
+        self.history_pub = self.create_publisher(
+            MultiDOFJointTrajectory, p['history_topic'], contract.LATCHED_QOS) \
+            if self.history_window > 0.0 else None
+        self._history_due = 0.0       # seconds of motion at which the next one goes out
+        self._history_writer = cdr.HistoryWriter(self.frame, [contract.robot_node_name(0)])
         self.diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS_TOPIC,
                                               contract.RELIABLE_QOS)
         self.create_service(Trigger, '~/start', self._on_start)
@@ -206,6 +234,21 @@ class TrajectoryNode(Node):
         pt.time_from_start.sec, pt.time_from_start.nanosec = divmod(ns, NS)
         self.ref_pub.publish(msg)
         self.published += 1
+        if t0 is not None and now >= t0 and tau >= self._history_due \
+                and self.history_pub is not None:
+            self._publish_history(t0, tau)
+            self._history_due = math.floor(tau / HISTORY_PERIOD + 1e-9) * HISTORY_PERIOD \
+                + HISTORY_PERIOD
+
+    def _publish_history(self, t0: float, tau: float) -> None:
+        """The reference at :func:`history_instants` of ``τ``, serialized (:mod:`.cdr`):
+        the same function the stream samples."""
+        pts = []
+        for s in history_instants(tau, self.history_window):
+            x, y, vx, vy = self.traj.sample(s)
+            pts.append((x, y, vx, vy) + divmod(int(round(s * 1e9)), NS))
+        sec, nanosec = divmod(int(round(t0 * 1e9)), NS)
+        self.history_pub.publish(self._history_writer.encode(sec, nanosec, pts))
 
     # ---------------------------------------------------------------- path, status
 

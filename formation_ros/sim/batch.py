@@ -74,7 +74,8 @@ def simulate_batch(cfg: SimConfig, runs: int = 1000, seed: int = 0,
     guard = cfg.robot.safety_distance if cfg.safety_distance is None else cfg.safety_distance
     agents = [RobotAgent(j, cfg.gains, cfg.robot, cfg.delay_form, cfg.control_period,
                          TH[j].copy() if cfg.heading_guess is None else cfg.heading_guess,
-                         guard, xp=np, speed_law=cfg.speed_law) for j in range(n)]
+                         guard, xp=np, speed_law=cfg.speed_law,
+                         heading_from_motion=cfg.heading_from_motion) for j in range(n)]
     # the reference is published every control period from t = 0, as in simulate()
     tl = Timeline(cfg.duration, cfg.mocap_rate, cfg.control_period, cfg.latency, n)
     history = ReferenceHistory(max(300.0, 2.0 * cfg.duration))

@@ -15,7 +15,8 @@ from pathlib import Path
 
 from formation_ros.analysis.metrics import PAPER_TABLES, format_table, score
 from formation_ros.core.agent import Gains
-from formation_ros.core.controller import SPEED_LAWS
+from formation_ros.core.controller import ROBOT_SPEED_LAW, SPEED_LAWS
+from formation_ros.core.observers import HEADING_FROM_MOTION
 from formation_ros.core.errors import FormationError
 from formation_ros.core.reference import make_trajectory
 from formation_ros.core.robot import preset
@@ -73,7 +74,10 @@ def _args(argv: list[str] | None) -> argparse.Namespace:
                    help="give the agents the robots' measured turn rate (stream model)")
     p.add_argument('--speed-law', default=None, choices=SPEED_LAWS,
                    help='nu = |u| (paper, (17)) or |u| max(0, cos(theta_d - theta_hat)) '
-                        '(aligned); default paper, aligned with --lab')
+                        '(aligned); default aligned, as the robot nodes run; --paper runs (17)')
+    p.add_argument('--heading-from-motion', type=float, default=HEADING_FROM_MOTION,
+                   help='theta_hat from the first motion faster than this [m/s], as the robot '
+                        'nodes do; 0 = theta_hat(0) = 0 (--paper runs the paper\'s)')
     return p.parse_args(argv)
 
 
@@ -154,7 +158,8 @@ def main(argv: list[str] | None = None) -> int:
                         gains=Gains(delay_a=aa, k_o=a.k_o), guard_ahead=a.guard_ahead,
                         stream='lab' if a.lab else None, attitude_observer=a.attitude_observer,
                         measured_omega=a.measured_omega,
-                        speed_law=a.speed_law or ('aligned' if a.lab else 'paper'))
+                        speed_law=a.speed_law or ROBOT_SPEED_LAW,
+                        heading_from_motion=a.heading_from_motion or None)
         paper = a.trajectory if a.followers == 2 and a.trajectory in ('circle', 'lemniscate') else None
         text, result = run_one(cfg, a.threshold, paper)
         print(text)

@@ -56,6 +56,7 @@ class SimConfig:
     attitude_observer: str = 'paper'    # "paper" (8), (28) or "robust" (core.heading)
     measured_omega: bool = False        # feed the robots' measured ω (stream model) to the agents
     speed_law: str = 'paper'            # "paper" (17) or "aligned" (controller.SPEED_LAWS)
+    heading_from_motion: float | None = None    # RobotAgent's: θ̂ from the first motion
 
     @property
     def stream_model(self) -> StreamModel | None:
@@ -121,7 +122,8 @@ def simulate(cfg: SimConfig) -> SimResult:
     guard = cfg.robot.safety_distance if cfg.safety_distance is None else cfg.safety_distance
     agents = [RobotAgent(j, cfg.gains, cfg.robot, cfg.delay_form, cfg.control_period,
                          p[2] if cfg.heading_guess is None else cfg.heading_guess, guard,
-                         attitude_observer=cfg.attitude_observer, speed_law=cfg.speed_law)
+                         attitude_observer=cfg.attitude_observer, speed_law=cfg.speed_law,
+                         heading_from_motion=cfg.heading_from_motion)
               for j, p in enumerate(poses)]
     history = ReferenceHistory(max(300.0, 2.0 * cfg.duration))
     if model is None:

@@ -100,6 +100,9 @@ def control_params(model: RobotModel) -> list[Param]:
         Param('cmd_vel_topic', contract.CMD_VEL_TOPIC, 'velocity command topic', read_only=True),
         Param('reference_topic', contract.REFERENCE_TOPIC, "leader's desired trajectory",
               read_only=True),
+        Param('history_topic', contract.REFERENCE_HISTORY_TOPIC, "the reference's latched "
+              'recent past: a follower started mid-run fills in x_d(t - tau) from it',
+              read_only=True),
         Param('estop_topic', contract.ESTOP_TOPIC, 'convoy e-stop command (std_msgs/Bool; '
               'subscribed reliable + volatile: any publisher matches)', read_only=True),
         Param('estop_state_topic', contract.ESTOP_STATE_TOPIC, 'e-stop state every node passes '

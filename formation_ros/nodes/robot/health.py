@@ -14,6 +14,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 
 from ...core.safety import FAULT, RUNNING, WAITING, Watchdog
 from ..fastlog import FastLogger
+from . import status
 from .source_watch import ABSENT, GONE
 
 #: wall seconds a ready node waits for the latched e-stop state of a publisher it sees
@@ -33,6 +34,28 @@ class Health:
                 return base
             fast = self._fast_logger = FastLogger(base)
         return fast
+
+    def _note_hold(self, t: float, out) -> None:
+        """A step began or ended a hold at zero while running (the reference history not
+        reaching ``t − τ``, the proximity guard): one log line and the status."""
+        log = self.get_logger()
+        if out.waiting != self._waiting:
+            self._waiting = out.waiting
+            if out.waiting:
+                log.warning(f'holding at zero: the reference is known from t='
+                            f'{self.history.span[0]:.3f} s, not yet at t - tau = '
+                            f'{t - out.delay.tau:.3f} s')
+            else:
+                log.info('the reference history reaches t - tau: tracking')
+        held = bool(out.held)       # the core reports it as 0/1 (bool or float)
+        if held != self._held:
+            self._held = held
+            if held:
+                log.warning(f"proximity guard: closer than {self.params['safety_distance']} m "
+                            'to a robot ahead, holding at zero')
+            else:
+                log.info('proximity guard released')
+        self._publish_status()
 
     def _on_pred_status(self, msg: DiagnosticStatus) -> None:
         self.lock.on_pred_status(msg.message.startswith('running'))
@@ -66,6 +89,14 @@ class Health:
         timer or the clock's advance calls it."""
         now = self._now()
         if self._sim_time:
+            if self._tick_k is None and now > 0.0:
+                # the clock's first time: what was heard while it read 0 (a node started
+                # while a lock-stepped convoy holds time) is as fresh as this instant, not
+                # as old as the run (every input stale at once, and the held clock then
+                # waited for this node for good)
+                for w in self.sup.watchdogs:
+                    if w.last == 0.0:
+                        w.feed(now)
             k = math.floor(now / self.control_period + 1e-6)
             if k == self._tick_k:
                 return
@@ -143,3 +174,18 @@ class Health:
         if self._estop_wait_since is None:
             self._estop_wait_since = t
         return t - self._estop_wait_since < ESTOP_GRACE
+
+    # ------------------------------------------------------------------ status
+
+    def _status(self) -> DiagnosticStatus:
+        return status.status(self)
+
+    def _publish_status(self) -> None:
+        self.status_pub.publish(self._status())
+
+    def diagnostic_values(self) -> dict[str, str]:
+        return status.diagnostic_values(self, self._now())
+
+    def _publish_diagnostics(self) -> None:
+        self.diag_pub.publish(status.diagnostics(self, self._clock.now().to_msg()))
+        self._publish_status()

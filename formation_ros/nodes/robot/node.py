@@ -25,18 +25,18 @@ from __future__ import annotations
 import math
 import sys
 
-from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.duration import Duration
 from rclpy.node import Node
 
 from ... import contract
-from ...convert import NS
+from ...convert import NS, history_samples
 from ...core.delay import DelayInfo
 from ...core.errors import FormationError, NonFiniteError, ParameterError
 from ...core.reference import ReferenceHistory
 from ...core.safety import DUPLICATE, RUNNING, PoseInput
 from ..params import ParameterSet, robot_model
-from ..runtime import indexed_node_name, on_clock_advance, repeat_last_while_held, run
+from ..runtime import (indexed_node_name, on_clock_advance, repeat_last_while_held,
+                       repeat_while_held, run)
 from .. import cdr
 from . import status
 from .clock_offset import node_clock, now_ns_reader
@@ -97,6 +97,7 @@ class RobotNode(Wiring, Health, Node):
         self._estop_wait_since: float | None = None
         self._estop_required = bool(cp['estop_required'])
         repeat_last_while_held(self, self.outputs.newest)
+        repeat_while_held(self, self._recheck_held)
         self.create_timer(self.control_period, self._tick)
         self._tick_k: int | None = None      # the control period of the newest tick
         # simulated time: the tick also from the /clock message (a ROS-time timer under the
@@ -196,8 +197,18 @@ class RobotNode(Wiring, Health, Node):
         if self.state != RUNNING:
             return
         t = self._step_time(now)
-        if self.agent.due(t) and not self.lock.waits(t):
-            self._step(t, self._step_stamp(), now)
+        if self.agent.due(t):
+            # held (not dropped) if an input of t is still missing: the own sample of t
+            # will not come again while time is held, so nothing else would run it
+            self.lock.offer(t, self._step_stamp(), now)
+
+    def _recheck_held(self) -> None:
+        """Time held: the held instant's step, if due and not run (e.g. at an e-stop's end)."""
+        now = self._now()
+        t = self._step_time(now)
+        if self.state == RUNNING and self.lock.pending is None and self.agent.due(t):
+            self._rechecks += 1
+            self.lock.offer(t, self._step_stamp(), now)
 
     def _step(self, t: float, stamp, clock_t: float) -> None:
         """The one control step: at step time ``t`` (:meth:`_step_time`; ``stamp`` its
@@ -224,16 +235,8 @@ class RobotNode(Wiring, Health, Node):
         self.outputs.publish(stamp, out, self.agent.px, self.agent.py)
         self.counts['steps'] += 1
         self._control_error = False
-        held = bool(out.held)       # the core reports it as 0/1 (bool or float)
-        if held != self._held:
-            self._held = held
-            if held:
-                self.get_logger().warning(
-                    f"proximity guard: closer than {self.params['safety_distance']} m to a "
-                    'robot ahead, holding at zero')
-            else:
-                self.get_logger().info('proximity guard released')
-            self._publish_status()
+        if out.waiting != self._waiting or bool(out.held) != self._held:
+            self._note_hold(t, out)
 
     def _on_control_error(self, e: Exception) -> None:
         self.counts['control_errors'] += 1
@@ -281,7 +284,7 @@ class RobotNode(Wiring, Health, Node):
         dog = self.ref_dog
         self._late(dog, now)
         try:
-            sec, nanosec, xy, vxy = cdr.reference_point(raw)
+            sec, nanosec, xy, vxy, since = cdr.reference_point(raw)
         except ValueError:
             xy = None
         if xy is None:          # malformed, or no point with a transform
@@ -297,7 +300,7 @@ class RobotNode(Wiring, Health, Node):
         if dog.last is not None and not dog.fresh(now) and hist.span and t <= hist.span[1]:
             hist.clear()      # the reference restarted with older stamps (a sim-clock reset)
         try:
-            ok = hist.add(t, xy[0], xy[1], vx, vy)
+            ok = hist.add(t, xy[0], xy[1], vx, vy, since)
         except NonFiniteError:
             ok = False
         if not ok:
@@ -307,6 +310,20 @@ class RobotNode(Wiring, Health, Node):
         self.lock.retry()
         if self.state != RUNNING:
             self._maybe_start(now)
+
+    def _on_history(self, msg) -> None:
+        """The trajectory's latched recent past, filled in before the first sample held (a
+        follower started mid-run then knows ``x_d(t − τ)`` at once)."""
+        samples, from_start = history_samples(msg)
+        try:
+            n = self.history.prepend(samples, rest_before=from_start)
+        except NonFiniteError:
+            self.counts['reference_rejected'] += 1
+            return
+        if n:
+            self.get_logger().info(f'reference history: {n} samples of t={samples[0][0]:.3f}'
+                                   f'-{samples[-1][0]:.3f} s filled in')
+            self._after_pred_input(self._now())
 
     def _on_delay(self, raw: bytes) -> None:
         """The predecessor's serialized delay chain ``JointState`` (read by nodes.cdr)."""
@@ -333,21 +350,6 @@ class RobotNode(Wiring, Health, Node):
         sec, nanosec = divmod(self._now_ns(), NS) if self.stamped else (0, 0)
         self.cmd_pub.publish(self._encode_cmd(sec, nanosec, 0.0, 0.0))
         self.counts['zero_commands'] += 1
-
-    # ------------------------------------------------------------------ status
-
-    def _status(self) -> DiagnosticStatus:
-        return status.status(self)
-
-    def _publish_status(self) -> None:
-        self.status_pub.publish(self._status())
-
-    def diagnostic_values(self) -> dict[str, str]:
-        return status.diagnostic_values(self, self._now())
-
-    def _publish_diagnostics(self) -> None:
-        self.diag_pub.publish(status.diagnostics(self, self._clock.now().to_msg()))
-        self._publish_status()
 
     # ------------------------------------------------------------------ shutdown
 

@@ -15,7 +15,10 @@ def status(node) -> DiagnosticStatus:
     h = node.sup.health
     level = LEVEL[h.state]
     msg = h.message
-    if h.state == RUNNING and node._held:
+    if h.state == RUNNING and node._waiting:
+        level = DiagnosticStatus.WARN
+        msg = 'running: held until the reference history reaches t - tau'
+    elif h.state == RUNNING and node._held:
         level = DiagnosticStatus.WARN
         msg = 'running: held by the proximity guard'
     elif h.state == WAITING and node._source_note:
@@ -54,6 +57,7 @@ def diagnostic_values(node, now: float) -> dict[str, str]:
     v['own_pose.stamp_age'] = f'{node._last_own_age:.4f}'
     lock = node.lock
     v['lockstep_forced'] = str(lock.forced)     # held steps run without their inputs
+    v['lockstep_rechecks'] = str(node._rechecks)   # held steps run by the re-check
     if lock.first_forced is not None:
         v['lockstep_first_forced'] = f'{lock.first_forced:.3f}'
     if node.starving is not None:

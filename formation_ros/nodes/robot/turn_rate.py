@@ -12,8 +12,9 @@ Parameters (read only, in the robot node's table):
   estimate ``d``); empty = the pivot is taken as the axle (paper) or estimated (robust);
 - ``attitude_observer``: ``paper`` (observers (8), (28) as published) or ``robust``
   (``core.heading``), passed to the core agent;
-- ``speed_law``: ``paper`` (17) ``ν = ‖u‖``, or ``aligned`` ``ν = ‖u‖ max(0, cos(θ_d − θ̂))``
-  (``core.controller.SPEED_LAWS``; what ``--lab`` runs).
+- ``speed_law``: ``aligned`` ``ν = ‖u‖ max(0, cos(θ_d − θ̂))`` (the default,
+  ``core.controller.ROBOT_SPEED_LAW``) or ``paper`` (17) ``ν = ‖u‖``;
+- ``heading_from_motion``: θ̂ from the first motion (``core.observers.HEADING_FROM_MOTION``).
 
 One clock: the robot stamps its odometry with its own clock, the mocap PC its poses with
 another. Both offsets ``receive − stamp`` against this node's clock are measured
@@ -34,9 +35,10 @@ from ... import contract
 from ...contract import IMU, ODOMETRY
 from ...convert import stamp_to_sec
 from ...core.agent import ATTITUDE_OBSERVERS
-from ...core.controller import SPEED_LAWS
+from ...core.controller import ROBOT_SPEED_LAW, SPEED_LAWS
+from ...core.observers import HEADING_FROM_MOTION
 from ...core.streams import ClockAligner
-from ..params import Param, one_of
+from ..params import Param, non_negative, one_of
 
 OMEGA_TYPES = {'odometry': (ODOMETRY, Odometry), 'imu': (IMU, Imu)}
 
@@ -62,9 +64,14 @@ def turn_rate_params() -> list[Param]:
         Param('position_offset', [], "the mocap pivot's lever arm [x, y] in the robot frame "
               '[m] when known (the axle centre is controlled); empty = estimated by the '
               "robust estimator, on the axle for the paper's", lever_arm, read_only=True),
-        Param('speed_law', 'paper', 'forward speed: paper = (17) nu = |u|; aligned = |u| '
-              'max(0, cos(theta_d - theta_hat)), turn before driving when the desired heading '
-              'is behind', one_of(*SPEED_LAWS), read_only=True),
+        Param('speed_law', ROBOT_SPEED_LAW, 'forward speed: aligned = |u| max(0, cos(theta_d - '
+              'theta_hat)), turn before driving when the desired heading is behind; paper = '
+              '(17) nu = |u|, which can drive a robot started facing away off for good',
+              one_of(*SPEED_LAWS), read_only=True),
+        Param('heading_from_motion', HEADING_FROM_MOTION, 'paper observer: theta_hat set to '
+              'the direction of travel the first time the robot is commanded to move faster '
+              'than this [m/s]; 0 = theta_hat(0) = init_heading, as in the paper',
+              non_negative, lo=0.0, hi=10.0, read_only=True),
     ]
 
 
@@ -73,7 +80,8 @@ def agent_options(values: dict) -> dict:
     off = values['position_offset']
     return {'attitude_observer': values['attitude_observer'],
             'position_offset': (off[0], off[1]) if off else None,
-            'speed_law': values['speed_law']}
+            'speed_law': values['speed_law'],
+            'heading_from_motion': values['heading_from_motion'] or None}
 
 
 class TurnRateInput:

@@ -58,6 +58,8 @@ class Wiring:
                        'estops': 0, 'gain_updates': 0}
         self._logged_rejections: set[tuple[str, str]] = set()
         self._held = False
+        self._waiting = False     # the reference history does not reach t − τ yet
+        self._rechecks = 0        # held steps run by RobotNode._recheck_held
         self._control_error = False
         self._fault_since: float | None = None
         self._last_own_age = math.nan
@@ -97,6 +99,8 @@ class Wiring:
                                 self._on_estop)
         if self.pred is not None:
             pred = self.pred_name
+            self.create_subscription(MultiDOFJointTrajectory, cp['history_topic'],
+                                     self._on_history, contract.LATCHED_QOS)
             self.create_subscription(PoseStamped, contract.robot_topic(mocap, pred),
                                      self._on_pred_pose, sensor, raw=True)
             self.create_subscription(JointState, contract.robot_topic(contract.DELAY_TOPIC, pred),
