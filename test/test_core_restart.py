@@ -12,71 +12,22 @@ It joins with ``s_2`` at the equilibrium for the spacing it sees, not at ``s_0``
 from __future__ import annotations
 
 import math
+import sys
+from pathlib import Path
 
 import pytest
 
 from formation_ros.core.agent import Gains, RobotAgent
 from formation_ros.core.delay import DelayInfo
 from formation_ros.core.reference import Circle, ReferenceHistory
-from formation_ros.core.robot import KHEPERA_III, SimRobot
-from formation_ros.sim.single import default_layout
 
-T_STOP, OFF, AFTER = 13.0, 1.0, 30.0
-DT = 0.01            # mocap at 100 Hz; the reference at 50 Hz, control every 20 ms
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / 'bench'))
+from bench_restart import restart  # noqa: E402
 
 
 def _restart(fill_in: bool, since_start: bool, speed_law: str = 'paper'):
-    """(‖x̃‖ of the new follower 2 over its last second, the most, commands while it
-    waited)."""
-    ref = Circle()
-    poses = default_layout(ref, 3, 0.2, None)
-    robots = [SimRobot(KHEPERA_III, *p) for p in poses]
-
-    def agent(j):
-        return RobotAgent(j, Gains(), KHEPERA_III, control_period=0.02, init_heading=0.0,
-                          safety_distance=KHEPERA_III.safety_distance, speed_law=speed_law)
-
-    agents = [agent(j) for j in range(3)]
-    shared, own = ReferenceHistory(), None
-    delays = [None] * 3
-    t_restart = T_STOP + OFF
-    err, waited = [], []
-    for k in range(int(round((t_restart + AFTER) / DT))):
-        t = round(k * DT, 9)
-        if k % 2 == 0:
-            smp = ref.sample(t)
-            shared.add(t, *smp)
-            if own is not None:
-                own.add(t, *smp, since_start=t if since_start else 0.0)
-        if own is None and t >= t_restart:
-            agents[2] = agent(2)
-            own = ReferenceHistory()
-            own.add(t, *ref.sample(t), since_start=t if since_start else 0.0)
-            if fill_in:     # what /formation/reference_history holds: 5 Hz from the start
-                own.prepend([(i / 5.0,) + ref.sample(i / 5.0) for i in range(int(t * 5.0))],
-                            rest_before=True)
-        meas = [(r.x, r.y) for r in robots]
-        for j, ag in enumerate(agents):
-            if j == 2 and own is None:
-                if t >= T_STOP:
-                    robots[2].command(0.0, 0.0)
-                    continue
-            ag.on_position(t, *meas[j])
-            if (j and delays[j - 1] is None) or not ag.due(t):
-                continue
-            hist = own if j == 2 and own is not None else shared
-            out = (ag.step(t, hist, meas[j - 1], delays[j - 1], meas[:j - 1]) if j
-                   else ag.step(t, hist))
-            delays[j] = out.delay
-            robots[j].command(out.nu, out.omega)
-            if j == 2 and own is not None:
-                err.append((t, math.hypot(out.err_x, out.err_y)))
-                if out.waiting:
-                    waited.append((out.nu, out.omega))
-        for r in robots:
-            r.advance(DT)
-    last = max(e for t, e in err if t > t_restart + AFTER - 1.0)
-    return last, max(e for _, e in err), waited
+    """Restart at 13 s, 1 s away, ``θ̂(0) = 0`` (not from its first motion)."""
+    return restart(13.0, 1.0, speed_law, fill_in, None, since_start=since_start)
 
 
 def test_a_restarted_follower_on_a_reference_clamped_to_its_first_sample_drives_away():
@@ -107,7 +58,9 @@ def test_without_a_history_it_waits_at_zero_until_the_past_reaches_t_minus_tau()
 
 def test_only_a_follower_that_joins_a_moving_reference_starts_its_delay_at_equilibrium():
     ref = Circle()
-    for since, want in ((0.0, 0.0), (20.0, 3.0 * (1.0 - math.exp(-1.0 / 0.25)))):
+    # (0.02 s: a follower that came up with the convoy, its first sample a tick late: as
+    # offline, from s_0; a multihost run showed τ 2.91 s off the offline run at its start)
+    for since, want in ((0.0, 0.0), (0.02, 0.0), (20.0, 3.0 * (1.0 - math.exp(-1.0 / 0.25)))):
         h = ReferenceHistory()
         h.add(20.0, *ref.sample(20.0), since_start=since)
         ag = RobotAgent(1, Gains())

@@ -79,6 +79,11 @@ class ControlOutput(NamedTuple):
     waiting: bool = False     # held at zero: the reference history does not reach t − τ
 
 
+#: a follower whose reference had been in motion this long [s] at its first sample joined a
+#: moving convoy (a restart) and starts s_j at equilibrium (DelayDynamics.join); one that
+#: came up with the convoy (its first sample a few ticks late) starts at s_0, as offline
+JOIN_AFTER = 5.0
+
 ATTITUDE_OBSERVERS = ('paper', 'robust')
 OMEGA_HOLD = 0.5
 """Seconds a measured turn rate stays valid (it comes at ~10 Hz)."""
@@ -247,7 +252,7 @@ class RobotAgent:
                 raise LookupError("a follower needs the predecessor's position and delay")
             rho = xp.hypot(predecessor[0] - x, predecessor[1] - y)
             self.rho = rho
-            if self.steps == 0 and getattr(reference, 'joined_in_motion', False):
+            if self.steps == 0 and getattr(reference, 'joined_after', 0.0) >= JOIN_AFTER:
                 self.delay_dyn.join(rho)
             s, s_dot = self.delay_dyn.step(t, rho)
             d = combine_delay(self.delay_form, upstream, s, s_dot)

@@ -213,7 +213,7 @@ class ReferenceHistory:
     """
 
     __slots__ = ('max_duration', '_t', '_x', '_y', '_vx', '_vy', 'dropped', 'trimmed',
-                 'rest_before', 'joined_in_motion', 'stream_first')
+                 'rest_before', 'joined_in_motion', 'stream_first', 'joined_after')
 
     def __init__(self, max_duration: float = 300.0):
         self.max_duration = positive('max_duration', max_duration)
@@ -228,7 +228,7 @@ class ReferenceHistory:
         self._vx: list[float] = []
         self._vy: list[float] = []
         self.rest_before = True     # before the first sample the reference was at rest there
-        self.joined_in_motion = False   # the first sample added was already in motion
+        self.joined_in_motion, self.joined_after = False, 0.0   # the first sample: since_start
         self.stream_first = math.inf    # the first sample added (the fill-ins go before it)
 
     def __len__(self) -> int:
@@ -250,7 +250,7 @@ class ReferenceHistory:
 
         ``since_start``: how long the trajectory had been in motion at ``t`` (0 while it
         waits to start); the first sample's sets :attr:`rest_before` and
-        :attr:`joined_in_motion`."""
+        :attr:`joined_in_motion` and :attr:`joined_after`."""
         if not (math.isfinite(t) and math.isfinite(x) and math.isfinite(y)
                 and math.isfinite(vx) and math.isfinite(vy)):
             for name, v in (('t', t), ('x', x), ('y', y), ('vx', vx), ('vy', vy)):
@@ -261,7 +261,7 @@ class ReferenceHistory:
             return False
         if self.stream_first == math.inf:          # the first sample of the stream
             self.stream_first = t
-            self.joined_in_motion = since_start > 0.0
+            self.joined_in_motion, self.joined_after = since_start > 0.0, max(0.0, since_start)
             if not ts:                              # (a fill-in before it says for itself)
                 self.rest_before = not self.joined_in_motion
         ts.append(t)
