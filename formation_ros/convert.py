@@ -54,21 +54,3 @@ def sec_to_stamp(t: float, out=None):
         out = Time()
     out.sec, out.nanosec = divmod(int(round(t * 1e9)), NS)
     return out
-
-
-def history_samples(msg) -> tuple[list[tuple[float, float, float, float, float]], bool]:
-    """A reference history (``MultiDOFJointTrajectory``: ``header.stamp`` the motion's start,
-    each point's ``time_from_start`` its time since then) as ``(t, x, y, ẋ, ẏ)`` samples for
-    ``ReferenceHistory.prepend``, and whether it reaches back to the start (the first point
-    at ``time_from_start`` 0). Points without a transform are left out."""
-    t0 = stamp_to_sec(msg.header.stamp)
-    out = []
-    for pt in msg.points:
-        if not pt.transforms:
-            continue
-        tr = pt.transforms[0].translation
-        v = pt.velocities[0].linear if pt.velocities else None
-        out.append((t0 + stamp_to_sec(pt.time_from_start), tr.x, tr.y,
-                    v.x if v else 0.0, v.y if v else 0.0))
-    first = msg.points[0].time_from_start if msg.points else None
-    return out, first is not None and stamp_ns(first) == 0

@@ -279,3 +279,27 @@ def test_the_history_writer_writes_what_rclpy_reads(n):
     if n:
         assert len(raw) == len(serialization.serialize_message(m))
         assert cdr.reference_point(raw) == (5, 7, (0.0, 0.0), (0.3, 0.4), pytest.approx(7e-9))
+
+
+def test_history_points_reads_the_writers_bytes_and_rclpys():
+    """Every point with a transform, velocity 0 where it has none, time_from_start in s."""
+    from geometry_msgs.msg import Transform, Twist
+    from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
+
+    pts = [(0.1 * k, -0.2 * k, 0.3, 0.4 + k, k, 250_000_000) for k in range(4)]
+    sec, nanosec, got = cdr.history_points(cdr.HistoryWriter('world', ['leader']).encode(
+        5, 7, pts))
+    assert (sec, nanosec) == (5, 7)
+    assert got == [(pytest.approx(k + 0.25), x, y, vx, vy) for x, y, vx, vy, k, _ in pts]
+    m = MultiDOFJointTrajectory(joint_names=['a', 'bc'])
+    m.points = [MultiDOFJointTrajectoryPoint(transforms=[Transform()] * 2, velocities=[],
+                                             accelerations=[Twist()]),
+                MultiDOFJointTrajectoryPoint(),                      # no transform: left out
+                MultiDOFJointTrajectoryPoint(transforms=[Transform()], velocities=[Twist()])]
+    m.points[0].transforms[0].translation.x = 1.5
+    m.points[2].time_from_start.sec = 3
+    m.points[2].velocities[0].linear.y = -2.0
+    got = cdr.history_points(serialization.serialize_message(m))[2]
+    assert got == [(0.0, 1.5, 0.0, 0.0, 0.0), (3.0, 0.0, 0.0, 0.0, -2.0)]
+    with pytest.raises(ValueError):
+        cdr.history_points(serialization.serialize_message(m)[:60])

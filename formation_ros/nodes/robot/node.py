@@ -29,7 +29,7 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 
 from ... import contract
-from ...convert import NS, history_samples
+from ...convert import NS
 from ...core.delay import DelayInfo
 from ...core.errors import FormationError, NonFiniteError, ParameterError
 from ...core.reference import ReferenceHistory
@@ -42,6 +42,7 @@ from . import status
 from .clock_offset import node_clock, now_ns_reader
 from .config import (AGENT_NAMES, FOLLOWER, LEADER, TIMEOUT_NAMES,  # noqa: F401 - re-exported
                      control_params, robot_params)
+from .fill_in import fill_in
 from .health import Health
 from .lockstep import LockStep
 from .source_watch import watch_source
@@ -307,23 +308,14 @@ class RobotNode(Wiring, Health, Node):
             self.counts['reference_rejected'] += 1
             return
         dog.feed(now)
+        if self._history_raw is not None:
+            fill_in(self, self._history_raw)        # came before the stream's first
         self.lock.retry()
         if self.state != RUNNING:
             self._maybe_start(now)
 
-    def _on_history(self, msg) -> None:
-        """The trajectory's latched recent past, filled in before the first sample held (a
-        follower started mid-run then knows ``x_d(t − τ)`` at once)."""
-        samples, from_start = history_samples(msg)
-        try:
-            n = self.history.prepend(samples, rest_before=from_start)
-        except NonFiniteError:
-            self.counts['reference_rejected'] += 1
-            return
-        if n:
-            self.get_logger().info(f'reference history: {n} samples of t={samples[0][0]:.3f}'
-                                   f'-{samples[-1][0]:.3f} s filled in')
-            self._after_pred_input(self._now())
+    def _on_history(self, raw: bytes) -> None:
+        fill_in(self, raw)
 
     def _on_delay(self, raw: bytes) -> None:
         """The predecessor's serialized delay chain ``JointState`` (read by nodes.cdr)."""

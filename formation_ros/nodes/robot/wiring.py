@@ -60,6 +60,8 @@ class Wiring:
         self._held = False
         self._waiting = False     # the reference history does not reach t − τ yet
         self._rechecks = 0        # held steps run by RobotNode._recheck_held
+        self._history_done = False    # the reference history's fill-in reached the stream
+        self._history_raw = None      # one that came before the stream's first sample
         self._control_error = False
         self._fault_since: float | None = None
         self._last_own_age = math.nan
@@ -100,7 +102,7 @@ class Wiring:
         if self.pred is not None:
             pred = self.pred_name
             self.create_subscription(MultiDOFJointTrajectory, cp['history_topic'],
-                                     self._on_history, contract.LATCHED_QOS)
+                                     self._on_history, contract.LATCHED_QOS, raw=True)
             self.create_subscription(PoseStamped, contract.robot_topic(mocap, pred),
                                      self._on_pred_pose, sensor, raw=True)
             self.create_subscription(JointState, contract.robot_topic(contract.DELAY_TOPIC, pred),
