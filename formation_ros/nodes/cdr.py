@@ -257,16 +257,23 @@ def twist_stamped_layout(frame_id: str) -> _Laid:
     return lay.done(), lay.consts, lay.pads
 
 
-def joint_state_layout(frame_id: str, names: list[str]) -> _Laid:
-    """``sensor_msgs/JointState`` with fixed ``frame_id`` and ``names``, one position and
-    one velocity per name, no effort: stamp sec, nanosec, positions, velocities."""
+def _named_header(frame_id: str, names: list[str]) -> _Layout:
+    """A layout begun with a ``Header`` (stamp sec, nanosec; fixed ``frame_id``) and a
+    fixed sequence of names (JointState's ``name``, a trajectory's ``joint_names``)."""
     lay = _Layout()
     lay.var('i')
     lay.var('I')
     lay.string(frame_id)
     lay.u32(len(names))
-    for n in names:
-        lay.string(n)
+    for name in names:
+        lay.string(name)
+    return lay
+
+
+def joint_state_layout(frame_id: str, names: list[str]) -> _Laid:
+    """``sensor_msgs/JointState`` with fixed ``frame_id`` and ``names``, one position and
+    one velocity per name, no effort: stamp sec, nanosec, positions, velocities."""
+    lay = _named_header(frame_id, names)
     for _ in range(2):
         if names:
             lay.u32(len(names))
@@ -315,13 +322,7 @@ def history_layout(frame_id: str, names: list[str], n: int) -> _Laid:
     """``trajectory_msgs/MultiDOFJointTrajectory`` of ``n`` points, each with one transform,
     one velocity, no acceleration: stamp sec, nanosec, then per point the transform's seven
     doubles, the velocity's six, time_from_start sec, nanosec."""
-    lay = _Layout()
-    lay.var('i')
-    lay.var('I')
-    lay.string(frame_id)
-    lay.u32(len(names))
-    for name in names:
-        lay.string(name)
+    lay = _named_header(frame_id, names)
     lay.u32(n)
     for _ in range(n):
         lay.u32(1)
